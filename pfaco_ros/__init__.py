@@ -1,0 +1,1 @@
+"""PFACO: potential-field ant colony path planning for ROS 2."""

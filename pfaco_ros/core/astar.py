@@ -1,0 +1,165 @@
+"""Optimal reference planner: A* on the same move graph as the colony.
+
+Same moves, costs and corner rule as :mod:`pfaco_ros.core.graph`, with the
+n-dimensional octile distance as an admissible, consistent heuristic. It is the
+baseline of every benchmark and the oracle of the tests.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .errors import NoPathError
+from .graph import GridGraph
+
+_SQRT = np.sqrt(np.arange(4, dtype=np.float64))
+
+
+@numba.njit(cache=True, nogil=True)
+def _coords(flat, strides, out):
+    rem = flat
+    for k in range(strides.size):
+        out[k] = rem // strides[k]
+        rem = rem % strides[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def octile(a, b, sqrt_table):
+    """N-dimensional octile distance between integer coordinates ``a`` and ``b`` [cells]."""
+    n = a.size
+    d = np.empty(n, dtype=np.float64)
+    for k in range(n):
+        d[k] = abs(a[k] - b[k])
+    d.sort()
+    h = 0.0
+    prev = 0.0
+    # d ascending: the smallest span is moved along all n axes, and so on.
+    for k in range(n):
+        h += (d[k] - prev) * sqrt_table[n - k]
+        prev = d[k]
+    return h
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_push(hf, hn, size, f, node):
+    if size == hf.size:
+        nf = np.empty(hf.size * 2, dtype=hf.dtype)
+        nn = np.empty(hn.size * 2, dtype=hn.dtype)
+        nf[:size] = hf[:size]
+        nn[:size] = hn[:size]
+        hf, hn = nf, nn
+    i = size
+    hf[i] = f
+    hn[i] = node
+    while i > 0:
+        p = (i - 1) >> 1
+        if hf[p] <= hf[i]:
+            break
+        hf[p], hf[i] = hf[i], hf[p]
+        hn[p], hn[i] = hn[i], hn[p]
+        i = p
+    return hf, hn, size + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_pop(hf, hn, size):
+    f = hf[0]
+    node = hn[0]
+    size -= 1
+    hf[0] = hf[size]
+    hn[0] = hn[size]
+    i = 0
+    while True:
+        lft = 2 * i + 1
+        if lft >= size:
+            break
+        c = lft
+        if lft + 1 < size and hf[lft + 1] < hf[lft]:
+            c = lft + 1
+        if hf[i] <= hf[c]:
+            break
+        hf[c], hf[i] = hf[i], hf[c]
+        hn[c], hn[i] = hn[i], hn[c]
+        i = c
+    return f, node, size
+
+
+@numba.njit(cache=True, nogil=True)
+def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table):
+    n = mask.size
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.uint8)
+    hf = np.empty(1024, dtype=np.float64)
+    hn = np.empty(1024, dtype=np.int64)
+    ndim = strides.size
+    gc = np.empty(ndim, dtype=np.int64)
+    cc = np.empty(ndim, dtype=np.int64)
+    _coords(goal, strides, gc)
+    g[start] = 0.0
+    _coords(start, strides, cc)
+    hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
+    expanded = 0
+    nm = deltas.size
+    while size > 0:
+        f, cur, size = _heap_pop(hf, hn, size)
+        if closed[cur]:
+            continue
+        closed[cur] = 1
+        expanded += 1
+        if cur == goal:
+            break
+        m_bits = mask[cur]
+        gcur = g[cur]
+        for m in range(nm):
+            if not (m_bits >> m) & 1:
+                continue
+            nb = cur + deltas[m]
+            if closed[nb]:
+                continue
+            ng = gcur + costs[m]
+            if ng < g[nb] - 1e-12:
+                g[nb] = ng
+                parent[nb] = cur
+                _coords(nb, strides, cc)
+                hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
+    if not closed[goal]:
+        return np.empty(0, dtype=np.int64), np.inf, expanded
+    count = 1
+    node = goal
+    while node != start:
+        node = parent[node]
+        count += 1
+    path = np.empty(count, dtype=np.int64)
+    node = goal
+    for i in range(count - 1, -1, -1):
+        path[i] = node
+        node = parent[node]
+    return path, g[goal], expanded
+
+
+def astar(graph: GridGraph, start: int, goal: int):
+    """Shortest path between two free padded flat indices.
+
+    Returns
+    -------
+    path : ndarray of int64, shape (N,)
+        Padded flat indices from ``start`` to ``goal``.
+    length : float
+        Path length [m].
+    expanded : int
+        Nodes expanded.
+
+    Raises
+    ------
+    NoPathError
+        If the goal cannot be reached.
+    """
+    path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
+                                    np.int64(start), np.int64(goal),
+                                    float(graph.world.resolution), _SQRT)
+    if path.size == 0:
+        raise NoPathError('no collision-free path connects start and goal '
+                          f'({expanded} cells searched)')
+    return path, float(length), int(expanded)

@@ -1,0 +1,104 @@
+"""Collision checking with python-fcl.
+
+The robot is a sphere of ``robot_radius``; swept along a segment it is a
+capsule. Obstacles are the world's boxes before inflation (box worlds) or its
+obstacle voxels merged into boxes (voxel worlds), held in one fcl broad-phase
+manager (a dynamic AABB tree). 2D worlds are embedded in the plane z = 0 with
+obstacles extruded through it. Leaving the bounds counts as a collision.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import fcl
+import numpy as np
+
+from .world import World
+
+# A capsule of radius 0 is degenerate in fcl: a point robot is checked as a very
+# thin capsule instead [m].
+_MIN_RADIUS = 1e-6
+
+
+class CollisionChecker:
+    """Answers whether the robot swept along segments touches any obstacle."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.radius = max(world.robot_radius, _MIN_RADIUS)
+        boxes = world.obstacle_boxes()
+        self.box_count = len(boxes)
+        objects = []
+        for bmin, bmax in boxes:
+            lo, hi = _to3(bmin, -1.0), _to3(bmax, 1.0)
+            size = np.maximum(hi - lo, 1e-9)
+            objects.append(fcl.CollisionObject(fcl.Box(*size),
+                                               fcl.Transform((lo + hi) / 2.0)))
+        self._objects = objects
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        if objects:
+            self._manager.registerObjects(objects)
+        self._manager.setup()
+
+    # --------------------------------------------------------------- queries
+    def point_free(self, point: Sequence[float]) -> bool:
+        """Return True if the robot centred at ``point`` [m] touches nothing."""
+        p = np.asarray(point, dtype=float)
+        if not self.world.contains(p):
+            return False
+        obj = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(_to3(p, 0.0)))
+        return not self._collides(obj)
+
+    def segment_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
+        """Return True if the robot swept from ``a`` to ``b`` [m] touches nothing."""
+        a3, b3 = _to3(np.asarray(a, float), 0.0), _to3(np.asarray(b, float), 0.0)
+        if not (self.world.contains(a) and self.world.contains(b)):
+            return False
+        if not self.box_count:
+            return True
+        return not self._collides(_capsule(a3, b3, self.radius))
+
+    def first_collision(self, path: np.ndarray) -> Optional[int]:
+        """Index of the first colliding segment of ``path`` (N, ndim), or None."""
+        path = np.asarray(path, dtype=float)
+        if len(path) == 1:
+            return None if self.point_free(path[0]) else 0
+        for i in range(len(path) - 1):
+            if not self.segment_free(path[i], path[i + 1]):
+                return i
+        return None
+
+    def path_free(self, path: np.ndarray) -> bool:
+        """Return True if every segment of ``path`` (N, ndim) [m] is collision-free."""
+        return len(path) > 0 and self.first_collision(path) is None
+
+    def _collides(self, obj: fcl.CollisionObject) -> bool:
+        data = fcl.CollisionData(request=fcl.CollisionRequest())
+        self._manager.collide(obj, data, fcl.defaultCollisionCallback)
+        return bool(data.result.is_collision)
+
+
+def _to3(v: np.ndarray, fill: float) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.size == 3:
+        return v
+    return np.array([v[0], v[1], fill], dtype=float)
+
+
+def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> fcl.CollisionObject:
+    d = b - a
+    length = float(np.linalg.norm(d))
+    if length < 1e-12:
+        return fcl.CollisionObject(fcl.Sphere(radius), fcl.Transform(a))
+    u = d / length
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.cross(z, u)
+    s = float(np.linalg.norm(v))
+    c = float(u[2])
+    if s < 1e-12:
+        rot = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        rot = np.eye(3) + vx + vx @ vx * ((1.0 - c) / s ** 2)
+    return fcl.CollisionObject(fcl.Capsule(radius, length), fcl.Transform(rot, (a + b) / 2.0))

@@ -1,0 +1,503 @@
+"""The ant colony: classic ACO (section III) and PFACO (sections V-VI).
+
+One iteration walks all ants in one compiled kernel (:func:`_walk_ants`); the
+pheromone updates between iterations are small kernels too. Pheromone lives on
+nodes (cells), as in eq. (8). Evaporation is lazy: the stored values are scaled
+by one factor, so an iteration costs the same whatever the size of the world.
+
+Every ant is a randomised depth-first search: a cell it has visited is tabu for
+it, and an ant with no allowed neighbour steps back (backtracks) instead of
+dying. An ant therefore reaches the goal whenever the goal is reachable and its
+step limit allows; see docs/algorithm.md.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, Optional
+
+import numba
+import numpy as np
+
+from .graph import GridGraph
+from .potential import compute_field, PotentialField
+from .result import IterationStats
+from .settings import Settings
+
+MODE_ACO_GOAL = 0
+MODE_ACO_STEP = 1
+MODE_PFACO = 2
+
+_U1 = np.uint64(0x9E3779B97F4A7C15)
+_U2 = np.uint64(0xBF58476D1CE4E5B9)
+_U3 = np.uint64(0x94D049BB133111EB)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rand(state):
+    """Splitmix64: a uniform float in [0, 1) from a private uint64 state."""
+    state[0] += _U1
+    z = state[0]
+    z = (z ^ (z >> np.uint64(30))) * _U2
+    z = (z ^ (z >> np.uint64(27))) * _U3
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _read_tau(tau, j, scale, tau_min, tau_max, reset_value, shrink, bounded):
+    """Current τ_j, applying the section V-C bound rules lazily (PFACO)."""
+    t = tau[j] * scale
+    if bounded:
+        changed = False
+        if t < tau_min:
+            t = reset_value          # τ < τmin: τ = (τmin + τmax)·0.4
+            changed = True
+        while t > tau_max:
+            t *= shrink              # τ > τmax: τ = τ·0.6
+            changed = True
+        if changed:
+            tau[j] = t / scale
+    return t
+
+
+@numba.njit(cache=True, nogil=True)
+def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
+               start, goal, mode, alpha, beta, q0, K, contrast, res,
+               local_rate, tau0, tau_min, tau_max, reset_value, shrink, bounded,
+               n_ants, step_limit, visited, where, stamp, rng, stop):
+    """Walk ``n_ants`` ants; return their loop-free paths and statistics.
+
+    Returns (lengths, steps, flat_paths, offsets, stamp, ran): ``lengths[a]`` is
+    inf for an ant that did not arrive; ant a's path is
+    ``flat_paths[offsets[a]:offsets[a + 1]]`` (empty if it did not arrive).
+    """
+    nm = deltas.size
+    ndim = strides.size
+    lengths = np.full(n_ants, np.inf)
+    steps = np.zeros(n_ants, dtype=np.int64)
+    offsets = np.zeros(n_ants + 1, dtype=np.int64)
+    out = np.empty(1024, dtype=np.int64)
+    n_out = 0
+    stack = np.empty(1024, dtype=np.int64)
+    mv = np.empty(1024, dtype=np.int64)
+    cand = np.empty(nm, dtype=np.int64)
+    w = np.empty(nm, dtype=np.float64)
+    dl = np.empty(nm, dtype=np.float64)
+    qv = np.empty(nm, dtype=np.float64)
+    coords = np.empty(ndim, dtype=np.int64)
+    gcoords = np.empty(ndim, dtype=np.int64)
+    rem = goal
+    for k in range(ndim):
+        gcoords[k] = rem // strides[k]
+        rem = rem % strides[k]
+    ran = 0
+    for a in range(n_ants):
+        if stop[0]:
+            break
+        ran += 1
+        stamp += 1
+        rem = start
+        for k in range(ndim):
+            coords[k] = rem // strides[k]
+            rem = rem % strides[k]
+        stack[0] = start
+        mv[0] = -1
+        depth = 1
+        visited[start] = stamp
+        nsteps = 0
+        arrived = False
+        while True:
+            cur = stack[depth - 1]
+            if cur == goal:
+                arrived = True
+                break
+            if nsteps >= step_limit:
+                break
+            nsteps += 1
+            if (nsteps & 4095) == 0 and stop[0]:
+                break
+            bits = mask[cur]
+            nc = 0
+            chosen = -1
+            for m in range(nm):
+                if (bits >> m) & 1:
+                    j = cur + deltas[m]
+                    if visited[j] != stamp:
+                        if j == goal:
+                            chosen = m           # the goal is taken when in reach
+                            break
+                        cand[nc] = m
+                        nc += 1
+            if chosen < 0:
+                if nc == 0:
+                    # Stuck: no allowed, non-tabu neighbour. Step back; the dead end
+                    # stays tabu for this ant.
+                    depth -= 1
+                    if depth == 0:
+                        break
+                    last = mv[depth]
+                    for k in range(ndim):
+                        coords[k] -= vecs[last, k]
+                    continue
+                if nc == 1:
+                    chosen = cand[0]
+                else:
+                    dsum = 0.0
+                    for c in range(nc):
+                        m = cand[c]
+                        dg = 0.0
+                        for k in range(ndim):
+                            e = coords[k] + vecs[m, k] - gcoords[k]
+                            dg += e * e
+                        dg = np.sqrt(dg) * res          # distance candidate -> goal [m]
+                        if mode == 2:
+                            # eqs. (7)-(8): θ between the move and the resultant force.
+                            cos_t = 0.0
+                            for k in range(ndim):
+                                cos_t += unit[m, k] * direction[cur, k]
+                            qv[c] = K * np.exp(cos_t * contrast)
+                            dl[c] = costs[m] + dg        # d_ij + L_jg
+                            dsum += dl[c]
+                        elif mode == 0:
+                            qv[c] = 1.0 / dg             # η = 1/d (candidate to goal)
+                        else:
+                            qv[c] = 1.0 / costs[m]       # η = 1/d_ij (step length)
+                    best_w = -1.0
+                    ties = 0
+                    total = 0.0
+                    for c in range(nc):
+                        j = cur + deltas[cand[c]]
+                        t = _read_tau(tau, j, scale, tau_min, tau_max, reset_value, shrink,
+                                      bounded)
+                        if mode == 2:
+                            eta = (1.0 - dl[c] / dsum) * qv[c]   # eq. (9)
+                        else:
+                            eta = qv[c]
+                        wc = t ** alpha * eta ** beta            # [τ]^α [η]^β
+                        w[c] = wc
+                        total += wc
+                        if wc > best_w:
+                            best_w = wc
+                            chosen = cand[c]
+                            ties = 1
+                        elif wc == best_w:
+                            ties += 1
+                            if _rand(rng) * ties < 1.0:
+                                chosen = cand[c]
+                    if _rand(rng) > q0 and total > 0.0:
+                        # eq. (2): roulette-wheel selection.
+                        r = _rand(rng) * total
+                        acc = 0.0
+                        chosen = cand[nc - 1]
+                        for c in range(nc):
+                            acc += w[c]
+                            if r < acc:
+                                chosen = cand[c]
+                                break
+            j = cur + deltas[chosen]
+            visited[j] = stamp
+            if depth == stack.size:
+                stack = _grow(stack, depth)
+                mv = _grow(mv, depth)
+            stack[depth] = j
+            mv[depth] = chosen
+            depth += 1
+            for k in range(ndim):
+                coords[k] += vecs[chosen, k]
+        steps[a] = nsteps
+        offsets[a + 1] = n_out
+        if not arrived:
+            continue
+        # Loop removal: from each node jump to the farthest later node that is an
+        # allowed neighbour (``where`` holds the node's index on the stack).
+        for k in range(depth):
+            where[stack[k]] = k
+        i = 0
+        length = 0.0
+        if n_out + depth > out.size:
+            out = _grow(out, max(n_out + depth, 2 * out.size))
+        out[n_out] = stack[0]
+        n_out += 1
+        while i < depth - 1:
+            cur = stack[i]
+            bits = mask[cur]
+            nxt = i + 1
+            step_cost = 0.0
+            for m in range(nm):
+                if (bits >> m) & 1:
+                    j = cur + deltas[m]
+                    p = where[j]
+                    if p > nxt and p < depth and stack[p] == j:
+                        nxt = p
+            for m in range(nm):
+                if cur + deltas[m] == stack[nxt]:
+                    step_cost = costs[m]
+                    break
+            length += step_cost
+            i = nxt
+            out[n_out] = stack[i]
+            n_out += 1
+        offsets[a + 1] = n_out
+        lengths[a] = length
+        if mode == 2:
+            # eq. (10): local update on the ant's path, τ = (1 − λ)τ + λτ0.
+            for k in range(offsets[a], n_out):
+                j = out[k]
+                t = (1.0 - local_rate) * tau[j] * scale + local_rate * tau0
+                tau[j] = t / scale
+    return lengths, steps, out[:n_out], offsets, stamp, ran
+
+
+@numba.njit(cache=True, nogil=True)
+def _grow(arr, size):
+    new = np.empty(max(2 * arr.size, size + 1), dtype=arr.dtype)
+    new[:arr.size] = arr
+    return new
+
+
+@numba.njit(cache=True, nogil=True)
+def _add(tau, nodes, amount, scale, floor):
+    """τ_j += amount on ``nodes`` (stored values are scaled), floored at ``floor``."""
+    for k in range(nodes.size):
+        j = nodes[k]
+        t = tau[j] * scale + amount
+        if t < floor:
+            t = floor
+        tau[j] = t / scale
+
+
+@numba.njit(cache=True, nogil=True)
+def _clamp(tau, nodes, scale, lo, hi):
+    for k in range(nodes.size):
+        j = nodes[k]
+        t = min(max(tau[j] * scale, lo), hi)
+        tau[j] = t / scale
+
+
+class Colony:
+    """An ACO or PFACO run between two cells of a graph.
+
+    Parameters
+    ----------
+    graph : GridGraph
+        The world's move graph.
+    start, goal : int
+        Padded flat indices of free, connected cells.
+    settings : Settings
+        Algorithm and parameters.
+    seed : int or numpy.random.Generator, optional
+        Source of all randomness.
+    field : PotentialField, optional
+        A precomputed field for this world and goal (PFACO).
+    """
+
+    def __init__(self, graph: GridGraph, start: int, goal: int, settings: Settings, *,
+                 seed=None, field: Optional[PotentialField] = None):
+        self.graph = graph
+        self.start = int(start)
+        self.goal = int(goal)
+        self.settings = settings
+        self.rng = seed if isinstance(seed, np.random.Generator) else \
+            np.random.default_rng(seed)
+        s = settings
+        n = graph.mask.size
+        self.pfaco = s.algorithm == 'pfaco'
+        if self.pfaco:
+            self.mode = MODE_PFACO
+            goal_point = graph.points(np.array([goal]))[0]
+            self.field = field or compute_field(graph.world, goal_point, xi_att=s.xi_att,
+                                                eta_rep=s.eta_rep,
+                                                repulsion_range=s.repulsion_range)
+            direction = np.zeros(graph.shape + (graph.ndim,), dtype=np.float32)
+            direction[tuple(slice(1, -1) for _ in range(graph.ndim))] = self.field.direction
+            self.direction = direction.reshape(n, graph.ndim)
+        else:
+            self.mode = MODE_ACO_GOAL if s.aco_heuristic == 'goal' else MODE_ACO_STEP
+            self.field = None
+            self.direction = np.zeros((1, graph.ndim), dtype=np.float32)
+        self.tau = self._initial_pheromone()
+        self.scale = 1.0
+        self.visited = np.zeros(n, dtype=np.int32)
+        self.where = np.zeros(n, dtype=np.int32)
+        self.stamp = 0
+        self.rng_state = np.array([self.rng.integers(0, 2 ** 63)], dtype=np.uint64)
+        self.rho = s.rho
+        self.best_path = np.empty(0, dtype=np.int64)
+        self.best_length = np.inf
+        self.history = []
+        self.ant_steps = 0
+        self.first_path_time = float('nan')
+
+    # ------------------------------------------------------------- pheromone
+    def _initial_pheromone(self) -> np.ndarray:
+        """Eq. (8) (section V-B): C in the start-goal corridor A, 1 elsewhere."""
+        g = self.graph
+        tau = np.ones(g.mask.size, dtype=np.float64)
+        if not self.pfaco:
+            return tau
+        s = self.settings
+        cells = g.cells(np.array([self.start, self.goal]))
+        margin = int(np.ceil(s.corridor_margin / g.world.resolution - 1e-9))
+        lo = np.maximum(cells.min(axis=0) - margin, 0) + 1
+        hi = np.minimum(cells.max(axis=0) + margin, np.asarray(g.world.shape) - 1) + 1
+        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi))
+        view = tau.reshape(g.shape)
+        jitter = self.rng.uniform(1.0 - s.initial_jitter, 1.0 + s.initial_jitter,
+                                  size=view[box].shape)
+        view[box] = s.corridor_pheromone * jitter
+        return tau
+
+    def pheromone(self) -> np.ndarray:
+        """Current pheromone of every cell, shape world.shape [-]."""
+        g = self.graph
+        full = (self.tau * self.scale).reshape(g.shape)
+        return full[tuple(slice(1, -1) for _ in range(g.ndim))].copy()
+
+    def _evaporate(self, rho: float) -> None:
+        self.scale *= 1.0 - rho
+        if self.scale < 1e-200:
+            self.tau *= self.scale
+            self.scale = 1.0
+
+    # -------------------------------------------------------------- running
+    def iterate(self, stop: np.ndarray) -> Optional[IterationStats]:
+        """Run one iteration; return its statistics, or None if stopped mid-way."""
+        s = self.settings
+        g = self.graph
+        it = len(self.history) + 1
+        if np.isfinite(self.best_length):
+            best_moves = max(self.best_path.size - 1, 1)
+            limit = int(np.ceil(s.step_limit_factor * best_moves)) + 1
+        else:
+            limit = 2 * g.world.free_count + 2
+        if s.iterations > 1:
+            contrast = s.decay ** (-(it - 1) / (s.iterations - 1))
+        else:
+            contrast = 1.0
+        reset_value = s.tau_reset_factor * (s.tau_min + s.tau_max)
+        lengths, steps, flat, offsets, self.stamp, ran = _walk_ants(
+            g.mask, g.deltas, g.costs, g.unit, g.move_vecs, g.strides, self.tau, self.scale,
+            self.direction, self.start, self.goal, self.mode, s.alpha, s.beta, s.q0, s.K,
+            contrast, g.world.resolution, s.local_rate, s.tau0, s.tau_min, s.tau_max,
+            reset_value, s.tau_shrink, self.pfaco, s.ants, limit, self.visited, self.where,
+            self.stamp, self.rng_state, stop)
+        self.ant_steps += int(steps.sum())
+        if ran < s.ants:
+            # Stopped mid-iteration: keep what arrived, but record no iteration.
+            self._take_best(lengths, flat, offsets)
+            return None
+        arrived = np.isfinite(lengths)
+        new_best = self._take_best(lengths, flat, offsets)
+        rho = self.rho
+        if arrived.any():
+            self._global_update(lengths, flat, offsets, arrived, rho)
+        if self.pfaco:
+            self._adapt_rho(it)
+        lens = lengths[arrived]
+        del new_best
+        return IterationStats(
+            iteration=it, best_length=float(self.best_length),
+            iteration_best=float(lens.min()) if lens.size else np.inf,
+            mean_length=float(lens.mean()) if lens.size else np.inf,
+            worst_length=float(lens.max()) if lens.size else np.inf,
+            arrived=int(arrived.sum()), rho=float(rho), elapsed=0.0)
+
+    def _take_best(self, lengths, flat, offsets) -> bool:
+        if not np.isfinite(lengths).any():
+            return False
+        a = int(np.argmin(lengths))
+        if lengths[a] < self.best_length - 1e-12:
+            self.best_length = float(lengths[a])
+            self.best_path = flat[offsets[a]:offsets[a + 1]].copy()
+            return True
+        return False
+
+    def _global_update(self, lengths, flat, offsets, arrived, rho) -> None:
+        s = self.settings
+        self._evaporate(rho)                                   # (1 − ρ)τ, eqs. (3)/(11)
+        if not self.pfaco:
+            # eqs. (3)-(4): every arrived ant deposits ρ·Q/L_k on its path.
+            for a in np.nonzero(arrived)[0]:
+                nodes = flat[offsets[a]:offsets[a + 1]]
+                _add(self.tau, nodes, rho * s.Q / lengths[a], self.scale, 0.0)
+                _clamp(self.tau, nodes, self.scale, s.tau_min, s.tau_max)
+            return
+        # MMAS-style update: reinforce the best path (eqs. 3-4 with L_best) ...
+        if s.elitist:
+            best_nodes, l_best = self.best_path, self.best_length
+        else:
+            a = int(np.argmin(np.where(arrived, lengths, np.inf)))
+            best_nodes, l_best = flat[offsets[a]:offsets[a + 1]], lengths[a]
+        _add(self.tau, best_nodes, rho * s.Q / l_best, self.scale, 0.0)
+        # ... and weaken the iteration's worst path, eq. (11): −ε·L_worst/L_best.
+        w = int(np.argmax(np.where(arrived, lengths, -np.inf)))
+        if lengths[w] > l_best + 1e-12:
+            worst_nodes = np.setdiff1d(flat[offsets[w]:offsets[w + 1]], best_nodes,
+                                       assume_unique=False)
+            _add(self.tau, worst_nodes, -s.worst_penalty * lengths[w] / l_best, self.scale,
+                 0.0)
+
+    def _adapt_rho(self, it: int) -> None:
+        """Eq. (11b): ρ ← max(γρ, ρ_min), and back to the initial ρ at iteration R."""
+        s = self.settings
+        if it == s.rho_reset_iteration:
+            self.rho = s.rho
+        else:
+            self.rho = max(s.rho_decay * self.rho, s.rho_min)
+
+    def run(self, *, cancel: Optional[Callable[[], bool]] = None,
+            callback: Optional[Callable[[IterationStats], None]] = None):
+        """Run up to ``settings.iterations`` iterations.
+
+        ``cancel`` is polled every iteration (and, while an iteration runs, every
+        few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
+        run the same way. Returns 'cancel', 'timeout' or None (completed).
+        """
+        s = self.settings
+        stop = np.zeros(1, dtype=np.uint8)
+        t0 = time.perf_counter()
+        deadline = t0 + s.time_budget if s.time_budget > 0 else None
+        reason = [None]
+        done = threading.Event()
+
+        def should_stop() -> Optional[str]:
+            if cancel is not None and cancel():
+                return 'cancel'
+            if deadline is not None and time.perf_counter() >= deadline:
+                return 'timeout'
+            return None
+
+        watchdog = None
+        if cancel is not None or deadline is not None:
+            def watch() -> None:
+                while not done.wait(0.005):
+                    why = should_stop()
+                    if why:
+                        reason[0] = reason[0] or why
+                        stop[0] = 1
+                        return
+            watchdog = threading.Thread(target=watch, name='pfaco-watchdog', daemon=True)
+            watchdog.start()
+        try:
+            for _ in range(s.iterations):
+                why = should_stop()
+                if why:
+                    reason[0] = reason[0] or why
+                    break
+                stats = self.iterate(stop)
+                if np.isfinite(self.best_length) and np.isnan(self.first_path_time):
+                    self.first_path_time = time.perf_counter() - t0
+                if stats is None:
+                    break
+                stats = IterationStats(**{**stats.__dict__,
+                                          'elapsed': time.perf_counter() - t0})
+                self.history.append(stats)
+                if callback is not None:
+                    callback(stats)
+        finally:
+            done.set()
+            if watchdog is not None:
+                watchdog.join()
+        return reason[0]

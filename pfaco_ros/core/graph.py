@@ -1,0 +1,121 @@
+"""The move graph shared by A*, ACO and PFACO.
+
+Nodes are free cells; a node connects to each of its ``3^n - 1`` neighbours at
+the Euclidean distance between centres, and a move is allowed only if every
+cell of the block it spans is free (no corner cutting, the Moving AI rule).
+
+For speed the grid is stored padded with one layer of blocked cells, flattened
+in C order, and every free cell carries a bit mask of its allowed moves. The
+kernels then follow a move by adding ``deltas[m]`` to a flat index, with no
+bounds checks.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Sequence
+
+import numpy as np
+
+from .world import World
+
+
+def moves(ndim: int) -> np.ndarray:
+    """Return the ``3^ndim - 1`` unit moves, shape (M, ndim), of int64."""
+    out = [v for v in itertools.product((-1, 0, 1), repeat=ndim) if any(v)]
+    return np.array(out, dtype=np.int64)
+
+
+class GridGraph:
+    """A world's free cells and allowed moves, ready for the kernels.
+
+    Attributes
+    ----------
+    world : World
+        The world this graph was built from.
+    shape : tuple of int
+        Padded grid shape (each axis + 2).
+    strides : ndarray of int64, shape (ndim,)
+        Flat index step per axis of the padded grid.
+    move_vecs : ndarray of int64, shape (M, ndim)
+        Moves in cells.
+    deltas : ndarray of int64, shape (M,)
+        Flat index offset of each move.
+    costs : ndarray of float64, shape (M,)
+        Length of each move [m].
+    unit : ndarray of float64, shape (M, ndim)
+        Unit direction of each move.
+    mask : ndarray of uint32, shape (prod(shape),)
+        Bit ``m`` set where move ``m`` is allowed from that cell.
+    """
+
+    def __init__(self, world: World):
+        self.world = world
+        ndim = world.ndim
+        self.ndim = ndim
+        free = np.zeros(tuple(n + 2 for n in world.shape), dtype=bool)
+        free[tuple(slice(1, -1) for _ in range(ndim))] = ~world.occupied
+        self.shape = free.shape
+        strides = np.ones(ndim, dtype=np.int64)
+        for axis in range(ndim - 2, -1, -1):
+            strides[axis] = strides[axis + 1] * self.shape[axis + 1]
+        self.strides = strides
+        self.move_vecs = moves(ndim)
+        self.deltas = self.move_vecs @ strides
+        lengths = np.sqrt((self.move_vecs ** 2).sum(axis=1).astype(float))
+        self.costs = lengths * world.resolution
+        self.unit = self.move_vecs / lengths[:, None]
+        self.mask = _move_masks(free.reshape(-1), self.move_vecs, strides)
+
+    # ------------------------------------------------------------ conversion
+    def flat(self, cell: Sequence[int]) -> int:
+        """Return the padded flat index of an (unpadded) cell index."""
+        return int(np.dot(np.asarray(cell, dtype=np.int64) + 1, self.strides))
+
+    def cells(self, flat: np.ndarray) -> np.ndarray:
+        """Return unpadded cell indices, shape (N, ndim), of padded flat indices."""
+        idx = np.array(np.unravel_index(np.asarray(flat, dtype=np.int64), self.shape)).T
+        return idx - 1
+
+    def points(self, flat: np.ndarray) -> np.ndarray:
+        """Return cell centres [m], shape (N, ndim), of padded flat indices."""
+        return self.world.points_of(self.cells(flat))
+
+    def path_length(self, flat: np.ndarray) -> float:
+        """Return the length [m] of a path of padded flat indices."""
+        pts = self.points(flat)
+        if len(pts) < 2:
+            return 0.0
+        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+    def is_valid_path(self, flat: np.ndarray) -> bool:
+        """Return True if consecutive nodes of ``flat`` are joined by allowed moves."""
+        flat = np.asarray(flat, dtype=np.int64)
+        if flat.size == 0:
+            return False
+        for a, b in zip(flat[:-1], flat[1:]):
+            hit = np.nonzero(self.deltas == b - a)[0]
+            if hit.size != 1 or not (int(self.mask[a]) >> int(hit[0])) & 1:
+                return False
+        return True
+
+
+def _move_masks(free: np.ndarray, move_vecs: np.ndarray, strides: np.ndarray) -> np.ndarray:
+    """Bit masks of allowed moves for every cell of a padded flat grid."""
+    n = free.size
+    mask = np.zeros(n, dtype=np.uint32)
+    pad = int(np.abs(strides).sum())
+    # Cells within ``pad`` of either end are in the blocked border: skip them.
+    core = slice(pad, n - pad)
+    ok = np.empty(n - 2 * pad, dtype=bool)
+    for m, vec in enumerate(move_vecs):
+        ok[:] = free[core]
+        axes = np.nonzero(vec)[0]
+        # The block spanned by the move: every corner offset e with e_k in {0, v_k}.
+        for sub in itertools.product((0, 1), repeat=axes.size):
+            if not any(sub):
+                continue
+            off = int(sum(vec[a] * strides[a] for a, s in zip(axes, sub) if s))
+            ok &= free[pad + off:n - pad + off]
+        mask[core] |= ok.astype(np.uint32) << np.uint32(m)
+    return mask

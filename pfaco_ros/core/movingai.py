@@ -1,0 +1,164 @@
+"""Moving AI benchmark maps and scenarios (``shared/benchmarks/README.md``).
+
+Positions are cell indices and the resolution is 1: the worlds built here put
+cell ``i``'s centre at coordinate ``i``, so a path's points are cell indices and
+its length is in cells. Blocked voxels are obstacles of edge 1; the robot is a
+point (``robot_radius = 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from typing import List
+
+import numpy as np
+
+from .errors import WorldError
+from .world import World
+
+_PASSABLE = set('.GS')
+_BLOCKED = set('@OTW')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One benchmark problem.
+
+    Attributes
+    ----------
+    bucket : int
+        Difficulty bucket (2D files; 3D files get ``int(optimal) // 10``).
+    start, goal : tuple of int
+        Cell indices ``(x, y)`` or ``(x, y, z)``.
+    optimal : float
+        Published optimal length [cells].
+    """
+
+    bucket: int
+    start: tuple
+    goal: tuple
+    optimal: float
+
+
+def load_map(path: str) -> World:
+    """Load a 2D ``.map`` file (octile) as a world; x is the column, y the row."""
+    lines = _read_lines(path)
+    header = {}
+    row = 0
+    for row, line in enumerate(lines):
+        if line.strip() == 'map':
+            break
+        parts = line.split()
+        if len(parts) != 2:
+            raise WorldError(f'{path}:{row + 1}: expected a header line "key value", '
+                             f'got {line!r}')
+        header[parts[0]] = parts[1]
+    else:
+        raise WorldError(f"{path}: no 'map' line ends the header")
+    try:
+        height, width = int(header['height']), int(header['width'])
+    except (KeyError, ValueError) as exc:
+        raise WorldError(f'{path}: header needs integer "height" and "width"') from exc
+    if height <= 0 or width <= 0:
+        raise WorldError(f'{path}: height and width must be positive')
+    grid_lines = lines[row + 1:]
+    if len(grid_lines) < height:
+        raise WorldError(f'{path}: header says {height} rows, file has {len(grid_lines)}')
+    raw = np.zeros((width, height), dtype=bool)
+    for y in range(height):
+        text = grid_lines[y]
+        if len(text) != width:
+            raise WorldError(f'{path}:{row + 2 + y}: row has {len(text)} characters, '
+                             f'expected {width}')
+        chars = np.frombuffer(text.encode('latin-1'), dtype=np.uint8)
+        blocked = np.isin(chars, np.frombuffer(''.join(sorted(_BLOCKED)).encode(), np.uint8))
+        passable = np.isin(chars, np.frombuffer(''.join(sorted(_PASSABLE)).encode(), np.uint8))
+        bad = ~(blocked | passable)
+        if bad.any():
+            x = int(np.argmax(bad))
+            raise WorldError(f'{path}:{row + 2 + y}: unknown map character {text[x]!r} at '
+                             f'column {x}')
+        raw[:, y] = blocked
+    return World.from_voxels(raw, origin=(-0.5, -0.5), resolution=1.0,
+                             name=os.path.basename(path))
+
+
+def load_3dmap(path: str) -> World:
+    """Load a ``.3dmap`` voxel file as a world; everything outside the box is blocked."""
+    lines = _read_lines(path)
+    if not lines:
+        raise WorldError(f'{path}: empty file')
+    head = lines[0].split()
+    if len(head) != 4 or head[0] != 'voxel':
+        raise WorldError(f'{path}:1: expected "voxel X Y Z", got {lines[0]!r}')
+    try:
+        size = tuple(int(v) for v in head[1:])
+    except ValueError as exc:
+        raise WorldError(f'{path}:1: voxel dimensions must be integers') from exc
+    if min(size) <= 0:
+        raise WorldError(f'{path}:1: voxel dimensions must be positive')
+    body = [ln for ln in lines[1:] if ln.strip()]
+    try:
+        idx = np.array([[int(v) for v in ln.split()] for ln in body], dtype=np.int64)
+    except ValueError as exc:
+        raise WorldError(f'{path}: every voxel line must hold three integers') from exc
+    raw = np.zeros(size, dtype=bool)
+    if idx.size:
+        if idx.ndim != 2 or idx.shape[1] != 3:
+            raise WorldError(f'{path}: every voxel line must hold three integers')
+        bad = np.any((idx < 0) | (idx >= np.asarray(size)), axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise WorldError(f'{path}:{k + 2}: voxel {idx[k].tolist()} is outside {size}')
+        raw[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return World.from_voxels(raw, origin=(-0.5, -0.5, -0.5), resolution=1.0,
+                             name=os.path.basename(path))
+
+
+def load_scenarios(path: str) -> List[Scenario]:
+    """Load a ``.map.scen`` (2D) or ``.3dmap.3dscen`` (3D) scenario file."""
+    lines = _read_lines(path)
+    if not lines or not lines[0].startswith('version'):
+        raise WorldError(f'{path}:1: expected a "version" line')
+    three_d = path.endswith('.3dscen')
+    out = []
+    start_line = 2 if three_d else 1
+    for n, line in enumerate(lines[start_line:], start=start_line + 1):
+        if not line.strip():
+            continue
+        try:
+            if three_d:
+                f = line.split()
+                if len(f) != 8:
+                    raise ValueError('expected 8 fields')
+                s = tuple(int(v) for v in f[0:3])
+                g = tuple(int(v) for v in f[3:6])
+                opt = float(f[6])
+                out.append(Scenario(int(opt) // 10, s, g, opt))
+            else:
+                f = line.split('\t')
+                if len(f) != 9:
+                    raise ValueError('expected 9 tab-separated fields')
+                out.append(Scenario(int(f[0]), (int(f[4]), int(f[5])),
+                                    (int(f[6]), int(f[7])), float(f[8])))
+        except ValueError as exc:
+            raise WorldError(f'{path}:{n}: cannot parse scenario line {line!r}: {exc}') from exc
+    return out
+
+
+def load_any(path: str) -> World:
+    """Load a ``.map`` or ``.3dmap`` file by its extension."""
+    if path.endswith('.3dmap'):
+        return load_3dmap(path)
+    if path.endswith('.map'):
+        return load_map(path)
+    raise WorldError(f'{path}: expected a .map or .3dmap file')
+
+
+def _read_lines(path: str) -> List[str]:
+    try:
+        with open(path, 'r', encoding='latin-1', newline=None) as stream:
+            return stream.read().splitlines()
+    except OSError as exc:
+        raise WorldError(f'{path}: cannot read: {exc.strerror}') from exc

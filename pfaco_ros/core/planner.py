@@ -1,0 +1,161 @@
+"""One entry point for every planner: validate, run, smooth, verify.
+
+:class:`Planner` prepares a world once (move graph, connected components,
+collision checker) and then answers any number of start-goal queries with A*,
+ACO or PFACO. Every path it returns has been checked with fcl.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from .astar import astar
+from .collision import CollisionChecker
+from .colony import Colony
+from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
+                     PlanningError, PlanningTimeoutError, StartOccupiedError)
+from .graph import GridGraph
+from .result import IterationStats, PlanResult
+from .settings import Settings
+from .smoothing import path_length, smooth_path
+from .world import World
+
+PLANNERS = ('astar', 'aco', 'pfaco')
+
+
+class Planner:
+    """A prepared world that plans paths.
+
+    Parameters
+    ----------
+    world : World
+        The world to plan in; it is not copied and must not change.
+    """
+
+    def __init__(self, world: World):
+        t0 = time.perf_counter()
+        self.world = world
+        self.graph = GridGraph(world)
+        # Without corner cutting, two free cells are connected by allowed moves
+        # exactly when they are face-connected: label the components once.
+        self.labels, self.components = ndimage.label(~world.occupied)
+        self.checker = CollisionChecker(world)
+        self.setup_time = time.perf_counter() - t0
+
+    # -------------------------------------------------------------- queries
+    def snap(self, point: Sequence[float], *, is_goal: bool) -> tuple:
+        """Validate an endpoint and return its cell; raise the matching domain error."""
+        cell = self.world.endpoint_cell(point, is_goal=is_goal)
+        what = 'goal' if is_goal else 'start'
+        err = GoalOccupiedError if is_goal else StartOccupiedError
+        if self.world.occupied[cell]:
+            raise err(f'{what} {np.asarray(point, float).tolist()} is inside an obstacle '
+                      f'(or within robot_radius={self.world.robot_radius} m of one)')
+        if not self.checker.point_free(point):
+            raise err(f'{what} {np.asarray(point, float).tolist()} is closer than '
+                      f'robot_radius={self.world.robot_radius} m to an obstacle')
+        return cell
+
+    def connected(self, a: tuple, b: tuple) -> bool:
+        """Return True if free cells ``a`` and ``b`` are joined by allowed moves."""
+        return bool(self.labels[a] == self.labels[b] and self.labels[a] != 0)
+
+    def plan(self, start: Sequence[float], goal: Sequence[float], *, planner: str = 'pfaco',
+             settings: Optional[Settings] = None, seed=None, smooth: bool = False,
+             cancel: Optional[Callable[[], bool]] = None,
+             callback: Optional[Callable[[IterationStats], None]] = None,
+             time_budget: Optional[float] = None) -> PlanResult:
+        """Plan from ``start`` to ``goal`` [m].
+
+        Parameters
+        ----------
+        planner : {'astar', 'aco', 'pfaco'}
+        settings : Settings, optional
+            Colony settings (default: ``Settings()``); ``algorithm`` is set from
+            ``planner``.
+        seed : int or numpy.random.Generator, optional
+            Same seed, same result.
+        smooth : bool
+            Shortcut the grid path into an any-angle path.
+        cancel : callable, optional
+            Polled during the run; when it returns True the run stops with the
+            best path so far.
+        callback : callable, optional
+            Called with each iteration's :class:`IterationStats`.
+        time_budget : float, optional
+            Overrides ``settings.time_budget`` [s].
+
+        Raises
+        ------
+        PlanningError
+            A subclass naming the reason: start/goal outside or occupied, no path,
+            or a timeout or cancel before any path was found.
+        """
+        if planner not in PLANNERS:
+            raise PlanningError(f'unknown planner {planner!r}; choose one of {PLANNERS}')
+        t0 = time.perf_counter()
+        s_cell = self.snap(start, is_goal=False)
+        g_cell = self.snap(goal, is_goal=True)
+        if not self.connected(s_cell, g_cell):
+            raise NoPathError('the goal is not reachable from the start: they lie in '
+                              'different free regions of the map')
+        start = np.asarray(start, dtype=float)
+        goal = np.asarray(goal, dtype=float)
+        g = self.graph
+        s_flat, g_flat = g.flat(s_cell), g.flat(g_cell)
+        history = []
+        stopped = None
+        first = float('nan')
+        steps = 0
+        if s_flat == g_flat:
+            nodes = np.array([s_flat], dtype=np.int64)
+        elif planner == 'astar':
+            nodes, _, _ = astar(g, s_flat, g_flat)
+            first = time.perf_counter() - t0
+        else:
+            settings = (settings or Settings()).replace(algorithm=planner)
+            if time_budget is not None:
+                settings = settings.replace(time_budget=float(time_budget))
+            colony = Colony(g, s_flat, g_flat, settings, seed=seed)
+            stopped = colony.run(cancel=cancel, callback=callback)
+            history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
+            if not np.isfinite(colony.best_length):
+                if stopped == 'cancel':
+                    raise PlanningCancelledError('cancelled before any ant reached the goal')
+                if stopped == 'timeout':
+                    raise PlanningTimeoutError(
+                        f'no ant reached the goal within {settings.time_budget} s')
+                raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
+            nodes = colony.best_path
+        centres = g.points(nodes)
+        grid = _with_endpoints(centres, start, goal)
+        bad = self.checker.first_collision(grid)
+        if bad is not None:
+            raise PlanningError(f'internal error: grid path segment {bad} collides')
+        path = grid
+        if smooth:
+            rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+            path = smooth_path(grid, self.checker, rng=rng)
+        return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,
+                          grid_length=path_length(grid), cell_length=path_length(centres),
+                          history=list(history),
+                          setup_time=self.setup_time,
+                          planning_time=time.perf_counter() - t0, stopped_by=stopped,
+                          first_path_time=first, ant_steps=steps)
+
+
+def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Join the exact start and goal to the first and last cell centres.
+
+    Each endpoint lies in the cell of its centre, so the joining segment stays
+    inside a free cell. Zero-length segments are dropped.
+    """
+    pts = np.vstack([start, centres, goal])
+    keep = np.ones(len(pts), dtype=bool)
+    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12
+    pts = pts[keep]
+    return pts if len(pts) >= 2 else np.vstack([start, goal])

@@ -1,0 +1,98 @@
+"""Artificial potential field (section IV): attraction eq. (5), FIRAS repulsion eq. (6).
+
+The field is computed once per world and goal, vectorised over all cells. The
+distance ρ(q) from a cell centre to the nearest obstacle comes from a Euclidean
+distance transform of the inflated occupancy grid, so the robot's clearance is
+part of the threat, and its gradient gives the direction away from it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .world import World
+
+
+@dataclass(frozen=True, eq=False)
+class PotentialField:
+    """The field of one world and goal.
+
+    Attributes
+    ----------
+    clearance : ndarray of float32, shape world.shape
+        ρ(q): distance from each cell centre to the nearest occupied cell [m]
+        (``inf`` in a world with no obstacle).
+    direction : ndarray of float32, shape world.shape + (ndim,)
+        Unit vector of the resultant force F_att + F_rep (zero where it vanishes).
+    """
+
+    clearance: np.ndarray
+    direction: np.ndarray
+    goal: np.ndarray
+    xi_att: float
+    eta_rep: float
+    repulsion_range: float
+
+    def repulsive_potential(self, rho: np.ndarray) -> np.ndarray:
+        """Eq. (6): FIRAS potential U_rep for clearances ``rho`` [m]."""
+        return repulsive_potential(rho, self.eta_rep, self.repulsion_range)
+
+
+def attractive_potential(points: np.ndarray, goal: np.ndarray, xi: float) -> np.ndarray:
+    """Eq. (5): U_att(q) = ½ ξ ρ_g(q)², ρ_g the distance to the goal [m]."""
+    d = np.asarray(points, float) - np.asarray(goal, float)
+    return 0.5 * xi * np.einsum('...i,...i->...', d, d)
+
+
+def repulsive_potential(rho: np.ndarray, eta: float, rho0: float) -> np.ndarray:
+    """Eq. (6): U_rep = ½ η (1/ρ − 1/ρ0)² within ρ0 of an obstacle, else 0."""
+    rho = np.asarray(rho, dtype=float)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        u = 0.5 * eta * (1.0 / rho - 1.0 / rho0) ** 2
+    return np.where(rho <= rho0, u, 0.0)
+
+
+def repulsive_force_magnitude(rho: np.ndarray, eta: float, rho0: float) -> np.ndarray:
+    """|F_rep| = −dU_rep/dρ = η (1/ρ − 1/ρ0) / ρ² within ρ0, else 0."""
+    rho = np.asarray(rho, dtype=float)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        f = eta * (1.0 / rho - 1.0 / rho0) / rho ** 2
+    return np.where(rho <= rho0, f, 0.0)
+
+
+def compute_field(world: World, goal: np.ndarray, *, xi_att: float, eta_rep: float,
+                  repulsion_range: float) -> PotentialField:
+    """Compute the resultant force direction at every cell centre.
+
+    F_att = −∇U_att = ξ (q_g − q); F_rep = −∇U_rep = |F_rep| ∇ρ, with ∇ρ the
+    unit direction away from the nearest obstacle.
+    """
+    goal = np.asarray(goal, dtype=float)
+    res = world.resolution
+    free = ~world.occupied
+    if world.occupied.any():
+        rho = ndimage.distance_transform_edt(free, sampling=res).astype(np.float32)
+    else:
+        rho = np.full(world.shape, np.inf, dtype=np.float32)
+    rep = repulsive_force_magnitude(rho, eta_rep, repulsion_range).astype(np.float32)
+    ndim = world.ndim
+    force = np.empty(world.shape + (ndim,), dtype=np.float32)
+    finite_rho = np.where(np.isfinite(rho), rho, 0.0)
+    for axis in range(ndim):
+        idx_shape = [1] * ndim
+        idx_shape[axis] = world.shape[axis]
+        centre = world.origin[axis] + (np.arange(world.shape[axis]) + 0.5) * res
+        att = xi_att * (goal[axis] - centre).reshape(idx_shape)
+        if world.shape[axis] > 1:
+            grad = np.gradient(finite_rho, res, axis=axis)
+        else:
+            grad = np.zeros(world.shape, dtype=np.float32)
+        force[..., axis] = att + rep * grad
+    norm = np.sqrt(np.einsum('...i,...i->...', force, force))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        direction = np.where(norm[..., None] > 0, force / norm[..., None], 0.0)
+    return PotentialField(clearance=rho, direction=direction.astype(np.float32), goal=goal,
+                          xi_att=xi_att, eta_rep=eta_rep, repulsion_range=repulsion_range)

@@ -1,0 +1,385 @@
+"""The world model: an n-dimensional (2D or 3D) occupancy grid with its geometry.
+
+The discretisation follows ``shared/worlds/README.md`` exactly:
+
+* the grid has ``ceil((max - min) / resolution)`` cells per axis and cell ``i``
+  has its centre at ``min + (i + 0.5) * resolution``;
+* a cell is occupied when its centre lies inside some obstacle box grown by
+  ``robot_radius`` on every side (closed intervals);
+* start and goal are snapped to the cell that contains them.
+
+Array axes are the world axes: ``occupied[ix, iy]`` in 2D and
+``occupied[ix, iy, iz]`` in 3D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import os
+from typing import Any, Optional, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from .errors import (GoalOutsideMapError, InvalidPoseError, StartOutsideMapError,
+                     WorldError, WorldTooLargeError)
+
+#: Default upper limit on the number of cells of a world [cells].
+DEFAULT_MAX_CELLS = 50_000_000
+
+# Tolerance of the closed-interval tests, in cells: a centre that lies on a
+# grown box face up to rounding is inside it.
+_EPS = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """An occupancy grid with the geometry needed to plan and check paths.
+
+    Attributes
+    ----------
+    occupied : ndarray of bool, shape (nx, ny[, nz])
+        True where a cell is blocked after inflation by ``robot_radius``.
+    origin : ndarray, shape (ndim,)
+        The lower corner of the planning volume (``bounds.min``) [m].
+    upper : ndarray, shape (ndim,)
+        The upper corner of the planning volume (``bounds.max``) [m].
+    resolution : float
+        Cell edge length [m].
+    robot_radius : float
+        Clearance kept from every obstacle [m].
+    frame_id : str
+        Frame of every coordinate.
+    boxes : ndarray, shape (B, 2, ndim) or None
+        Axis-aligned obstacle boxes ``[min, max]`` before inflation [m], for
+        box worlds; None for voxel worlds.
+    raw : ndarray of bool, shape (nx, ny[, nz]) or None
+        Obstacle voxels before inflation, for voxel worlds; None for box worlds.
+    start, goal : ndarray, shape (ndim,) or None
+        Default start and goal positions [m], if the source gave them.
+    """
+
+    occupied: np.ndarray
+    origin: np.ndarray
+    upper: np.ndarray
+    resolution: float
+    robot_radius: float = 0.0
+    frame_id: str = 'map'
+    boxes: Optional[np.ndarray] = None
+    raw: Optional[np.ndarray] = None
+    start: Optional[np.ndarray] = None
+    goal: Optional[np.ndarray] = None
+    name: str = ''
+    _free_count: list = field(default_factory=list, repr=False)
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def ndim(self) -> int:
+        """Number of dimensions (2 or 3)."""
+        return self.occupied.ndim
+
+    @property
+    def shape(self) -> tuple:
+        """Cells per axis."""
+        return self.occupied.shape
+
+    @property
+    def size(self) -> int:
+        """Total number of cells."""
+        return int(self.occupied.size)
+
+    @property
+    def free_count(self) -> int:
+        """Number of free cells (computed once)."""
+        if not self._free_count:
+            self._free_count.append(int(self.size - np.count_nonzero(self.occupied)))
+        return self._free_count[0]
+
+    # ------------------------------------------------------------ conversions
+    def contains(self, point: Sequence[float]) -> bool:
+        """Return True if ``point`` [m] lies inside the bounds (closed box)."""
+        p = np.asarray(point, dtype=float)
+        return bool(np.all(p >= self.origin - _EPS) and np.all(p <= self.upper + _EPS))
+
+    def cell_of(self, point: Sequence[float]) -> tuple:
+        """Return the index of the cell that contains ``point`` [m].
+
+        A point on the upper bound belongs to the last cell. Raises
+        :class:`WorldError` if the point is outside the bounds.
+        """
+        p = self.check_point(point)
+        if not self.contains(p):
+            raise WorldError(f'point {p.tolist()} is outside the bounds '
+                             f'{self.origin.tolist()}..{self.upper.tolist()}')
+        idx = np.floor((p - self.origin) / self.resolution + _EPS).astype(np.int64)
+        idx = np.clip(idx, 0, np.asarray(self.shape) - 1)
+        return tuple(int(i) for i in idx)
+
+    def point_of(self, cell: Sequence[int]) -> np.ndarray:
+        """Return the centre [m] of ``cell``."""
+        return self.origin + (np.asarray(cell, dtype=float) + 0.5) * self.resolution
+
+    def points_of(self, cells: np.ndarray) -> np.ndarray:
+        """Return the centres [m], shape (N, ndim), of ``cells``, shape (N, ndim)."""
+        return self.origin + (np.asarray(cells, dtype=float) + 0.5) * self.resolution
+
+    def is_free(self, cell: Sequence[int]) -> bool:
+        """Return True if ``cell`` is inside the grid and not occupied."""
+        c = tuple(int(i) for i in cell)
+        if len(c) != self.ndim or any(i < 0 or i >= n for i, n in zip(c, self.shape)):
+            return False
+        return not bool(self.occupied[c])
+
+    def check_point(self, point: Sequence[float], what: str = 'point') -> np.ndarray:
+        """Return ``point`` as a float array, or raise :class:`InvalidPoseError`."""
+        try:
+            p = np.asarray(point, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise InvalidPoseError(f'{what} {point!r} is not a list of numbers') from exc
+        if p.shape != (self.ndim,):
+            raise InvalidPoseError(f'{what} has {p.size} coordinates; this world is '
+                                   f'{self.ndim}D')
+        if not np.all(np.isfinite(p)):
+            raise InvalidPoseError(f'{what} {p.tolist()} has a NaN or infinite coordinate')
+        return p
+
+    def endpoint_cell(self, point: Sequence[float], *, is_goal: bool) -> tuple:
+        """Snap a start (or goal) to its cell, raising the matching domain error."""
+        what = 'goal' if is_goal else 'start'
+        p = self.check_point(point, what)
+        if not self.contains(p):
+            err = GoalOutsideMapError if is_goal else StartOutsideMapError
+            raise err(f'{what} {p.tolist()} is outside the map bounds '
+                      f'{self.origin.tolist()}..{self.upper.tolist()}')
+        return self.cell_of(p)
+
+    # ------------------------------------------------------------ construction
+    @classmethod
+    def from_boxes(cls, *, bounds_min: Sequence[float], bounds_max: Sequence[float],
+                   resolution: float, boxes: Sequence[Any] = (), robot_radius: float = 0.0,
+                   frame_id: str = 'map', start: Optional[Sequence[float]] = None,
+                   goal: Optional[Sequence[float]] = None, name: str = '',
+                   max_cells: int = DEFAULT_MAX_CELLS) -> 'World':
+        """Build a world from axis-aligned boxes.
+
+        Parameters
+        ----------
+        bounds_min, bounds_max : sequence of float, length 2 or 3
+            Corners of the planning volume [m].
+        resolution : float
+            Cell edge length [m].
+        boxes : sequence of (min, max) pairs or of ``{'min': ..., 'max': ...}``
+            Obstacles [m].
+        robot_radius : float
+            Clearance [m]; every box is grown by it on every side.
+        max_cells : int
+            Refuse (before allocating) a world with more cells than this.
+        """
+        lo, hi, res, radius = _check_geometry(bounds_min, bounds_max, resolution, robot_radius)
+        shape = _grid_shape(lo, hi, res, max_cells)
+        box_arr = _check_boxes(boxes, lo.size)
+        occ = np.zeros(shape, dtype=bool)
+        for bmin, bmax in box_arr:
+            lo_i = np.ceil((bmin - radius - lo) / res - 0.5 - _EPS).astype(np.int64)
+            hi_i = np.floor((bmax + radius - lo) / res - 0.5 + _EPS).astype(np.int64)
+            lo_i = np.maximum(lo_i, 0)
+            hi_i = np.minimum(hi_i, np.asarray(shape) - 1)
+            if np.any(hi_i < lo_i):
+                continue
+            occ[tuple(slice(a, b + 1) for a, b in zip(lo_i, hi_i))] = True
+        return cls(occupied=occ, origin=lo, upper=hi, resolution=res, robot_radius=radius,
+                   frame_id=frame_id, boxes=box_arr, start=_opt_point(start, lo.size, 'start'),
+                   goal=_opt_point(goal, lo.size, 'goal'), name=name)
+
+    @classmethod
+    def from_voxels(cls, raw: np.ndarray, *, origin: Sequence[float], resolution: float,
+                    robot_radius: float = 0.0, frame_id: str = 'map',
+                    start: Optional[Sequence[float]] = None,
+                    goal: Optional[Sequence[float]] = None, name: str = '') -> 'World':
+        """Build a world from obstacle voxels (True = obstacle).
+
+        Each obstacle voxel is a box of edge ``resolution``; inflation follows the
+        box rule, so a cell is occupied when its centre is within
+        ``resolution / 2 + robot_radius`` (per axis) of an obstacle voxel centre.
+        """
+        raw = np.asarray(raw)
+        if raw.ndim not in (2, 3):
+            raise WorldError(f'a voxel world must be 2D or 3D, got {raw.ndim} axes')
+        if raw.size == 0:
+            raise WorldError('a voxel world must have at least one cell')
+        raw = raw.astype(bool, copy=False)
+        lo, _, res, radius = _check_geometry(origin, np.asarray(origin, float) + 1.0,
+                                             resolution, robot_radius)
+        if lo.size != raw.ndim:
+            raise WorldError(f'origin has {lo.size} coordinates but the grid has '
+                             f'{raw.ndim} axes')
+        hi = lo + np.asarray(raw.shape, dtype=float) * res
+        reach = int(math.floor(0.5 + radius / res + _EPS))
+        if reach > 0:
+            occ = ndimage.maximum_filter(raw, size=2 * reach + 1, mode='constant', cval=False)
+        else:
+            occ = raw.copy()
+        return cls(occupied=occ, origin=lo, upper=hi, resolution=res, robot_radius=radius,
+                   frame_id=frame_id, raw=raw, start=_opt_point(start, lo.size, 'start'),
+                   goal=_opt_point(goal, lo.size, 'goal'), name=name)
+
+    def obstacle_boxes(self) -> np.ndarray:
+        """Return the obstacles as boxes ``(B, 2, ndim)`` [m] before inflation.
+
+        Box worlds return their boxes; voxel worlds merge runs of obstacle voxels
+        along the first axis into one box each.
+        """
+        if self.boxes is not None:
+            return self.boxes
+        return _voxel_runs_to_boxes(self.raw, self.origin, self.resolution)
+
+
+# --------------------------------------------------------------------- files
+def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
+    """Load a world file (YAML, see ``shared/worlds/README.md``).
+
+    Raises
+    ------
+    WorldError
+        If the file cannot be read or parsed, or a key is missing or malformed;
+        the message names the file and the key.
+    """
+    import yaml
+
+    try:
+        with open(path, 'r', encoding='utf-8') as stream:
+            doc = yaml.safe_load(stream)
+    except OSError as exc:
+        raise WorldError(f'{path}: cannot read world file: {exc.strerror}') from exc
+    except yaml.YAMLError as exc:
+        raise WorldError(f'{path}: not valid YAML: {exc}') from exc
+    try:
+        return world_from_dict(doc, name=os.path.basename(path), max_cells=max_cells)
+    except WorldTooLargeError as exc:
+        raise WorldTooLargeError(f'{path}: {exc}') from exc
+    except WorldError as exc:
+        raise WorldError(f'{path}: {exc}') from exc
+
+
+def world_from_dict(doc: Any, *, name: str = '', max_cells: int = DEFAULT_MAX_CELLS) -> World:
+    """Build a world from the parsed contents of a world file."""
+    if not isinstance(doc, dict):
+        raise WorldError('a world file must be a mapping of keys '
+                         '(resolution, bounds, robot_radius, boxes, ...)')
+    for key in ('resolution', 'bounds'):
+        if key not in doc:
+            raise WorldError(f"missing key '{key}'")
+    bounds = doc['bounds']
+    if not isinstance(bounds, dict) or 'min' not in bounds or 'max' not in bounds:
+        raise WorldError("'bounds' must be a mapping with keys 'min' and 'max'")
+    frame_id = doc.get('frame_id', 'map')
+    if not isinstance(frame_id, str) or not frame_id:
+        raise WorldError("'frame_id' must be a non-empty string")
+    boxes = doc.get('boxes') or []
+    if not isinstance(boxes, list):
+        raise WorldError("'boxes' must be a list of {min: [...], max: [...]}")
+    return World.from_boxes(bounds_min=_vector(bounds['min'], 'bounds.min'),
+                            bounds_max=_vector(bounds['max'], 'bounds.max'),
+                            resolution=_number(doc['resolution'], 'resolution'),
+                            boxes=boxes,
+                            robot_radius=_number(doc.get('robot_radius', 0.0), 'robot_radius'),
+                            frame_id=frame_id, start=doc.get('start'), goal=doc.get('goal'),
+                            name=name, max_cells=max_cells)
+
+
+# ------------------------------------------------------------------- helpers
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WorldError(f"'{key}' must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise WorldError(f"'{key}' must be finite, got {value!r}")
+    return float(value)
+
+
+def _vector(value: Any, key: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        raise WorldError(f"'{key}' must be a list of 2 or 3 numbers, got {value!r}")
+    out = np.array([_number(v, key) for v in value], dtype=float)
+    if out.size not in (2, 3):
+        raise WorldError(f"'{key}' must have 2 or 3 numbers, got {out.size}")
+    return out
+
+
+def _opt_point(value: Any, ndim: int, key: str) -> Optional[np.ndarray]:
+    if value is None:
+        return None
+    vec = _vector(value, key)
+    if vec.size != ndim:
+        raise WorldError(f"'{key}' has {vec.size} coordinates; the bounds have {ndim}")
+    return vec
+
+
+def _check_geometry(bounds_min, bounds_max, resolution, robot_radius):
+    lo = _vector(bounds_min, 'bounds.min')
+    hi = _vector(bounds_max, 'bounds.max')
+    if lo.size != hi.size:
+        raise WorldError(f'bounds.min has {lo.size} coordinates but bounds.max has {hi.size}')
+    if np.any(hi <= lo):
+        raise WorldError(f'bounds.max {hi.tolist()} must exceed bounds.min {lo.tolist()} '
+                         'on every axis')
+    res = _number(resolution, 'resolution')
+    if res <= 0:
+        raise WorldError(f"'resolution' must be positive, got {res}")
+    radius = _number(robot_radius, 'robot_radius')
+    if radius < 0:
+        raise WorldError(f"'robot_radius' must not be negative, got {radius}")
+    return lo, hi, res, radius
+
+
+def _grid_shape(lo: np.ndarray, hi: np.ndarray, res: float, max_cells: int) -> tuple:
+    shape = tuple(int(max(1, math.ceil((b - a) / res - _EPS))) for a, b in zip(lo, hi))
+    cells = math.prod(shape)
+    if cells > max_cells:
+        raise WorldTooLargeError(f'the world would have {cells} cells {shape}, more than the '
+                                 f'limit of {max_cells}; use a coarser resolution')
+    return shape
+
+
+def _check_boxes(boxes: Sequence[Any], ndim: int) -> np.ndarray:
+    out = np.zeros((len(boxes), 2, ndim), dtype=float)
+    for k, box in enumerate(boxes):
+        if isinstance(box, dict):
+            if 'min' not in box or 'max' not in box:
+                raise WorldError(f"boxes[{k}] must have keys 'min' and 'max'")
+            bmin, bmax = box['min'], box['max']
+        elif isinstance(box, (list, tuple, np.ndarray)) and len(box) == 2:
+            bmin, bmax = box
+        else:
+            raise WorldError(f'boxes[{k}] must be {{min: [...], max: [...]}}, got {box!r}')
+        bmin = _vector(bmin, f'boxes[{k}].min')
+        bmax = _vector(bmax, f'boxes[{k}].max')
+        if bmin.size != ndim or bmax.size != ndim:
+            raise WorldError(f'boxes[{k}] must have {ndim} coordinates per corner like the '
+                             'bounds')
+        if np.any(bmax < bmin):
+            raise WorldError(f'boxes[{k}] has min {bmin.tolist()} greater than max '
+                             f'{bmax.tolist()} on some axis')
+        out[k, 0], out[k, 1] = bmin, bmax
+    return out
+
+
+def _voxel_runs_to_boxes(raw: np.ndarray, origin: np.ndarray, res: float) -> np.ndarray:
+    """Merge runs of True voxels along axis 0 into boxes (B, 2, ndim) [m]."""
+    ndim = raw.ndim
+    moved = np.moveaxis(raw, 0, -1).reshape(-1, raw.shape[0])
+    padded = np.zeros((moved.shape[0], moved.shape[1] + 2), dtype=np.int8)
+    padded[:, 1:-1] = moved
+    diff = np.diff(padded, axis=1)
+    rows, starts = np.nonzero(diff == 1)
+    _, ends = np.nonzero(diff == -1)
+    rest = np.array(np.unravel_index(rows, raw.shape[1:])).T if ndim > 1 else None
+    lo_idx = np.empty((rows.size, ndim), dtype=float)
+    hi_idx = np.empty((rows.size, ndim), dtype=float)
+    lo_idx[:, 0], hi_idx[:, 0] = starts, ends
+    lo_idx[:, 1:] = rest
+    hi_idx[:, 1:] = rest + 1
+    out = np.empty((rows.size, 2, ndim), dtype=float)
+    out[:, 0] = origin + lo_idx * res
+    out[:, 1] = origin + hi_idx * res
+    return out
