@@ -46,26 +46,22 @@ def _rand(state):
 
 
 @numba.njit(cache=True, nogil=True)
-def _read_tau(tau, j, scale, tau_min, tau_max, reset_value, shrink, bounded):
-    """Current τ_j, applying the section V-C bound rules lazily (PFACO)."""
-    t = tau[j] * scale
-    if bounded:
-        changed = False
-        if t < tau_min:
-            t = reset_value          # τ < τmin: τ = (τmin + τmax)·0.4
-            changed = True
-        while t > tau_max:
-            t *= shrink              # τ > τmax: τ = τ·0.6
-            changed = True
-        if changed:
-            tau[j] = t / scale
+def _bound(t, tau_min, tau_max, reset_value, shrink):
+    """Section V-C bound rules: τ < τmin → (τmin + τmax)·0.4; τ > τmax → τ·0.6."""
+    if t < tau_min:
+        t = reset_value
+    while t > tau_max:
+        t *= shrink
     return t
 
 
-@numba.njit(cache=True, nogil=True)
-def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
+_FAST = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}   # no 'nnan'/'ninf': inf is used
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction, dgoal,
                start, goal, mode, alpha, beta, q0, K, contrast, res,
-               local_rate, tau0, tau_min, tau_max, reset_value, shrink, bounded,
+               local_rate, tau0, tau_min, tau_max, reset_value, shrink,
                n_ants, step_limit, visited, where, stamp, rng, stop):
     """Walk ``n_ants`` ants; return their loop-free paths and statistics.
 
@@ -92,6 +88,9 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
     for k in range(ndim):
         gcoords[k] = rem // strides[k]
         rem = rem % strides[k]
+    half_contrast = 0.5 * contrast
+    if beta != 0.5:
+        half_contrast = contrast
     ran = 0
     for a in range(n_ants):
         if stop[0]:
@@ -147,17 +146,14 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
                     dsum = 0.0
                     for c in range(nc):
                         m = cand[c]
-                        dg = 0.0
-                        for k in range(ndim):
-                            e = coords[k] + vecs[m, k] - gcoords[k]
-                            dg += e * e
-                        dg = np.sqrt(dg) * res          # distance candidate -> goal [m]
+                        dg = dgoal[cur + deltas[m]]      # distance candidate -> goal [m]
                         if mode == 2:
                             # eqs. (7)-(8): θ between the move and the resultant force.
                             cos_t = 0.0
                             for k in range(ndim):
                                 cos_t += unit[m, k] * direction[cur, k]
-                            qv[c] = K * np.exp(cos_t * contrast)
+                            # sqrt(q) = sqrt(K)·exp(cos θ·contrast / 2), see β below.
+                            qv[c] = np.exp(cos_t * half_contrast)
                             dl[c] = costs[m] + dg        # d_ij + L_jg
                             dsum += dl[c]
                         elif mode == 0:
@@ -169,13 +165,24 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
                     total = 0.0
                     for c in range(nc):
                         j = cur + deltas[cand[c]]
-                        t = _read_tau(tau, j, scale, tau_min, tau_max, reset_value, shrink,
-                                      bounded)
-                        if mode == 2:
-                            eta = (1.0 - dl[c] / dsum) * qv[c]   # eq. (9)
+                        # Unvisited cells may have evaporated below τmin: read them
+                        # at the floor τmin (MMAS), as the bound rules apply on update.
+                        t = max(tau[j] * scale, tau_min)
+                        # [τ]^α [η]^β, eq. (9) for PFACO: η = [1 − (d+L)/Σ(d+L)]·q
+                        if alpha == 0.5:
+                            wc = np.sqrt(t)
                         else:
-                            eta = qv[c]
-                        wc = t ** alpha * eta ** beta            # [τ]^α [η]^β
+                            wc = t ** alpha
+                        if mode == 2:
+                            if beta == 0.5:
+                                wc *= np.sqrt(K * (1.0 - dl[c] / dsum)) * qv[c]
+                            else:
+                                wc *= ((1.0 - dl[c] / dsum) * K) ** beta \
+                                    * qv[c] ** beta
+                        elif beta == 0.5:
+                            wc *= np.sqrt(qv[c])
+                        else:
+                            wc *= qv[c] ** beta
                         w[c] = wc
                         total += wc
                         if wc > best_w:
@@ -246,7 +253,7 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction,
             for k in range(offsets[a], n_out):
                 j = out[k]
                 t = (1.0 - local_rate) * tau[j] * scale + local_rate * tau0
-                tau[j] = t / scale
+                tau[j] = _bound(t, tau_min, tau_max, reset_value, shrink) / scale
     return lengths, steps, out[:n_out], offsets, stamp, ran
 
 
@@ -258,13 +265,118 @@ def _grow(arr, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _add(tau, nodes, amount, scale, floor):
-    """τ_j += amount on ``nodes`` (stored values are scaled), floored at ``floor``."""
+def _move_index(v, ndim):
+    """Index in :func:`graph.moves` of the unit move ``v`` (entries in -1, 0, 1)."""
+    code = 0
+    for k in range(ndim):
+        code = code * 3 + (v[k] + 1)
+    centre = (3 ** ndim - 1) // 2
+    return code if code < centre else code - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _line_moves(mask, costs, strides, a, b, out):
+    """Grid line from ``a`` to ``b`` (flat indices): store its moves in ``out``.
+
+    The line takes ``max_k |b_k - a_k|`` steps, each the rounded straight-line
+    increment, and is checked move by move against the allowed-move masks.
+    Returns (number of moves, cost [m]), or (-1, inf) if a move is not allowed.
+    """
+    ndim = strides.size
+    ca = np.empty(ndim, dtype=np.int64)
+    cb = np.empty(ndim, dtype=np.int64)
+    ra, rb = a, b
+    for k in range(ndim):
+        ca[k] = ra // strides[k]
+        ra = ra % strides[k]
+        cb[k] = rb // strides[k]
+        rb = rb % strides[k]
+    n = 0
+    for k in range(ndim):
+        n = max(n, abs(cb[k] - ca[k]))
+    prev = ca.copy()
+    cur_flat = a
+    cost = 0.0
+    v = np.empty(ndim, dtype=np.int64)
+    for t in range(1, n + 1):
+        for k in range(ndim):
+            nxt = ca[k] + int(np.floor((cb[k] - ca[k]) * t / n + 0.5))
+            v[k] = nxt - prev[k]
+            prev[k] = nxt
+        m = _move_index(v, ndim)
+        if not (mask[cur_flat] >> m) & 1:
+            return -1, np.inf
+        out[t - 1] = m
+        cost += costs[m]
+        delta = 0
+        for k in range(ndim):
+            delta += v[k] * strides[k]
+        cur_flat += delta
+    return n, cost
+
+
+@numba.njit(cache=True, nogil=True)
+def _straighten(path, mask, deltas, costs, strides):
+    """Local search: replace sub-paths by shorter free grid lines (farthest first)."""
+    n = path.size
+    if n < 3:
+        return path.copy(), 0.0
+    prefix = np.zeros(n)
+    for i in range(1, n):
+        d = path[i] - path[i - 1]
+        for m in range(deltas.size):
+            if deltas[m] == d:
+                prefix[i] = prefix[i - 1] + costs[m]
+                break
+    buf = np.empty(n + 8, dtype=np.int64)
+    best_moves = np.empty(n + 8, dtype=np.int64)
+    out = np.empty(n * 2 + 8, dtype=np.int64)
+    n_out = 1
+    out[0] = path[0]
+    total = 0.0
+    i = 0
+    while i < n - 1:
+        jump = i + 1
+        jump_cost = prefix[i + 1] - prefix[i]
+        n_best = -1
+        for k in range(n - 1, i + 1, -1):
+            old = prefix[k] - prefix[i]
+            cnt, c = _line_moves(mask, costs, strides, path[i], path[k], buf)
+            if cnt > 0 and c < old - 1e-9:
+                jump = k
+                jump_cost = c
+                n_best = cnt
+                best_moves[:cnt] = buf[:cnt]
+                break
+        if n_best > 0:
+            if n_out + n_best > out.size:
+                out = _grow(out, n_out + n_best)
+            cur = path[i]
+            for q in range(n_best):
+                cur += deltas[best_moves[q]]
+                out[n_out] = cur
+                n_out += 1
+        else:
+            if n_out + 1 > out.size:
+                out = _grow(out, n_out + 1)
+            out[n_out] = path[jump]
+            n_out += 1
+        total += jump_cost
+        i = jump
+    return out[:n_out].copy(), total
+
+
+@numba.njit(cache=True, nogil=True)
+def _add(tau, nodes, amount, scale, floor, tau_max, shrink):
+    """τ_j += amount on ``nodes`` (stored values are scaled), floored at ``floor``;
+    a value above τmax is shrunk by the section V-C rule."""
     for k in range(nodes.size):
         j = nodes[k]
-        t = tau[j] * scale + amount
+        t = max(tau[j] * scale, floor) + amount
         if t < floor:
             t = floor
+        while t > tau_max:
+            t *= shrink
         tau[j] = t / scale
 
 
@@ -317,6 +429,16 @@ class Colony:
             self.mode = MODE_ACO_GOAL if s.aco_heuristic == 'goal' else MODE_ACO_STEP
             self.field = None
             self.direction = np.zeros((1, graph.ndim), dtype=np.float32)
+        # Distance from every cell centre to the goal [m], for η and L_jg.
+        goal_pt = graph.points(np.array([goal]))[0]
+        centres = [graph.world.origin[k] + (np.arange(graph.shape[k]) - 0.5)
+                   * graph.world.resolution - goal_pt[k] for k in range(graph.ndim)]
+        sq = np.zeros(graph.shape, dtype=np.float64)
+        for k, c in enumerate(centres):
+            shape = [1] * graph.ndim
+            shape[k] = c.size
+            sq = sq + (c ** 2).reshape(shape)
+        self.dgoal = np.sqrt(sq).astype(np.float32).reshape(-1)
         self.tau = self._initial_pheromone()
         self.scale = 1.0
         self.visited = np.zeros(n, dtype=np.int32)
@@ -332,17 +454,26 @@ class Colony:
 
     # ------------------------------------------------------------- pheromone
     def _initial_pheromone(self) -> np.ndarray:
-        """Eq. (8) (section V-B): C in the start-goal corridor A, 1 elsewhere."""
+        """Eq. (8) (section V-B): C on the nodes A between start and goal, 1 elsewhere.
+
+        The paper numbers nodes linearly and takes A as the index range from start
+        to goal. Numbering along the axis where start and goal differ most, A is the
+        slab of cells whose coordinate on that axis lies between theirs (grown by
+        ``corridor_margin``). Step 2's "randomly": a uniform jitter on A.
+        """
         g = self.graph
         tau = np.ones(g.mask.size, dtype=np.float64)
         if not self.pfaco:
             return tau
         s = self.settings
         cells = g.cells(np.array([self.start, self.goal]))
+        axis = int(np.argmax(np.abs(cells[1] - cells[0])))
         margin = int(np.ceil(s.corridor_margin / g.world.resolution - 1e-9))
-        lo = np.maximum(cells.min(axis=0) - margin, 0) + 1
-        hi = np.minimum(cells.max(axis=0) + margin, np.asarray(g.world.shape) - 1) + 1
-        box = tuple(slice(a, b + 1) for a, b in zip(lo, hi))
+        lo = max(int(cells[:, axis].min()) - margin, 0) + 1
+        hi = min(int(cells[:, axis].max()) + margin, g.world.shape[axis] - 1) + 1
+        box = [slice(1, n + 1) for n in g.world.shape]
+        box[axis] = slice(lo, hi + 1)
+        box = tuple(box)
         view = tau.reshape(g.shape)
         jitter = self.rng.uniform(1.0 - s.initial_jitter, 1.0 + s.initial_jitter,
                                   size=view[box].shape)
@@ -379,24 +510,29 @@ class Colony:
         reset_value = s.tau_reset_factor * (s.tau_min + s.tau_max)
         lengths, steps, flat, offsets, self.stamp, ran = _walk_ants(
             g.mask, g.deltas, g.costs, g.unit, g.move_vecs, g.strides, self.tau, self.scale,
-            self.direction, self.start, self.goal, self.mode, s.alpha, s.beta, s.q0, s.K,
+            self.direction, self.dgoal, self.start, self.goal, self.mode, s.alpha, s.beta, s.q0, s.K,
             contrast, g.world.resolution, s.local_rate, s.tau0, s.tau_min, s.tau_max,
-            reset_value, s.tau_shrink, self.pfaco, s.ants, limit, self.visited, self.where,
+            reset_value, s.tau_shrink, s.ants, limit, self.visited, self.where,
             self.stamp, self.rng_state, stop)
         self.ant_steps += int(steps.sum())
+        paths = [flat[offsets[a]:offsets[a + 1]] for a in range(s.ants)]
+        if s.local_search:
+            order = np.argsort(lengths)
+            for a in order[:s.local_search_ants]:
+                if np.isfinite(lengths[a]):
+                    paths[a], lengths[a] = _straighten(paths[a], g.mask, g.deltas, g.costs,
+                                                       g.strides)
+        self._take_best(lengths, paths)
         if ran < s.ants:
             # Stopped mid-iteration: keep what arrived, but record no iteration.
-            self._take_best(lengths, flat, offsets)
             return None
         arrived = np.isfinite(lengths)
-        new_best = self._take_best(lengths, flat, offsets)
         rho = self.rho
         if arrived.any():
-            self._global_update(lengths, flat, offsets, arrived, rho)
+            self._global_update(lengths, paths, arrived, rho)
         if self.pfaco:
             self._adapt_rho(it)
         lens = lengths[arrived]
-        del new_best
         return IterationStats(
             iteration=it, best_length=float(self.best_length),
             iteration_best=float(lens.min()) if lens.size else np.inf,
@@ -404,40 +540,38 @@ class Colony:
             worst_length=float(lens.max()) if lens.size else np.inf,
             arrived=int(arrived.sum()), rho=float(rho), elapsed=0.0)
 
-    def _take_best(self, lengths, flat, offsets) -> bool:
+    def _take_best(self, lengths, paths) -> None:
         if not np.isfinite(lengths).any():
-            return False
+            return
         a = int(np.argmin(lengths))
         if lengths[a] < self.best_length - 1e-12:
             self.best_length = float(lengths[a])
-            self.best_path = flat[offsets[a]:offsets[a + 1]].copy()
-            return True
-        return False
+            self.best_path = np.array(paths[a], dtype=np.int64)
 
-    def _global_update(self, lengths, flat, offsets, arrived, rho) -> None:
+    def _global_update(self, lengths, paths, arrived, rho) -> None:
         s = self.settings
         self._evaporate(rho)                                   # (1 − ρ)τ, eqs. (3)/(11)
         if not self.pfaco:
             # eqs. (3)-(4): every arrived ant deposits ρ·Q/L_k on its path.
             for a in np.nonzero(arrived)[0]:
-                nodes = flat[offsets[a]:offsets[a + 1]]
-                _add(self.tau, nodes, rho * s.Q / lengths[a], self.scale, 0.0)
-                _clamp(self.tau, nodes, self.scale, s.tau_min, s.tau_max)
+                _add(self.tau, paths[a], rho * s.Q / lengths[a], self.scale, s.tau_min,
+                     np.inf, 1.0)
+                _clamp(self.tau, paths[a], self.scale, s.tau_min, s.tau_max)
             return
         # MMAS-style update: reinforce the best path (eqs. 3-4 with L_best) ...
         if s.elitist:
             best_nodes, l_best = self.best_path, self.best_length
         else:
             a = int(np.argmin(np.where(arrived, lengths, np.inf)))
-            best_nodes, l_best = flat[offsets[a]:offsets[a + 1]], lengths[a]
-        _add(self.tau, best_nodes, rho * s.Q / l_best, self.scale, 0.0)
+            best_nodes, l_best = paths[a], lengths[a]
+        _add(self.tau, best_nodes, rho * s.Q / l_best, self.scale, s.tau_min, s.tau_max,
+             s.tau_shrink)
         # ... and weaken the iteration's worst path, eq. (11): −ε·L_worst/L_best.
         w = int(np.argmax(np.where(arrived, lengths, -np.inf)))
         if lengths[w] > l_best + 1e-12:
-            worst_nodes = np.setdiff1d(flat[offsets[w]:offsets[w + 1]], best_nodes,
-                                       assume_unique=False)
+            worst_nodes = np.setdiff1d(paths[w], best_nodes)
             _add(self.tau, worst_nodes, -s.worst_penalty * lengths[w] / l_best, self.scale,
-                 0.0)
+                 s.tau_min, s.tau_max, s.tau_shrink)
 
     def _adapt_rho(self, it: int) -> None:
         """Eq. (11b): ρ ← max(γρ, ρ_min), and back to the initial ρ at iteration R."""

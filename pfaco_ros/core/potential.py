@@ -78,6 +78,7 @@ def compute_field(world: World, goal: np.ndarray, *, xi_att: float, eta_rep: flo
     else:
         rho = np.full(world.shape, np.inf, dtype=np.float32)
     rep = repulsive_force_magnitude(rho, eta_rep, repulsion_range).astype(np.float32)
+    rep[world.occupied] = 0.0          # no force inside obstacles (ρ = 0 there)
     ndim = world.ndim
     force = np.empty(world.shape + (ndim,), dtype=np.float32)
     finite_rho = np.where(np.isfinite(rho), rho, 0.0)

@@ -34,9 +34,9 @@ class Settings:
     """Pheromone exponent α, eqs. (1)-(2) [-]."""
     beta: float = 0.5
     """Heuristic exponent β, eqs. (1)-(2) [-]."""
-    q0: float = 0.5
+    q0: float = 0.9
     """Probability of the greedy choice in eq. (1) [-], in [0, 1]."""
-    Q: float = 100.0
+    Q: float = 500.0
     """Pheromone intensity Q of eq. (4) [m]."""
     tau_min: float = 0.01
     """Lower pheromone bound τ_min, section V-C [-]."""
@@ -53,21 +53,21 @@ class Settings:
     """Weight of the potential-field term, q = K·exp(cos θ), eq. (8) [-]."""
     xi_att: float = 1.0
     """Attraction gain ξ of eq. (5) [1/m]."""
-    eta_rep: float = 4.0
+    eta_rep: float = 1.0
     """Repulsion gain η of eq. (6) [m]."""
-    repulsion_range: float = 1.5
+    repulsion_range: float = 0.8
     """Influence range ρ0 of the obstacles in eq. (6) [m]."""
-    decay: float = 2.0
+    decay: float = 4.0
     """Heuristic decay ξ > 1: the field's contrast falls to 1/ξ at the last iteration [-]."""
     # --- PFACO: initial pheromone, eq. (8) (second of that number)
     corridor_pheromone: float = 3.0
     """Initial pheromone C > 1 in the start-goal corridor A [-]."""
-    corridor_margin: float = 1.0
-    """The corridor is the start-goal bounding box grown by this [m]."""
+    corridor_margin: float = 0.0
+    """The corridor slab A is grown by this on both sides [m]."""
     initial_jitter: float = 0.1
     """Step 2 "randomly": initial τ times U(1 - jitter, 1 + jitter) [-]."""
     # --- PFACO: updates, eqs. (10)-(11)
-    local_rate: float = 0.1
+    local_rate: float = 0.02
     """Local update rate λ of eq. (10) [-], in (0, 1)."""
     tau0: float = 0.01
     """τ0 of eq. (10), "a constant nearly 0" [-]."""
@@ -82,8 +82,12 @@ class Settings:
     rho_reset_iteration: int = 25
     """R of eq. (11b): at iteration R, ρ returns to its initial value [-]."""
     # --- ants that get stuck, and engineering
-    step_limit_factor: float = 4.0
+    step_limit_factor: float = 2.0
     """Once a path is known, an ant is abandoned after factor × (best path moves) steps [-]."""
+    local_search: bool = True
+    """Straighten the best ants' paths on the grid each iteration (not in the paper)."""
+    local_search_ants: int = 1
+    """How many of the shortest ants of an iteration get the local search [-]."""
     elitist: bool = True
     """Deposit on the best-so-far path (True) or the iteration best (False)."""
     time_budget: float = 0.0
@@ -106,6 +110,7 @@ class Settings:
         _at_least(self, 'ants', 1)
         _at_least(self, 'iterations', 1)
         _at_least(self, 'rho_reset_iteration', 0)
+        _at_least(self, 'local_search_ants', 1)
         for name in ('alpha', 'beta', 'Q', 'K', 'xi_att', 'eta_rep', 'repulsion_range',
                      'corridor_margin', 'tau0', 'worst_penalty', 'time_budget'):
             if getattr(self, name) < 0:
@@ -148,9 +153,14 @@ def _at_least(s: Settings, name: str, low: int) -> None:
         raise SettingsError(f'{name} must be an integer >= {low}, got {value!r}')
 
 
-#: The paper's PFACO: section VII's values; the rest as documented.
-PAPER_PFACO = Settings()
-#: The paper's classic ACO baseline, same budget and shared values.
-PAPER_ACO = Settings(algorithm='aco')
+#: The tuned default: PFACO plus a grid local search of the iteration best.
+DEFAULT = Settings()
+#: The paper's PFACO (section VII's values; the rest as documented), nothing added.
+PAPER_PFACO = Settings(local_search=False)
+#: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
+PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False)
+#: A stronger ACO baseline: η = 1/d from the candidate to the goal.
+ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False)
 #: Presets by name.
-PRESETS = {'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO, 'default': Settings()}
+PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
+           'aco_goal': ACO_GOAL}
