@@ -319,15 +319,15 @@ def _line_moves(mask, costs, strides, a, b, out):
 def _straighten(path, mask, deltas, costs, strides):
     """Local search: replace sub-paths by shorter free grid lines (farthest first)."""
     n = path.size
-    if n < 3:
-        return path.copy(), 0.0
-    prefix = np.zeros(n)
+    prefix = np.zeros(max(n, 1))
     for i in range(1, n):
         d = path[i] - path[i - 1]
         for m in range(deltas.size):
             if deltas[m] == d:
                 prefix[i] = prefix[i - 1] + costs[m]
                 break
+    if n < 3:
+        return path.copy(), prefix[n - 1]
     buf = np.empty(n + 8, dtype=np.int64)
     best_moves = np.empty(n + 8, dtype=np.int64)
     out = np.empty(n * 2 + 8, dtype=np.int64)
@@ -368,8 +368,10 @@ def _straighten(path, mask, deltas, costs, strides):
 
 @numba.njit(cache=True, nogil=True)
 def _add(tau, nodes, amount, scale, floor, tau_max, shrink):
-    """τ_j += amount on ``nodes`` (stored values are scaled), floored at ``floor``;
-    a value above τmax is shrunk by the section V-C rule."""
+    """Add ``amount`` to τ on ``nodes``, floored at ``floor``, shrunk above τmax.
+
+    The stored values are scaled by ``scale``; the shrink is section V-C's rule.
+    """
     for k in range(nodes.size):
         j = nodes[k]
         t = max(tau[j] * scale, floor) + amount
@@ -481,7 +483,7 @@ class Colony:
         return tau
 
     def pheromone(self) -> np.ndarray:
-        """Current pheromone of every cell, shape world.shape [-]."""
+        """Return the pheromone of every cell, shape world.shape [-]."""
         g = self.graph
         full = (self.tau * self.scale).reshape(g.shape)
         return full[tuple(slice(1, -1) for _ in range(g.ndim))].copy()
@@ -510,8 +512,8 @@ class Colony:
         reset_value = s.tau_reset_factor * (s.tau_min + s.tau_max)
         lengths, steps, flat, offsets, self.stamp, ran = _walk_ants(
             g.mask, g.deltas, g.costs, g.unit, g.move_vecs, g.strides, self.tau, self.scale,
-            self.direction, self.dgoal, self.start, self.goal, self.mode, s.alpha, s.beta, s.q0, s.K,
-            contrast, g.world.resolution, s.local_rate, s.tau0, s.tau_min, s.tau_max,
+            self.direction, self.dgoal, self.start, self.goal, self.mode, s.alpha, s.beta,
+            s.q0, s.K, contrast, g.world.resolution, s.local_rate, s.tau0, s.tau_min, s.tau_max,
             reset_value, s.tau_shrink, s.ants, limit, self.visited, self.where,
             self.stamp, self.rng_state, stop)
         self.ant_steps += int(steps.sum())

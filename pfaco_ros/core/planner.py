@@ -152,8 +152,11 @@ def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) ->
     """Join the exact start and goal to the first and last cell centres.
 
     Each endpoint lies in the cell of its centre, so the joining segment stays
-    inside a free cell. Zero-length segments are dropped.
+    inside a free cell; start and goal in one cell are joined directly.
+    Zero-length segments are dropped.
     """
+    if len(centres) == 1:                 # same cell: straight across it
+        centres = centres[:0]
     pts = np.vstack([start, centres, goal])
     keep = np.ones(len(pts), dtype=bool)
     keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12

@@ -76,7 +76,7 @@ class World:
     # ------------------------------------------------------------------ shape
     @property
     def ndim(self) -> int:
-        """Number of dimensions (2 or 3)."""
+        """Return the number of dimensions (2 or 3)."""
         return self.occupied.ndim
 
     @property
@@ -91,7 +91,7 @@ class World:
 
     @property
     def free_count(self) -> int:
-        """Number of free cells (computed once)."""
+        """Return the number of free cells (computed once)."""
         if not self._free_count:
             self._free_count.append(int(self.size - np.count_nonzero(self.occupied)))
         return self._free_count[0]

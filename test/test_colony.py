@@ -1,0 +1,205 @@
+"""ACO and PFACO: update steps by hand, the transition rule, stuck ants, stops, invariants."""
+
+import os
+
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+
+from pfaco_ros.core.colony import Colony
+from pfaco_ros.core.errors import PlanningCancelledError, SettingsError
+from pfaco_ros.core.graph import GridGraph
+from pfaco_ros.core.heuristic import pfaco_heuristic, transition_weights
+from pfaco_ros.core.movingai import load_map, load_scenarios
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import PAPER_ACO, PAPER_PFACO, PRESETS, Settings
+from pfaco_ros.core.world import World
+
+SMALL = Settings(ants=10, iterations=8)
+
+
+def corridor():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[5, 1], resolution=1.0)
+    g = GridGraph(w)
+    return g, g.flat((0, 0)), g.flat((4, 0))
+
+
+def test_local_and_global_update_one_step_by_hand():
+    g, s, t = corridor()
+    st = PAPER_PFACO.replace(ants=1, iterations=1, initial_jitter=0.0, corridor_pheromone=3.0,
+                             local_rate=0.02, tau0=0.01, Q=1.0, rho=0.3)
+    c = Colony(g, s, t, st, seed=0)
+    assert_allclose(c.pheromone(), 3.0)                        # eq. (8): all of A
+    stats = c.iterate(np.zeros(1, np.uint8))
+    assert stats.arrived == 1 and stats.best_length == 4.0
+    local = (1 - 0.02) * 3.0 + 0.02 * 0.01                     # eq. (10)
+    expect = (1 - 0.3) * local + 0.3 * 1.0 / 4.0               # eqs. (3)-(4) with L_best
+    assert_allclose(c.pheromone()[:, 0], expect)
+    assert c.rho == pytest.approx(0.3 * st.rho_decay)          # eq. (11b)
+
+
+def test_worst_path_weakened_eq11():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[5, 3], resolution=1.0)
+    g = GridGraph(w)
+    st = PAPER_PFACO.replace(corridor_pheromone=1.0, initial_jitter=0.0, Q=1.0,
+                             worst_penalty=0.05)
+    c = Colony(g, g.flat((0, 0)), g.flat((4, 0)), st, seed=0)
+    best = np.array([g.flat((x, 0)) for x in range(5)])
+    worst = np.array([g.flat(p) for p in [(0, 0), (1, 1), (2, 2), (3, 1), (4, 0)]])
+    c.best_path, c.best_length = best, 4.0
+    lengths = np.array([4.0, 6.0])
+    c._global_update(lengths, [best, worst], np.array([True, True]), 0.3)
+    tau = c.pheromone()
+    assert_allclose(tau[2, 0], 0.7 + 0.3 / 4.0)                # best: reinforced
+    assert_allclose(tau[2, 2], 0.7 - 0.05 * 6.0 / 4.0)         # worst only: weakened
+    assert_allclose(tau[0, 2], 0.7)                            # elsewhere: evaporated
+
+
+def test_aco_update_by_hand():
+    g, s, t = corridor()
+    c = Colony(g, s, t, PAPER_ACO.replace(ants=1, iterations=1, Q=1.0, rho=0.3), seed=0)
+    c.iterate(np.zeros(1, np.uint8))
+    assert_allclose(c.pheromone()[:, 0], 0.7 + 0.3 / 4.0)      # eqs. (3)-(4)
+
+
+def test_bound_rules_on_update():
+    g, s, t = corridor()
+    st = PAPER_PFACO.replace(ants=1, iterations=1, initial_jitter=0.0, Q=1000.0, rho=0.3)
+    c = Colony(g, s, t, st, seed=0)
+    c.iterate(np.zeros(1, np.uint8))
+    # 0.7 * 2.94 + 0.3 * 1000 / 4 = 77 > tau_max: shrunk by 0.6 until <= 15.
+    tau = c.pheromone()[0, 0]
+    raw = 0.7 * (0.98 * 3.0 + 0.02 * 0.01) + 75.0
+    while raw > 15.0:
+        raw *= 0.6
+    assert_allclose(tau, raw)
+
+
+def test_kernel_greedy_choice_is_the_eq9_argmax():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[6, 4], resolution=1.0)
+    g = GridGraph(w)
+    start, goal = (0, 0), (5, 2)
+    st = PAPER_PFACO.replace(ants=1, iterations=1, q0=1.0, corridor_pheromone=1.0,
+                             initial_jitter=0.0, eta_rep=0.0)
+    c = Colony(g, g.flat(start), g.flat(goal), st, seed=0)
+    c.iterate(np.zeros(1, np.uint8))
+    first = tuple(g.cells(c.best_path[1:2])[0])
+    moves = np.array([[1, 0], [0, 1], [1, 1]])
+    cand = np.array(start) + moves
+    d = np.linalg.norm(moves, axis=1)
+    L = np.linalg.norm(cand - np.array(goal), axis=1)
+    force = (np.array(goal) - np.array(start)) / np.linalg.norm(np.array(goal) - start)
+    cos = (moves / d[:, None]) @ force
+    weights = transition_weights(np.ones(3), pfaco_heuristic(d, L, cos, st.K), 0.5, 0.5)
+    assert first == tuple(cand[np.argmax(weights)])
+
+
+def test_same_seed_same_result(paper_city):
+    p = Planner(paper_city)
+    a = p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=7, smooth=True)
+    b = p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=7, smooth=True)
+    assert_allclose(a.path, b.path)
+    assert a.convergence == b.convergence
+
+
+@pytest.mark.parametrize('preset', sorted(PRESETS))
+def test_paths_collision_free_with_exact_endpoints(paper_city, preset):
+    p = Planner(paper_city)
+    settings = PRESETS[preset].replace(ants=15, iterations=6)
+    for seed in (0, 1):
+        r = p.plan(paper_city.start, paper_city.goal, planner=settings.algorithm,
+                   settings=settings, seed=seed, smooth=True)
+        for path in (r.path, r.grid_path):
+            assert p.checker.path_free(path)
+            assert_allclose(path[0], paper_city.start)
+            assert_allclose(path[-1], paper_city.goal)
+        assert r.length <= r.grid_length + 1e-9
+        best = r.convergence
+        assert all(b2 <= b1 for b1, b2 in zip(best, best[1:]))   # best never worsens
+        assert r.cell_length >= 37.1227 - 1e-4                   # never beats the optimum
+
+
+def trap_world():
+    # A cup open to the left around the start; the goal is to the right.
+    boxes = [([6, 2], [7, 10]), ([3, 9], [7, 10]), ([3, 2], [7, 3])]
+    return World.from_boxes(bounds_min=[0, 0], bounds_max=[14, 12], resolution=0.5,
+                            boxes=boxes, robot_radius=0.1)
+
+
+def test_stuck_ants_backtrack_and_arrive():
+    w = trap_world()
+    p = Planner(w)
+    st = PAPER_PFACO.replace(ants=5, iterations=3, q0=1.0)   # fully greedy: into the cup
+    r = p.plan([5.0, 6.0], [12.0, 6.0], planner='pfaco', settings=st, seed=0)
+    assert p.checker.path_free(r.path)
+    moves = len(r.grid_path) - 1
+    assert r.ant_steps > 5 * moves            # the ants had to step back out of the cup
+    assert all(h.arrived == 5 for h in r.history[:1])
+
+
+def test_moving_ai_maze_always_returns_a_path(benchmarks):
+    path = os.path.join(benchmarks, '2d', 'den312d.map')
+    w = load_map(path)
+    p = Planner(w)
+    scen = load_scenarios(path + '.scen')
+    for s in scen[::60]:
+        r = p.plan(s.start, s.goal, planner='pfaco', settings=SMALL, seed=1)
+        assert r.cell_length >= s.optimal - 1e-6
+        assert p.checker.path_free(r.path)
+
+
+def test_cancel_and_time_budget(paper_city):
+    p = Planner(paper_city)
+    seen = []
+
+    def cancel():
+        return len(seen) >= 2
+
+    r = p.plan(paper_city.start, paper_city.goal, settings=SMALL.replace(iterations=50),
+               seed=0, cancel=cancel, callback=seen.append)
+    assert r.stopped_by == 'cancel' and 2 <= r.iterations <= 3
+    assert np.isfinite(r.length) and p.checker.path_free(r.path)
+    with pytest.raises(PlanningCancelledError):
+        p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=0,
+               cancel=lambda: True)
+    r = p.plan(paper_city.start, paper_city.goal, seed=0, time_budget=0.3,
+               settings=Settings(iterations=100_000))
+    assert r.stopped_by == 'timeout' and r.iterations < 100_000
+    assert r.planning_time < 5.0 and p.checker.path_free(r.path)
+
+
+@pytest.mark.parametrize('bad', [
+    {'ants': 0}, {'iterations': -1}, {'tau_min': 20.0}, {'q0': 1.5}, {'rho': 0.0},
+    {'rho_min': 0.5, 'rho': 0.3}, {'local_rate': 1.0}, {'decay': 0.5},
+    {'corridor_pheromone': 0.5}, {'algorithm': 'dijkstra'}, {'alpha': float('nan')},
+    {'ants': 2.5},
+])
+def test_invalid_settings_are_refused(bad):
+    with pytest.raises(SettingsError):
+        Settings(**bad)
+    with pytest.raises(SettingsError):
+        Settings().replace(no_such_field=1)
+
+
+def test_random_box_worlds_invariants():
+    rng = np.random.default_rng(5)
+    for k in range(6):
+        ndim = 2 + k % 2
+        hi = np.full(ndim, 8.0)
+        boxes = []
+        for _ in range(6):
+            lo = rng.uniform(0, 7, ndim)
+            boxes.append((lo, lo + rng.uniform(0.3, 2.0, ndim)))
+        w = World.from_boxes(bounds_min=np.zeros(ndim), bounds_max=hi, resolution=0.5,
+                             boxes=boxes, robot_radius=0.1)
+        p = Planner(w)
+        free = np.argwhere(~w.occupied)
+        a, b = free[rng.choice(len(free), 2, replace=False)]
+        pa, pb = w.point_of(a), w.point_of(b)
+        if not p.connected(tuple(a), tuple(b)):
+            continue
+        r = p.plan(pa, pb, settings=SMALL.replace(ants=5, iterations=3), seed=k, smooth=True)
+        opt = p.plan(pa, pb, planner='astar')
+        assert r.cell_length >= opt.cell_length - 1e-9
+        assert p.checker.path_free(r.path)
+        assert_allclose(r.path[[0, -1]], [pa, pb])

@@ -1,0 +1,103 @@
+"""The planner facade: A* optimum, endpoints, domain errors, smoothing, the CLI."""
+
+import json
+import os
+
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+
+from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
+                                   StartOutsideMapError)
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import World
+from pfaco_ros.plan import main as cli_main
+
+PAPER_CITY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                          'config', 'worlds', 'paper_city.yaml')
+
+
+@pytest.fixture(scope='module')
+def city(paper_city):
+    return Planner(paper_city)
+
+
+def test_astar_optimum_on_paper_city(city, paper_city):
+    r = city.plan(paper_city.start, paper_city.goal, planner='astar')
+    assert abs(r.cell_length - 37.1227) < 1e-4
+    assert_allclose(r.path[0], paper_city.start)
+    assert_allclose(r.path[-1], paper_city.goal)
+    assert city.checker.path_free(r.path)
+
+
+def test_smoothing_shortens_and_stays_free(city, paper_city):
+    r = city.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True, seed=3)
+    assert r.length < r.grid_length - 3.0
+    assert r.length >= np.linalg.norm(paper_city.goal - paper_city.start)
+    assert city.checker.path_free(r.path)
+    assert_allclose(r.path[0], paper_city.start)
+    assert_allclose(r.path[-1], paper_city.goal)
+
+
+def test_hand_checkable_2d_astar():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[3, 3], resolution=1.0,
+                         boxes=[([1.2, 0.0], [1.8, 1.8])])
+    r = Planner(w).plan([0.5, 0.5], [2.5, 0.5], planner='astar')
+    # (0,0) -> (0,1) -> (1,2) is corner-cut free? (1,1) is blocked, so go round the top:
+    # (0,0) (0,1) (0,2) (1,2) (2,2) (2,1) (2,0): no diagonal around the blocked (1,1).
+    assert abs(r.cell_length - 6.0) < 1e-9
+
+
+def test_endpoint_errors(city):
+    with pytest.raises(StartOutsideMapError):
+        city.plan([50, 0, 1], [5, 17, 3], planner='astar')
+    with pytest.raises(StartOccupiedError):
+        city.plan([3, 1, 1], [5, 17, 3], planner='astar')          # inside box 1
+    with pytest.raises(GoalOccupiedError):
+        city.plan([1, -4, 1], [5, 2.2, 1], planner='astar')       # 0.2 m from box 1
+
+
+def test_unreachable_goal_fails_fast():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[10, 6], resolution=0.5,
+                         boxes=[([4.0, 0.0], [5.0, 6.0])], robot_radius=0.2)
+    p = Planner(w)
+    with pytest.raises(NoPathError, match='not reachable'):
+        p.plan([1, 3], [8, 3], planner='pfaco', seed=0)
+
+
+def test_start_equals_goal(city):
+    r = city.plan([1, -4, 1], [1, -4, 1], planner='pfaco', seed=0)
+    assert r.length == 0.0 and len(r.path) == 2
+
+
+def test_cli_json(capsys):
+    rc = cli_main(['--world', PAPER_CITY, '--planner', 'astar', '--json', '--smooth'])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out['success'] and out['error'] is None
+    assert abs(out['cell_length'] - 37.1227) < 1e-4
+    assert out['path'][0] == [1.0, -4.0, 1.0] and out['path'][-1] == [5.0, 17.0, 3.0]
+    for key in ('planner', 'length', 'grid_length', 'iterations', 'convergence', 'setup_s',
+                'time_s'):
+        assert key in out
+
+
+def test_cli_reports_domain_errors(capsys):
+    rc = cli_main(['--world', PAPER_CITY, '--planner', 'pfaco', '--start', '3', '1', '1',
+                   '--json'])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 1 and not out['success'] and out['error'] == 'START_OCCUPIED'
+
+
+def test_cli_colony_and_plot(capsys, tmp_path):
+    png = tmp_path / 'plan.png'
+    rc = cli_main(['--world', PAPER_CITY, '--planner', 'aco', '--ants', '8',
+                   '--iterations', '5', '--plot', str(png)])
+    assert rc == 0 and png.stat().st_size > 10_000
+    assert 'aco: length' in capsys.readouterr().out
+
+
+def test_cli_moving_ai_map(capsys, benchmarks):
+    rc = cli_main(['--map', os.path.join(benchmarks, '2d', 'den201d.map'), '--start', '11',
+                   '23', '--goal', '8', '23', '--planner', 'astar', '--json'])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and abs(out['cell_length'] - 3.0) < 1e-9
