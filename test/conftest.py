@@ -2,9 +2,9 @@
 
 import os
 
-import pytest
 
 from pfaco_ros.core.world import load_world_file
+import pytest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(HERE)

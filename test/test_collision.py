@@ -1,10 +1,10 @@
 """fcl collision checks: the robot's sphere swept along segments."""
 
 import numpy as np
-import pytest
 
 from pfaco_ros.core.collision import CollisionChecker
 from pfaco_ros.core.world import World
+import pytest
 
 
 @pytest.fixture(scope='module')

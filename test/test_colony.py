@@ -4,7 +4,6 @@ import os
 
 import numpy as np
 from numpy.testing import assert_allclose
-import pytest
 
 from pfaco_ros.core.colony import Colony
 from pfaco_ros.core.errors import PlanningCancelledError, SettingsError
@@ -14,6 +13,7 @@ from pfaco_ros.core.movingai import load_map, load_scenarios
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PAPER_ACO, PAPER_PFACO, PRESETS, Settings
 from pfaco_ros.core.world import World
+import pytest
 
 SMALL = Settings(ants=10, iterations=8)
 

@@ -3,12 +3,12 @@
 import os
 
 import numpy as np
-import pytest
 
 from pfaco_ros.core.astar import astar
 from pfaco_ros.core.errors import WorldError
 from pfaco_ros.core.graph import GridGraph
 from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
+import pytest
 
 MAPS_2D = ['den201d', 'den312d', 'Boston_0_256', 'maze512-32-9', 'random512-40-5',
            '64room_005']

@@ -5,13 +5,13 @@ import os
 
 import numpy as np
 from numpy.testing import assert_allclose
-import pytest
 
 from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
                                    StartOutsideMapError)
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import World
 from pfaco_ros.plan import main as cli_main
+import pytest
 
 PAPER_CITY = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                           'config', 'worlds', 'paper_city.yaml')

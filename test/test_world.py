@@ -2,11 +2,11 @@
 
 import numpy as np
 from numpy.testing import assert_allclose
-import pytest
 
 from pfaco_ros.core.errors import (GoalOutsideMapError, InvalidPoseError, StartOutsideMapError,
                                    WorldError, WorldTooLargeError)
 from pfaco_ros.core.world import load_world_file, World, world_from_dict
+import pytest
 
 
 def test_paper_city_grid(paper_city):

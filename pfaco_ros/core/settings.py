@@ -103,7 +103,8 @@ class Settings:
             if isinstance(value, float) and not math.isfinite(value):
                 raise SettingsError(f'{f.name} must be finite, got {value}')
         if self.algorithm not in ALGORITHMS:
-            raise SettingsError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+            raise SettingsError(f'algorithm must be one of {ALGORITHMS}, '
+                                f'got {self.algorithm!r}')
         if self.aco_heuristic not in ACO_HEURISTICS:
             raise SettingsError(f'aco_heuristic must be one of {ACO_HEURISTICS}, '
                                 f'got {self.aco_heuristic!r}')
