@@ -11,6 +11,7 @@ run from the source tree (``python3 bench/perf.py``) without an install.
 
 from __future__ import annotations
 
+from collections import Counter
 import importlib.metadata
 import math
 import multiprocessing
@@ -298,7 +299,7 @@ def path_cost(path: np.ndarray, boxes: np.ndarray, *, eta: float, rho0: float) -
 def cost_definition(eta: float, rho0: float) -> str:
     """One paragraph that defines the cost column."""
     return ('**Cost** = L + E: L the path length [m] and E = ∫ U_rep(ρ(s)) ds the threat '
-            f'exposure along it, with U_rep = ½·η·(1/ρ − 1/ρ0)² for ρ ≤ ρ0 (the paper\'s '
+            f"exposure along it, with U_rep = ½·η·(1/ρ − 1/ρ0)² for ρ ≤ ρ0 (the paper's "
             f'eq. 6) at η = {eta:g}, ρ0 = {rho0:g} m, fixed for every method; ρ(s) is the '
             'exact distance from the path point to the nearest obstacle box (before '
             'inflation, so ρ ≥ robot_radius on any valid path), sampled every 0.05 m. '
@@ -355,7 +356,7 @@ def reset_peak_rss() -> bool:
 
 
 def rss_bytes(field: str = 'VmRSS') -> int:
-    """Current (``VmRSS``) or peak (``VmHWM``) resident set size of this process [bytes]."""
+    """Return the current (``VmRSS``) or peak (``VmHWM``) resident set size [bytes]."""
     try:
         with open('/proc/self/status', encoding='ascii') as stream:
             for line in stream:
@@ -507,6 +508,36 @@ def ompl_plan(planner_obj, start, goal, *, planner: str = 'BITstar', time_limit:
     return run_in_child(_ompl_solve_here, planner_obj.checker, w.origin, w.upper,
                         np.asarray(start, float), np.asarray(goal, float), planner,
                         float(time_limit), int(seed), target, simplify, poll, timeout=limit)
+
+
+# -------------------------------------------------------------- Moving AI
+def select_scenarios(scenarios: list, n: int) -> list:
+    """Pick ``n`` scenarios spread evenly over the buckets (deterministic).
+
+    Bucket positions ``round(linspace(0, B - 1, n))``; from each chosen bucket the first
+    scenario not taken yet (file order); a bucket with none left passes to the next one.
+    """
+    if n <= 0 or not scenarios:
+        return []
+    buckets = sorted({s.bucket for s in scenarios})
+    by_bucket: Dict[int, list] = {b: [] for b in buckets}
+    for s in scenarios:
+        by_bucket[s.bucket].append(s)
+    n = min(n, len(scenarios))
+    if n == 1:
+        positions = [len(buckets) // 2]
+    else:
+        positions = np.round(np.linspace(0, len(buckets) - 1, n)).astype(int).tolist()
+    used: Counter = Counter()
+    out = []
+    for pos in positions:
+        for k in list(range(pos, len(buckets))) + list(range(pos - 1, -1, -1)):
+            b = buckets[k]
+            if used[b] < len(by_bucket[b]):
+                out.append(by_bucket[b][used[b]])
+                used[b] += 1
+                break
+    return out
 
 
 # -------------------------------------------------------------------- misc

@@ -13,8 +13,7 @@ Usage (from the repository root)::
 
     python3 bench/movingai.py                              # all maps, 20 / 10 scenarios
     python3 bench/movingai.py --quick                      # smoke run (small colony)
-    python3 bench/movingai.py --maps den201d den312d --n2d 20 --planners pfaco,aco \\
-        --ants 50 --iterations 50 --time-budget 5 --out-md docs/movingai_table.md
+    python3 bench/movingai.py --maps den201d den312d --planners pfaco,aco --time-budget 5
 
 Worlds follow the Moving AI conventions (pfaco_ros.core.movingai): cell i's centre is at
 coordinate i, the resolution is 1, the robot is a point, moves are 8- or 26-connected
@@ -24,20 +23,19 @@ without corner cutting. Colony run k of a map uses seed ``seed0 + k``.
 from __future__ import annotations
 
 import argparse
-from collections import Counter
 import gc
 import math
 from pathlib import Path
 import sys
 import time
 import traceback
-from typing import Dict, List
+from typing import List
 
 import benchlib as bl
 import numpy as np
 
 from pfaco_ros.core.errors import PlanningError
-from pfaco_ros.core.movingai import load_any, load_scenarios, Scenario
+from pfaco_ros.core.movingai import load_any, load_scenarios
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PRESETS
 
@@ -78,35 +76,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def select_scenarios(scenarios: List[Scenario], n: int) -> List[Scenario]:
-    """Pick ``n`` scenarios spread evenly over the buckets (deterministic).
-
-    Bucket positions ``round(linspace(0, B - 1, n))``; from each chosen bucket the first
-    scenario not taken yet (file order); a bucket with none left passes to the next one.
-    """
-    if n <= 0 or not scenarios:
-        return []
-    buckets = sorted({s.bucket for s in scenarios})
-    by_bucket: Dict[int, List[Scenario]] = {b: [] for b in buckets}
-    for s in scenarios:
-        by_bucket[s.bucket].append(s)
-    n = min(n, len(scenarios))
-    if n == 1:
-        positions = [len(buckets) // 2]
-    else:
-        positions = np.round(np.linspace(0, len(buckets) - 1, n)).astype(int).tolist()
-    used: Counter = Counter()
-    out = []
-    for pos in positions:
-        for k in list(range(pos, len(buckets))) + list(range(pos - 1, -1, -1)):
-            b = buckets[k]
-            if used[b] < len(by_bucket[b]):
-                out.append(by_bucket[b][used[b]])
-                used[b] += 1
-                break
-    return out
-
-
 def find_maps(data_dir: str, patterns) -> List[tuple]:
     """Return (map file, scenario file, dims) for every map, 2D first."""
     root = Path(data_dir)
@@ -131,7 +100,8 @@ def run_map(map_file, scen_file, dims, args, planners, bar) -> dict:
     world = load_any(str(map_file))
     P = Planner(world)
     prep = time.perf_counter() - t0
-    chosen = select_scenarios(load_scenarios(str(scen_file)), args.n2d if dims == 2 else args.n3d)
+    count = args.n2d if dims == 2 else args.n3d
+    chosen = bl.select_scenarios(load_scenarios(str(scen_file)), count)
     rows = []
     for k, sc in enumerate(chosen):
         start = np.asarray(sc.start, dtype=float)
@@ -253,7 +223,7 @@ def main(argv=None) -> int:
     # Compile the kernels on a small map first, so the first timed scenario is fair.
     small = min(maps, key=lambda m: m[0].stat().st_size)
     wmin = load_any(str(small[0]))
-    first = select_scenarios(load_scenarios(str(small[1])), 1)[0]
+    first = bl.select_scenarios(load_scenarios(str(small[1])), 1)[0]
     bl.warm_up(Planner(wmin), np.asarray(first.start, float), np.asarray(first.goal, float))
     print(f'{len(maps)} maps, {total} scenarios; planners A* + {", ".join(planners)}; '
           + '; '.join(f'{PLANNER_NAMES[p]}: {bl.settings_diff(colony_settings(args, p))}'

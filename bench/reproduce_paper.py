@@ -13,8 +13,8 @@ Usage (from the repository root)::
 
     python3 bench/reproduce_paper.py                      # 20 seeds, 50 ants x 50 iterations
     python3 bench/reproduce_paper.py --quick              # smoke run: 2 seeds, 10 iterations
-    python3 bench/reproduce_paper.py --seeds 20 --ants 50 --iterations 50 \\
-        --ompl-time auto 2 --ompl-seeds 5 --out-md docs/reproduction_table.md --fig-dir docs
+    python3 bench/reproduce_paper.py --seeds 20 --ants 50 --iterations 50 --ompl-seeds 5
+    python3 bench/reproduce_paper.py --ompl-time auto 0.5 2 --out-md docs/reproduction_table.md
 
 OMPL is optional (``pip install -r bench/requirements.txt``); without it the OMPL rows
 are skipped with a message. Every colony run is seeded (seed0 + k), so the lengths and
@@ -153,7 +153,7 @@ def _curve(values: List[float], n: int) -> np.ndarray:
 
 
 def run_astar(P: Planner, start, goal, args) -> dict:
-    """A* on the same grid (raw and smoothed), timed as the median of repeats."""
+    """Run A* on the same grid (raw and smoothed), timed as the median of repeats."""
     boxes = P.world.obstacle_boxes()
     raw = [P.plan(start, goal, planner='astar') for _ in range(args.astar_repeats)]
     smooth = [P.plan(start, goal, planner='astar', smooth=True, seed=args.seed0)
@@ -215,7 +215,7 @@ def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
            'optima); unsmoothed: the grid path with the exact start and goal joined (for OMPL: '
            'the raw solution); smoothed: after fcl-checked shortcutting (OMPL: '
            'simplifySolution()). Convergence iteration: first iteration whose best-so-far '
-           'cell length is within 1% of the run\'s final best. Duration: the colony\'s wall '
+           "cell length is within 1% of the run's final best. Duration: the colony's wall "
            'time (history[-1].elapsed; A*: its planning time; OMPL: solve time, simplification '
            'not included).')
     return t
@@ -247,7 +247,7 @@ def paper_table() -> bl.Table:
 
 
 def targets(colonies, astar, ompl_rows, args) -> bl.Table:
-    """The quality targets of issue 3, evaluated on this run."""
+    """Evaluate the quality targets of issue 3 on this run."""
     t = bl.Table(['target (issue 3)', 'measured', 'verdict'], title='Quality targets')
     opt = astar['cell']
     aco = next((r for k, r in colonies.items() if r['algo'] == 'aco'), None)
@@ -287,7 +287,8 @@ def targets(colonies, astar, ompl_rows, args) -> bl.Table:
                 for r in two if bl.finite([x['length'] for x in r['runs']]).size]
         if best:
             b, row = min(best, key=lambda x: x[0])
-            t.add(f'smoothed PFACO within 3% of OMPL\'s best {row["time"]:.3g} s path',
+            when = f'{row["time"]:.3g}'
+            t.add(f"smoothed PFACO within 3% of OMPL's best {when} s path",
                   f'{m_s:.4f} m vs {row["planner"]} {b:.4f} m: {m_s / b:.4f} ×',
                   verdict(m_s <= 1.03 * b))
         else:
