@@ -60,6 +60,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--ompl-planners', default=','.join(bl.OMPL_PLANNERS),
                    help='comma list of OMPL geometric planners (default %(default)s)')
     p.add_argument('--no-ompl', action='store_true', help='skip the OMPL rows')
+    p.add_argument('--near', type=float, default=1.05,
+                   help='report the first iteration within this factor of A* (default 1.05)')
     p.add_argument('--cost-eta', type=float, default=1.0, help='η of the cost [m] (default 1)')
     p.add_argument('--cost-rho0', type=float, default=1.0, help='ρ0 of the cost [m] (default 1)')
     p.add_argument('--out-md', default='docs/reproduction_table.md',
@@ -152,6 +154,12 @@ def _curve(values: List[float], n: int) -> np.ndarray:
     return a
 
 
+def near_iteration(curve: np.ndarray, threshold: float) -> float:
+    """Return the first (1-based) iteration whose best length is ≤ ``threshold``, or nan."""
+    hit = np.nonzero(np.asarray(curve) <= threshold)[0]
+    return float(hit[0] + 1) if hit.size else float('nan')
+
+
 def run_astar(P: Planner, start, goal, args) -> dict:
     """Run A* on the same grid (raw and smoothed), timed as the median of repeats."""
     boxes = P.world.obstacle_boxes()
@@ -189,19 +197,23 @@ def run_ompl(P: Planner, start, goal, times: List[float], args) -> List[dict]:
 def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
     t = bl.Table(['method', 'success', 'cell length [m]', 'unsmoothed length [m]',
                   'smoothed length [m]', 'cost (unsmoothed)', 'cost (smoothed)',
-                  'convergence iteration', 'duration [s]'],
+                  'convergence iteration', f'iteration to ≤ {args.near:g} × A* (runs)',
+                  'duration [s]'],
                  title=f'Table I, reproduced: paper_city, {args.ants} ants x '
                        f'{args.iterations} iterations, {args.seeds} seeds (mean ± sd)')
     for label, rec in colonies.items():
+        near = [near_iteration(c, args.near * astar['cell']) for c in rec['curve']]
         t.add(label, f'{len(rec["cell"])}/{args.seeds}', bl.mean_sd(rec['cell']),
               bl.mean_sd(rec['grid']), bl.mean_sd(rec['smooth']),
               bl.mean_sd(rec['cost_grid'], 2), bl.mean_sd(rec['cost_smooth'], 2),
-              bl.mean_sd(rec['conv'], 1), bl.mean_sd(rec['colony'], 3))
+              bl.mean_sd(rec['conv'], 1),
+              f'{bl.mean_sd(near, 1)} ({len(bl.finite(near))}/{len(near)})',
+              bl.mean_sd(rec['colony'], 3))
     t.add('A* (grid optimum)', '1/1', bl.fmt(astar['cell']), bl.fmt(astar['grid']), '—',
-          bl.fmt(astar['cost_grid'], 2), '—', '—', bl.fmt(astar['time'], 4))
+          bl.fmt(astar['cost_grid'], 2), '—', '—', '—', bl.fmt(astar['time'], 4))
     t.add('A* + smoothing', '1/1', bl.fmt(astar['cell']), bl.fmt(astar['grid']),
           bl.fmt(astar['smooth']), bl.fmt(astar['cost_grid'], 2),
-          bl.fmt(astar['cost_smooth'], 2), '—', bl.fmt(astar['time_smooth'], 4))
+          bl.fmt(astar['cost_smooth'], 2), '—', '—', bl.fmt(astar['time_smooth'], 4))
     for row in ompl_rows:
         runs = row['runs']
         ok = [r for r in runs if r['success']]
@@ -209,13 +221,17 @@ def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
                  for r in ok]
         t.add(f'OMPL {row["planner"]} @ {row["time"]:.3g} s', f'{len(ok)}/{len(runs)}', '—',
               bl.mean_sd([r['raw_length'] for r in ok]), bl.mean_sd([r['length'] for r in ok]),
-              '—', bl.mean_sd(costs, 2), '—',
+              '—', bl.mean_sd(costs, 2), '—', '—',
               bl.mean_sd([r['solve_time'] for r in runs], 3))
     t.note('cell length: the path through cell centres (comparable to A* and the Moving AI '
            'optima); unsmoothed: the grid path with the exact start and goal joined (for OMPL: '
            'the raw solution); smoothed: after fcl-checked shortcutting (OMPL: '
            'simplifySolution()). Convergence iteration: first iteration whose best-so-far '
-           "cell length is within 1% of the run's final best. Duration: the colony's wall "
+           "cell length is within 1% of the run's final best (a run that never improves "
+           'converges at 1: read it with the length); iteration to ≤ f × A*: first '
+           'iteration whose best cell length is within that factor of the grid optimum, '
+           "mean over the runs that reach it (their count in brackets). Duration: the colony's "
+           'wall '
            'time (history[-1].elapsed; A*: its planning time; OMPL: solve time, simplification '
            'not included).')
     return t
