@@ -500,7 +500,7 @@ class Colony:
         s = self.settings
         g = self.graph
         it = len(self.history) + 1
-        if np.isfinite(self.best_length):
+        if np.isfinite(self.best_length) and s.step_limit_factor > 0:
             best_moves = max(self.best_path.size - 1, 1)
             limit = int(np.ceil(s.step_limit_factor * best_moves)) + 1
         else:

@@ -83,7 +83,8 @@ class Settings:
     """R of eq. (11b): at iteration R, ρ returns to its initial value [-]."""
     # --- ants that get stuck, and engineering
     step_limit_factor: float = 2.0
-    """Once a path is known, an ant is abandoned after factor × (best path moves) steps [-]."""
+    """Once a path is known, abandon an ant after factor × (best path moves) steps;
+    0 = never (classic ACO: every ant walks until it arrives) [-]."""
     local_search: bool = True
     """Straighten the best ants' paths on the grid each iteration (not in the paper)."""
     local_search_ants: int = 1
@@ -136,8 +137,8 @@ class Settings:
                                 f'got {self.corridor_pheromone}')
         if self.decay < 1.0:
             raise SettingsError(f'decay must be at least 1 (the paper: ξ > 1), got {self.decay}')
-        if self.step_limit_factor < 1.0:
-            raise SettingsError('step_limit_factor must be at least 1, got '
+        if self.step_limit_factor != 0.0 and self.step_limit_factor < 1.0:
+            raise SettingsError('step_limit_factor must be 0 (no limit) or at least 1, got '
                                 f'{self.step_limit_factor}')
 
     def replace(self, **changes) -> 'Settings':
@@ -159,9 +160,12 @@ DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
 PAPER_PFACO = Settings(local_search=False)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
-PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False)
+#: Its ants walk until they arrive, as in classic ACO (no step limit).
+PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
+                     step_limit_factor=0.0)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
-ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False)
+ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
+                    step_limit_factor=0.0)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
