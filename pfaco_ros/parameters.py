@@ -1,0 +1,276 @@
+"""The node's parameters: declarations with descriptors, and their validation.
+
+The colony settings are not listed here: they are declared from the fields of
+:class:`pfaco_ros.core.settings.Settings` (name ``colony.<field>``, type from the default,
+description from the field's docstring), so a field added to the core becomes a
+parameter. Ranges are derived by asking ``Settings`` itself which of the usual bounds
+(0 and 1, for integers and reals) it accepts; every other rule (``tau_min < tau_max``,
+``rho_min <= rho``, ...) is checked by constructing ``Settings``, whose message becomes
+the rejection reason.
+"""
+
+from __future__ import annotations
+
+import ast
+from dataclasses import dataclass, fields
+import inspect
+import math
+from typing import Any, Dict, List, Mapping, Optional, Tuple
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+from .core.errors import SettingsError
+from .core.planner import PLANNERS
+from .core.settings import Settings
+from .core.world import DEFAULT_MAX_CELLS
+
+#: Prefix of the parameters generated from :class:`Settings`.
+SETTINGS_PREFIX = 'colony.'
+#: Settings fields that other node parameters set (``planner``, ``max_planning_time``).
+SETTINGS_SET_ELSEWHERE = ('algorithm', 'time_budget')
+#: Accepted values of ``path_orientation``.
+PATH_ORIENTATIONS = ('yaw_pitch', 'yaw')
+
+_INT_MAX = 2 ** 63 - 1
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    low: Optional[float] = None
+    high: Optional[float] = None
+    additional_constraints: str = ''
+
+    def descriptor(self) -> ParameterDescriptor:
+        """Return the ParameterDescriptor of this parameter (ranges with step 0)."""
+        d = ParameterDescriptor(name=self.name, description=self.description,
+                                read_only=self.read_only,
+                                additional_constraints=self.additional_constraints)
+        if self.low is None and self.high is None:
+            return d
+        if isinstance(self.default, bool):
+            return d
+        if isinstance(self.default, int):
+            low = int(self.low) if self.low is not None else -_INT_MAX
+            high = int(self.high) if self.high is not None else _INT_MAX
+            d.integer_range = [IntegerRange(from_value=low, to_value=high, step=0)]
+        elif isinstance(self.default, float):
+            low = float(self.low) if self.low is not None else -math.inf
+            high = float(self.high) if self.high is not None else math.inf
+            d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
+                                                         step=0.0)]
+        return d
+
+
+def node_specs(default_world: str = '') -> List[ParamSpec]:
+    """Return the node's own parameters (everything but the colony settings)."""
+    default = Settings()
+    b_min, b_max = [-2.0, -6.0, 0.0], [10.0, 20.0, 6.0]
+    return [
+        ParamSpec('planner', default.algorithm,
+                  'Planner to run: pfaco (the paper), aco (the baseline) or astar '
+                  '(optimal on the grid, for reference).',
+                  additional_constraints='one of ' + ', '.join(PLANNERS)),
+        ParamSpec('seed', 0, 'Random seed of the colony; the same seed gives the same path. '
+                  '-1: a fresh seed for every plan.', low=-1, high=2 ** 31 - 1),
+        ParamSpec('max_planning_time', 10.0,
+                  'Wall time limit of one plan [s]; when it runs out the best path so far '
+                  'is returned (WARN), or TIMEOUT if there is none. 0: no limit.',
+                  low=0.0, high=3600.0),
+        ParamSpec('smooth', True, 'Shortcut the grid path into an any-angle path (each '
+                  'shortcut checked with fcl) before publishing it.'),
+        ParamSpec('path_orientation', 'yaw_pitch',
+                  "Orientation of each pose of the plan: 'yaw_pitch' faces the direction of "
+                  "travel in 3D, 'yaw' only turns about z (level). The last pose takes the "
+                  "goal's orientation.",
+                  additional_constraints='one of ' + ', '.join(PATH_ORIENTATIONS)),
+        ParamSpec('goal_tolerance', 0.0,
+                  'For goals from the goal_pose topic: a goal inside an obstacle (or not '
+                  'reachable) is moved to the nearest reachable free cell within this '
+                  'distance [m]. The service uses its request tolerance.', low=0.0,
+                  high=1000.0),
+        ParamSpec('map_frame', 'map',
+                  'The planning frame. Maps, obstacles, start and goal must be in it (an '
+                  'empty frame_id counts as this frame); the plan is published in it.',
+                  read_only=True),
+        ParamSpec('world_file', default_world,
+                  'World file (YAML) planned on until a map, obstacles or obstacle_markers '
+                  'message arrives; default: the installed paper_city.yaml. Empty: none.',
+                  read_only=True),
+        ParamSpec('robot_radius', 0.3,
+                  'Clearance [m] kept from obstacles of worlds built from messages (map, '
+                  'obstacles, obstacle_markers). A world file sets its own.', low=0.0,
+                  high=100.0),
+        ParamSpec('bounds_min', b_min, 'Lower corner [x, y, z] of the planning volume for '
+                  'obstacles and obstacle_markers [m].'),
+        ParamSpec('bounds_max', b_max, 'Upper corner [x, y, z] of the planning volume for '
+                  'obstacles and obstacle_markers [m].'),
+        ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m].',
+                  low=0.0, high=1000.0),
+        ParamSpec('max_cells', DEFAULT_MAX_CELLS,
+                  'Refuse (before allocating) any world with more cells than this.',
+                  low=1, high=_INT_MAX),
+        ParamSpec('occupied_threshold', 65,
+                  'An OccupancyGrid cell is an obstacle when its value is at least this.',
+                  low=1, high=100),
+        ParamSpec('allow_unknown', True,
+                  'Plan through unknown (-1) OccupancyGrid cells (true) or treat them as '
+                  'obstacles (false).'),
+    ]
+
+
+def settings_specs() -> List[ParamSpec]:
+    """Return one parameter per :class:`Settings` field (but those set elsewhere)."""
+    docs = _field_docs(Settings)
+    out = []
+    for f in fields(Settings):
+        if f.name in SETTINGS_SET_ELSEWHERE:
+            continue
+        default = getattr(Settings(), f.name)
+        if not isinstance(default, (bool, int, float, str)):
+            continue
+        low, high = _probe_range(f.name, default)
+        out.append(ParamSpec(SETTINGS_PREFIX + f.name, default,
+                             docs.get(f.name, f.name), low=low, high=high))
+    return out
+
+
+def all_specs(default_world: str = '') -> List[ParamSpec]:
+    """Return every parameter the node declares."""
+    return node_specs(default_world) + settings_specs()
+
+
+def _field_docs(cls: type) -> Dict[str, str]:
+    """Return the docstring literal that follows each field of a dataclass."""
+    try:
+        tree = ast.parse(inspect.getsource(cls))
+    except (OSError, TypeError, SyntaxError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = ' '.join(nxt.value.value.split())
+    return docs
+
+
+def _accepts(name: str, value: Any) -> bool:
+    try:
+        Settings().replace(**{name: value})
+    except (SettingsError, TypeError, ValueError):
+        return False
+    return True
+
+
+def _probe_range(name: str, default: Any) -> Tuple[Optional[float], Optional[float]]:
+    """Find which of the bounds 0 and 1 ``Settings`` enforces on a numeric field.
+
+    Only the generic bounds are probed (against the default values of the other
+    fields): a lower bound of 0 or 1, an upper bound of 1. Anything finer is left to
+    the validation by ``Settings``. A bound is only taken when the value just beyond it
+    is refused and the bound (or just inside it) is accepted, so a bound that comes from
+    another field's default (``tau_max > tau_min``) is not mistaken for a range.
+    """
+    if isinstance(default, bool) or not isinstance(default, (int, float)):
+        return None, None
+    if isinstance(default, int):
+        if _accepts(name, -1):
+            return None, None
+        for low in (0, 1):
+            if _accepts(name, low):
+                return low, None
+        return None, None
+    tiny = 1e-9
+    low = high = None
+    if not _accepts(name, -tiny) and (_accepts(name, 0.0) or _accepts(name, tiny)):
+        low = 0.0
+    elif _accepts(name, 1.0) and not _accepts(name, 1.0 - 1e-6):
+        low = 1.0
+    if not _accepts(name, 1.0 + 1e-6) and (_accepts(name, 1.0) or _accepts(name, 1.0 - 1e-6)):
+        high = 1.0
+    return low, high
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """The validated parameter values, copied once into the core's types."""
+
+    planner: str
+    settings: Settings
+    seed: int
+    max_planning_time: float
+    smooth: bool
+    path_orientation: str
+    goal_tolerance: float
+    map_frame: str
+    world_file: str
+    robot_radius: float
+    bounds_min: Tuple[float, ...]
+    bounds_max: Tuple[float, ...]
+    resolution: float
+    max_cells: int
+    occupied_threshold: int
+    allow_unknown: bool
+
+    @classmethod
+    def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
+        """Validate parameter values; raise :class:`SettingsError` with the reason."""
+        v = dict(values)
+        planner = v['planner']
+        if planner not in PLANNERS:
+            raise SettingsError(f"planner must be one of {', '.join(PLANNERS)}, got "
+                                f'{planner!r}')
+        if v['path_orientation'] not in PATH_ORIENTATIONS:
+            raise SettingsError(f"path_orientation must be one of {', '.join(PATH_ORIENTATIONS)}"
+                                f", got {v['path_orientation']!r}")
+        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance', 'resolution'):
+            x = v[name]
+            if not math.isfinite(x) or x < 0.0:
+                raise SettingsError(f'{name} must be a finite number >= 0, got {x}')
+        if v['resolution'] <= 0.0:
+            raise SettingsError(f"resolution must be positive, got {v['resolution']}")
+        if not v['map_frame']:
+            raise SettingsError('map_frame must not be empty')
+        lo, hi = list(v['bounds_min']), list(v['bounds_max'])
+        if len(lo) != 3 or len(hi) != 3:
+            raise SettingsError(f'bounds_min and bounds_max need 3 values [x, y, z], got '
+                                f'{len(lo)} and {len(hi)}')
+        if not all(math.isfinite(x) for x in lo + hi):
+            raise SettingsError('bounds_min and bounds_max must be finite')
+        if any(b <= a for a, b in zip(lo, hi)):
+            raise SettingsError(f'bounds_max {hi} must exceed bounds_min {lo} on every axis')
+        cells = math.prod(max(1, math.ceil((b - a) / v['resolution'] - 1e-9))
+                          for a, b in zip(lo, hi))
+        if cells > v['max_cells']:
+            raise SettingsError(f"bounds_min..bounds_max at resolution {v['resolution']} m "
+                                f"give {cells} cells, more than max_cells={v['max_cells']}")
+        if not 1 <= v['occupied_threshold'] <= 100:
+            raise SettingsError('occupied_threshold must be in 1..100, got '
+                                f"{v['occupied_threshold']}")
+        if v['max_cells'] < 1:
+            raise SettingsError(f"max_cells must be at least 1, got {v['max_cells']}")
+        if v['seed'] < -1:
+            raise SettingsError(f"seed must be >= -1, got {v['seed']}")
+        changes = {name[len(SETTINGS_PREFIX):]: value for name, value in v.items()
+                   if name.startswith(SETTINGS_PREFIX)}
+        try:
+            settings = Settings(**changes)
+        except TypeError as exc:
+            raise SettingsError(str(exc)) from exc
+        return cls(planner=planner, settings=settings, seed=int(v['seed']),
+                   max_planning_time=float(v['max_planning_time']), smooth=bool(v['smooth']),
+                   path_orientation=v['path_orientation'],
+                   goal_tolerance=float(v['goal_tolerance']), map_frame=v['map_frame'],
+                   world_file=v['world_file'], robot_radius=float(v['robot_radius']),
+                   bounds_min=tuple(float(x) for x in lo),
+                   bounds_max=tuple(float(x) for x in hi), resolution=float(v['resolution']),
+                   max_cells=int(v['max_cells']),
+                   occupied_threshold=int(v['occupied_threshold']),
+                   allow_unknown=bool(v['allow_unknown']))
