@@ -4,7 +4,10 @@ The robot is a sphere of ``robot_radius``; swept along a segment it is a
 capsule. Obstacles are the world's boxes before inflation (box worlds) or its
 obstacle voxels merged into boxes (voxel worlds), held in one fcl broad-phase
 manager (a dynamic AABB tree). 2D worlds are embedded in the plane z = 0 with
-obstacles extruded through it. Leaving the bounds counts as a collision.
+obstacles extruded through it. Leaving the grid counts as a collision; the grid
+is the bounds, except that a partial last layer of cells (when the bounds are
+not a multiple of the resolution) reaches up to one cell past ``bounds.max``,
+as the discretisation rule makes those cells part of the grid.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ class CollisionChecker:
     def __init__(self, world: World):
         self.world = world
         self.radius = max(world.robot_radius, _MIN_RADIUS)
+        self.lower = world.origin
+        self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
         boxes = world.obstacle_boxes()
         self.box_count = len(boxes)
         objects = []
@@ -45,7 +50,7 @@ class CollisionChecker:
     def point_free(self, point: Sequence[float]) -> bool:
         """Return True if the robot centred at ``point`` [m] touches nothing."""
         p = np.asarray(point, dtype=float)
-        if not self.world.contains(p):
+        if not self._inside(p):
             return False
         obj = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(_to3(p, 0.0)))
         return not self._collides(obj)
@@ -53,7 +58,7 @@ class CollisionChecker:
     def segment_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
         """Return True if the robot swept from ``a`` to ``b`` [m] touches nothing."""
         a3, b3 = _to3(np.asarray(a, float), 0.0), _to3(np.asarray(b, float), 0.0)
-        if not (self.world.contains(a) and self.world.contains(b)):
+        if not (self._inside(a) and self._inside(b)):
             return False
         if not self.box_count:
             return True
@@ -72,6 +77,10 @@ class CollisionChecker:
     def path_free(self, path: np.ndarray) -> bool:
         """Return True if every segment of ``path`` (N, ndim) [m] is collision-free."""
         return len(path) > 0 and self.first_collision(path) is None
+
+    def _inside(self, p) -> bool:
+        p = np.asarray(p, dtype=float)
+        return bool(np.all(p >= self.lower - 1e-9) and np.all(p <= self.upper + 1e-9))
 
     def _collides(self, obj: fcl.CollisionObject) -> bool:
         data = fcl.CollisionData(request=fcl.CollisionRequest())

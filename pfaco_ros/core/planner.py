@@ -132,10 +132,7 @@ class Planner:
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
             nodes = colony.best_path
         centres = g.points(nodes)
-        grid = _with_endpoints(centres, start, goal)
-        bad = self.checker.first_collision(grid)
-        if bad is not None:
-            raise PlanningError(f'internal error: grid path segment {bad} collides')
+        grid = self._join_endpoints(centres, start, goal)
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -146,6 +143,35 @@ class Planner:
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps)
+
+
+    def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
+                        goal: np.ndarray) -> np.ndarray:
+        """Join the exact endpoints to the cell path, checking every segment with fcl.
+
+        An endpoint whose segment to its cell centre touches an obstacle (it sits in
+        a corner of its cell close to one) is joined to the next centres instead;
+        if none of the first few is reachable the endpoint is refused.
+        """
+        grid = _with_endpoints(centres, start, goal)
+        bad = self.checker.first_collision(grid)
+        if bad is None:
+            return grid
+        for k in range(1, min(4, len(centres))):
+            cand = _with_endpoints(centres[k:], start, goal)
+            if self.checker.first_collision(cand) is None:
+                return cand
+        for k in range(1, min(4, len(centres))):
+            cand = _with_endpoints(centres[:len(centres) - k], start, goal)
+            if self.checker.first_collision(cand) is None:
+                return cand
+        if bad == 0:
+            raise StartOccupiedError(f'start {start.tolist()} is too close to an obstacle to '
+                                     'leave its cell without touching it')
+        if bad == len(grid) - 2:
+            raise GoalOccupiedError(f'goal {goal.tolist()} is too close to an obstacle to be '
+                                    'reached without touching it')
+        raise PlanningError(f'internal error: grid path segment {bad} collides')
 
 
 def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -5,7 +5,9 @@ The discretisation follows ``shared/worlds/README.md`` exactly:
 * the grid has ``ceil((max - min) / resolution)`` cells per axis and cell ``i``
   has its centre at ``min + (i + 0.5) * resolution``;
 * a cell is occupied when its centre lies inside some obstacle box grown by
-  ``robot_radius`` on every side (closed intervals);
+  ``robot_radius`` on every side (closed intervals); a grown box too thin to
+  contain any cell centre along an axis blocks the cells it overlaps on that
+  axis instead, so that no grid move can cross it;
 * start and goal are snapped to the cell that contains them.
 
 Array axes are the world axes: ``occupied[ix, iy]`` in 2D and
@@ -183,6 +185,15 @@ class World:
         for bmin, bmax in box_arr:
             lo_i = np.ceil((bmin - radius - lo) / res - 0.5 - _EPS).astype(np.int64)
             hi_i = np.floor((bmax + radius - lo) / res - 0.5 + _EPS).astype(np.int64)
+            # A grown box so thin that no cell centre lies inside it along an axis
+            # would be invisible to the centre rule and grid paths would cross it:
+            # along such an axis it blocks the cells it overlaps instead.
+            thin = hi_i < lo_i
+            if thin.any():
+                lo_o = np.floor((bmin - radius - lo) / res).astype(np.int64)
+                hi_o = np.ceil((bmax + radius - lo) / res).astype(np.int64) - 1
+                lo_i = np.where(thin, lo_o, lo_i)
+                hi_i = np.where(thin, np.maximum(hi_o, lo_o), hi_i)
             lo_i = np.maximum(lo_i, 0)
             hi_i = np.minimum(hi_i, np.asarray(shape) - 1)
             if np.any(hi_i < lo_i):
