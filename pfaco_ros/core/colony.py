@@ -21,7 +21,7 @@ import numba
 import numpy as np
 
 from .graph import GridGraph
-from .potential import compute_field, PotentialField
+from .potential import repulsion_vectors
 from .result import IterationStats
 from .settings import Settings
 
@@ -59,7 +59,7 @@ _FAST = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}   # no 'nnan'/'ninf': inf 
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
-def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction, dgoal,
+def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, xi_att,
                start, goal, mode, alpha, beta, q0, K, contrast, res,
                local_rate, tau0, tau_min, tau_max, reset_value, shrink,
                n_ants, step_limit, visited, where, stamp, rng, stop):
@@ -83,6 +83,7 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction, 
     dl = np.empty(nm, dtype=np.float64)
     qv = np.empty(nm, dtype=np.float64)
     coords = np.empty(ndim, dtype=np.int64)
+    fdir = np.zeros(ndim, dtype=np.float64)
     gcoords = np.empty(ndim, dtype=np.int64)
     rem = goal
     for k in range(ndim):
@@ -144,14 +145,30 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, direction, 
                     chosen = cand[0]
                 else:
                     dsum = 0.0
+                    if mode == 2:
+                        # eq. (7): the resultant force at the ant's cell,
+                        # F = F_att + F_rep = ξ (q_g − q) + F_rep(q), as a unit vector.
+                        fn = 0.0
+                        for k in range(ndim):
+                            fdir[k] = xi_att * (gcoords[k] - coords[k]) * res \
+                                + repulsion[cur, k]
+                            fn += fdir[k] * fdir[k]
+                        fn = np.sqrt(fn)
+                        if fn > 0.0:
+                            for k in range(ndim):
+                                fdir[k] /= fn
                     for c in range(nc):
                         m = cand[c]
-                        dg = dgoal[cur + deltas[m]]      # distance candidate -> goal [m]
+                        dg = 0.0
+                        for k in range(ndim):
+                            e = coords[k] + vecs[m, k] - gcoords[k]
+                            dg += e * e
+                        dg = np.sqrt(dg) * res           # distance candidate -> goal [m]
                         if mode == 2:
                             # eqs. (7)-(8): θ between the move and the resultant force.
                             cos_t = 0.0
                             for k in range(ndim):
-                                cos_t += unit[m, k] * direction[cur, k]
+                                cos_t += unit[m, k] * fdir[k]
                             # sqrt(q) = sqrt(K)·exp(cos θ·contrast / 2), see β below.
                             qv[c] = np.exp(cos_t * half_contrast)
                             dl[c] = costs[m] + dg        # d_ij + L_jg
@@ -390,6 +407,35 @@ def _clamp(tau, nodes, scale, lo, hi):
         tau[j] = t / scale
 
 
+class Scratch:
+    """Per-cell work arrays of the ants (tabu stamps, path positions), reusable.
+
+    One colony at a time may use a scratch; the stamp keeps increasing across
+    runs, so the arrays never need clearing.
+    """
+
+    def __init__(self, size: int):
+        self.visited = np.zeros(size, dtype=np.int32)
+        self.where = np.zeros(size, dtype=np.int32)
+        self.stamp = 0
+        self.lock = threading.Lock()
+
+    def fresh(self) -> None:
+        """Clear the stamps before they could overflow int32."""
+        if self.stamp > 2 ** 31 - 10_000_000:
+            self.visited[:] = 0
+            self.stamp = 0
+
+
+def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float
+                     ) -> np.ndarray:
+    """F_rep of eq. (6) at every padded flat index, shape (cells, ndim), float32."""
+    _, force = repulsion_vectors(graph.world, eta_rep=eta_rep, repulsion_range=repulsion_range)
+    out = np.zeros(graph.shape + (graph.ndim,), dtype=np.float32)
+    out[tuple(slice(1, -1) for _ in range(graph.ndim))] = force
+    return out.reshape(-1, graph.ndim)
+
+
 class Colony:
     """An ACO or PFACO run between two cells of a graph.
 
@@ -403,12 +449,15 @@ class Colony:
         Algorithm and parameters.
     seed : int or numpy.random.Generator, optional
         Source of all randomness.
-    field : PotentialField, optional
-        A precomputed field for this world and goal (PFACO).
+    repulsion : ndarray, optional
+        :func:`padded_repulsion` of this graph and settings (computed if absent).
+    scratch : Scratch, optional
+        Reusable work arrays (allocated if absent).
     """
 
     def __init__(self, graph: GridGraph, start: int, goal: int, settings: Settings, *,
-                 seed=None, field: Optional[PotentialField] = None):
+                 seed=None, repulsion: Optional[np.ndarray] = None,
+                 scratch: Optional['Scratch'] = None):
         self.graph = graph
         self.start = int(start)
         self.goal = int(goal)
@@ -420,32 +469,14 @@ class Colony:
         self.pfaco = s.algorithm == 'pfaco'
         if self.pfaco:
             self.mode = MODE_PFACO
-            goal_point = graph.points(np.array([goal]))[0]
-            self.field = field or compute_field(graph.world, goal_point, xi_att=s.xi_att,
-                                                eta_rep=s.eta_rep,
-                                                repulsion_range=s.repulsion_range)
-            direction = np.zeros(graph.shape + (graph.ndim,), dtype=np.float32)
-            direction[tuple(slice(1, -1) for _ in range(graph.ndim))] = self.field.direction
-            self.direction = direction.reshape(n, graph.ndim)
+            self.repulsion = repulsion if repulsion is not None else padded_repulsion(
+                graph, eta_rep=s.eta_rep, repulsion_range=s.repulsion_range)
         else:
             self.mode = MODE_ACO_GOAL if s.aco_heuristic == 'goal' else MODE_ACO_STEP
-            self.field = None
-            self.direction = np.zeros((1, graph.ndim), dtype=np.float32)
-        # Distance from every cell centre to the goal [m], for η and L_jg.
-        goal_pt = graph.points(np.array([goal]))[0]
-        centres = [graph.world.origin[k] + (np.arange(graph.shape[k]) - 0.5)
-                   * graph.world.resolution - goal_pt[k] for k in range(graph.ndim)]
-        sq = np.zeros(graph.shape, dtype=np.float64)
-        for k, c in enumerate(centres):
-            shape = [1] * graph.ndim
-            shape[k] = c.size
-            sq = sq + (c ** 2).reshape(shape)
-        self.dgoal = np.sqrt(sq).astype(np.float32).reshape(-1)
+            self.repulsion = np.zeros((1, graph.ndim), dtype=np.float32)
+        self.scratch = scratch if scratch is not None else Scratch(n)
         self.tau = self._initial_pheromone()
         self.scale = 1.0
-        self.visited = np.zeros(n, dtype=np.int32)
-        self.where = np.zeros(n, dtype=np.int32)
-        self.stamp = 0
         self.rng_state = np.array([self.rng.integers(0, 2 ** 63)], dtype=np.uint64)
         self.rho = s.rho
         self.best_path = np.empty(0, dtype=np.int64)
@@ -510,12 +541,13 @@ class Colony:
         else:
             contrast = 1.0
         reset_value = s.tau_reset_factor * (s.tau_min + s.tau_max)
-        lengths, steps, flat, offsets, self.stamp, ran = _walk_ants(
+        sc = self.scratch
+        lengths, steps, flat, offsets, sc.stamp, ran = _walk_ants(
             g.mask, g.deltas, g.costs, g.unit, g.move_vecs, g.strides, self.tau, self.scale,
-            self.direction, self.dgoal, self.start, self.goal, self.mode, s.alpha, s.beta,
+            self.repulsion, s.xi_att, self.start, self.goal, self.mode, s.alpha, s.beta,
             s.q0, s.K, contrast, g.world.resolution, s.local_rate, s.tau0, s.tau_min, s.tau_max,
-            reset_value, s.tau_shrink, s.ants, limit, self.visited, self.where,
-            self.stamp, self.rng_state, stop)
+            reset_value, s.tau_shrink, s.ants, limit, sc.visited, sc.where,
+            sc.stamp, self.rng_state, stop)
         self.ant_steps += int(steps.sum())
         paths = [flat[offsets[a]:offsets[a + 1]] for a in range(s.ants)]
         if s.local_search:
@@ -592,6 +624,7 @@ class Colony:
         run the same way. Returns 'cancel', 'timeout' or None (completed).
         """
         s = self.settings
+        self.scratch.fresh()
         stop = np.zeros(1, dtype=np.uint8)
         t0 = time.perf_counter()
         deadline = t0 + s.time_budget if s.time_budget > 0 else None

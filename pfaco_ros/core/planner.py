@@ -7,6 +7,7 @@ ACO or PFACO. Every path it returns has been checked with fcl.
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable, Optional, Sequence
 
@@ -15,7 +16,7 @@ from scipy import ndimage
 
 from .astar import astar
 from .collision import CollisionChecker
-from .colony import Colony
+from .colony import Colony, padded_repulsion, Scratch
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
@@ -44,7 +45,22 @@ class Planner:
         # exactly when they are face-connected: label the components once.
         self.labels, self.components = ndimage.label(~world.occupied)
         self.checker = CollisionChecker(world)
+        self._repulsion = {}
+        self._repulsion_lock = threading.Lock()
+        self._scratch = Scratch(self.graph.mask.size)
         self.setup_time = time.perf_counter() - t0
+
+    def repulsion(self, settings: Settings) -> np.ndarray:
+        """Return F_rep for these settings' η and ρ0, computed once per world and kept."""
+        key = (settings.eta_rep, settings.repulsion_range)
+        with self._repulsion_lock:
+            if key not in self._repulsion:
+                if len(self._repulsion) >= 4:
+                    self._repulsion.pop(next(iter(self._repulsion)))
+                self._repulsion[key] = padded_repulsion(
+                    self.graph, eta_rep=settings.eta_rep,
+                    repulsion_range=settings.repulsion_range)
+            return self._repulsion[key]
 
     # -------------------------------------------------------------- queries
     def snap(self, point: Sequence[float], *, is_goal: bool) -> tuple:
@@ -120,8 +136,18 @@ class Planner:
             settings = (settings or Settings()).replace(algorithm=planner)
             if time_budget is not None:
                 settings = settings.replace(time_budget=float(time_budget))
-            colony = Colony(g, s_flat, g_flat, settings, seed=seed)
-            stopped = colony.run(cancel=cancel, callback=callback)
+            repulsion = self.repulsion(settings) if planner == 'pfaco' else None
+            # The shared work arrays serve one run at a time; a concurrent run
+            # (another thread planning on the same world) gets its own.
+            owned = self._scratch.lock.acquire(blocking=False)
+            scratch = self._scratch if owned else Scratch(g.mask.size)
+            try:
+                colony = Colony(g, s_flat, g_flat, settings, seed=seed, repulsion=repulsion,
+                                scratch=scratch)
+                stopped = colony.run(cancel=cancel, callback=callback)
+            finally:
+                if owned:
+                    self._scratch.lock.release()
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
@@ -143,7 +169,6 @@ class Planner:
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps)
-
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:

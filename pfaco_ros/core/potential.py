@@ -63,35 +63,50 @@ def repulsive_force_magnitude(rho: np.ndarray, eta: float, rho0: float) -> np.nd
     return np.where(rho <= rho0, f, 0.0)
 
 
+def repulsion_vectors(world: World, *, eta_rep: float, repulsion_range: float):
+    """Goal-independent part of the field: ρ(q) and F_rep at every cell centre.
+
+    Returns
+    -------
+    clearance : ndarray of float32, shape world.shape
+        ρ(q) [m] (``inf`` in a world with no obstacle).
+    force : ndarray of float32, shape world.shape + (ndim,)
+        F_rep = −∇U_rep = |F_rep| ∇ρ, zero beyond ρ0 and inside obstacles.
+    """
+    res = world.resolution
+    if world.occupied.any():
+        rho = ndimage.distance_transform_edt(~world.occupied, sampling=res).astype(np.float32)
+    else:
+        rho = np.full(world.shape, np.inf, dtype=np.float32)
+    mag = repulsive_force_magnitude(rho, eta_rep, repulsion_range).astype(np.float32)
+    mag[world.occupied] = 0.0          # no force inside obstacles (ρ = 0 there)
+    force = np.zeros(world.shape + (world.ndim,), dtype=np.float32)
+    if not np.any(mag):
+        return rho, force
+    finite_rho = np.where(np.isfinite(rho), rho, 0.0)
+    for axis in range(world.ndim):
+        if world.shape[axis] > 1:
+            force[..., axis] = mag * np.gradient(finite_rho, res, axis=axis)
+    return rho, force
+
+
 def compute_field(world: World, goal: np.ndarray, *, xi_att: float, eta_rep: float,
                   repulsion_range: float) -> PotentialField:
     """Compute the resultant force direction at every cell centre.
 
     F_att = −∇U_att = ξ (q_g − q); F_rep = −∇U_rep = |F_rep| ∇ρ, with ∇ρ the
-    unit direction away from the nearest obstacle.
+    unit direction away from the nearest obstacle. (The colony evaluates the same
+    sum per visited cell, from :func:`repulsion_vectors`, instead of over the
+    whole grid for every goal.)
     """
     goal = np.asarray(goal, dtype=float)
-    res = world.resolution
-    free = ~world.occupied
-    if world.occupied.any():
-        rho = ndimage.distance_transform_edt(free, sampling=res).astype(np.float32)
-    else:
-        rho = np.full(world.shape, np.inf, dtype=np.float32)
-    rep = repulsive_force_magnitude(rho, eta_rep, repulsion_range).astype(np.float32)
-    rep[world.occupied] = 0.0          # no force inside obstacles (ρ = 0 there)
-    ndim = world.ndim
-    force = np.empty(world.shape + (ndim,), dtype=np.float32)
-    finite_rho = np.where(np.isfinite(rho), rho, 0.0)
-    for axis in range(ndim):
-        idx_shape = [1] * ndim
+    rho, force = repulsion_vectors(world, eta_rep=eta_rep, repulsion_range=repulsion_range)
+    force = force.astype(np.float64)
+    for axis in range(world.ndim):
+        idx_shape = [1] * world.ndim
         idx_shape[axis] = world.shape[axis]
-        centre = world.origin[axis] + (np.arange(world.shape[axis]) + 0.5) * res
-        att = xi_att * (goal[axis] - centre).reshape(idx_shape)
-        if world.shape[axis] > 1:
-            grad = np.gradient(finite_rho, res, axis=axis)
-        else:
-            grad = np.zeros(world.shape, dtype=np.float32)
-        force[..., axis] = att + rep * grad
+        centre = world.origin[axis] + (np.arange(world.shape[axis]) + 0.5) * world.resolution
+        force[..., axis] += xi_att * (goal[axis] - centre).reshape(idx_shape)
     norm = np.sqrt(np.einsum('...i,...i->...', force, force))
     with np.errstate(divide='ignore', invalid='ignore'):
         direction = np.where(norm[..., None] > 0, force / norm[..., None], 0.0)
