@@ -56,6 +56,6 @@ def test_voxel_world_checks_voxels():
     raw[2:4, :5] = True
     world = World.from_voxels(raw, origin=[0, 0], resolution=1.0)
     checker = CollisionChecker(world)
-    assert checker.box_count == 5          # one box per row: runs merged along x
+    assert checker.box_count == 1          # runs merged along x, then along y
     assert not checker.segment_free([0.5, 0.5], [5.5, 0.5])
     assert checker.segment_free([0.5, 5.5], [5.5, 5.5])

@@ -376,7 +376,11 @@ def _check_boxes(boxes: Sequence[Any], ndim: int) -> np.ndarray:
 
 
 def _voxel_runs_to_boxes(raw: np.ndarray, origin: np.ndarray, res: float) -> np.ndarray:
-    """Merge runs of True voxels along axis 0 into boxes (B, 2, ndim) [m]."""
+    """Cover the True voxels with boxes (B, 2, ndim) [m], exactly.
+
+    Runs along axis 0 are merged first; runs with the same extent on adjacent
+    rows of axis 1 (and the same other indices) are then merged into one box.
+    """
     ndim = raw.ndim
     moved = np.moveaxis(raw, 0, -1).reshape(-1, raw.shape[0])
     padded = np.zeros((moved.shape[0], moved.shape[1] + 2), dtype=np.int8)
@@ -384,13 +388,28 @@ def _voxel_runs_to_boxes(raw: np.ndarray, origin: np.ndarray, res: float) -> np.
     diff = np.diff(padded, axis=1)
     rows, starts = np.nonzero(diff == 1)
     _, ends = np.nonzero(diff == -1)
-    rest = np.array(np.unravel_index(rows, raw.shape[1:])).T if ndim > 1 else None
-    lo_idx = np.empty((rows.size, ndim), dtype=float)
-    hi_idx = np.empty((rows.size, ndim), dtype=float)
-    lo_idx[:, 0], hi_idx[:, 0] = starts, ends
-    lo_idx[:, 1:] = rest
-    hi_idx[:, 1:] = rest + 1
-    out = np.empty((rows.size, 2, ndim), dtype=float)
+    rest = np.array(np.unravel_index(rows, raw.shape[1:])).T.reshape(rows.size, ndim - 1)
+    y = rest[:, 0]
+    others = rest[:, 1:]
+    # Sort by (other axes, run start, run end, y) and cut where a key changes or y jumps.
+    keys = [y, ends, starts] + [others[:, k] for k in range(others.shape[1] - 1, -1, -1)]
+    order = np.lexsort(keys)
+    y, starts, ends, others = y[order], starts[order], ends[order], others[order]
+    new = np.ones(y.size, dtype=bool)
+    if y.size > 1:
+        same = (starts[1:] == starts[:-1]) & (ends[1:] == ends[:-1]) & (y[1:] == y[:-1] + 1)
+        if others.shape[1]:
+            same &= np.all(others[1:] == others[:-1], axis=1)
+        new[1:] = ~same
+    first = np.nonzero(new)[0]
+    last = np.append(first[1:], y.size) - 1
+    lo_idx = np.empty((first.size, ndim), dtype=float)
+    hi_idx = np.empty((first.size, ndim), dtype=float)
+    lo_idx[:, 0], hi_idx[:, 0] = starts[first], ends[first]
+    lo_idx[:, 1], hi_idx[:, 1] = y[first], y[last] + 1
+    lo_idx[:, 2:] = others[first]
+    hi_idx[:, 2:] = others[first] + 1
+    out = np.empty((first.size, 2, ndim), dtype=float)
     out[:, 0] = origin + lo_idx * res
     out[:, 1] = origin + hi_idx * res
     return out
