@@ -353,6 +353,20 @@ def _grid_shape(lo: np.ndarray, hi: np.ndarray, res: float, max_cells: int) -> t
 
 
 def _check_boxes(boxes: Sequence[Any], ndim: int) -> np.ndarray:
+    if isinstance(boxes, np.ndarray) and boxes.ndim == 3 and boxes.shape[1] == 2:
+        # An array of boxes (B, 2, ndim): validated at once.
+        arr = boxes.astype(float)
+        if arr.shape[2] != ndim:
+            raise WorldError(f'boxes must have {ndim} coordinates per corner like the bounds')
+        if not np.all(np.isfinite(arr)):
+            k = int(np.argmax(~np.all(np.isfinite(arr), axis=(1, 2))))
+            raise WorldError(f'boxes[{k}] has a NaN or infinite coordinate')
+        bad = np.any(arr[:, 1] < arr[:, 0], axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise WorldError(f'boxes[{k}] has min {arr[k, 0].tolist()} greater than max '
+                             f'{arr[k, 1].tolist()} on some axis')
+        return arr
     out = np.zeros((len(boxes), 2, ndim), dtype=float)
     for k, box in enumerate(boxes):
         if isinstance(box, dict):
