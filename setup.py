@@ -27,6 +27,8 @@ setup(
     entry_points={
         'console_scripts': [
             'pfaco_plan = pfaco_ros.plan:main',
+            'planner_node = pfaco_ros.node:main',
+            'plan_client = pfaco_ros.client:main',
         ],
     },
 )

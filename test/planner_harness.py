@@ -1,0 +1,188 @@
+"""Test harness of the planner node: its own rclpy context, an executor thread, a peer node.
+
+Every wait is on a condition that the peer's callbacks notify, or on a future, each with
+a timeout; nothing sleeps blindly.
+"""
+
+import os
+import threading
+import time
+from typing import Callable, List, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.srv import GetPlan
+from pfaco_ros import conversions as conv
+from pfaco_ros.node import PlannerNode
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
+
+#: First plans in a fresh process may compile numba kernels.
+FIRST_PLAN_TIMEOUT = 90.0
+#: Small colony for fast tests.
+SMALL = {'colony.ants': 10, 'colony.iterations': 10}
+
+
+def dds_domain(offset: int = 0) -> int:
+    """Return a DDS domain for this test process (100..199), distinct per process."""
+    return 100 + (os.getpid() + offset) % 100
+
+
+def isolate_dds(domain: int) -> None:
+    """Keep DDS on loopback and on ``domain`` (for rclpy.init and child processes)."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+
+
+def latched() -> QoSProfile:
+    return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Peer:
+    """A node that talks to the planner over DDS and records what it hears."""
+
+    def __init__(self, context: Context, namespace: str = '/', node_name='planner_node'):
+        self.node = rclpy.create_node('test_peer', context=context)
+        self._cond = threading.Condition()
+        self.plans: List[Path] = []
+        self.samples: List[tuple] = []
+        self.statuses: List[dict] = []
+        self.markers: List[MarkerArray] = []
+        n = self.node
+        self.map_pub = n.create_publisher(OccupancyGrid, '/map', latched())
+        self.cloud_pub = n.create_publisher(PointCloud2, '/obstacles', 5)
+        self.markers_pub = n.create_publisher(MarkerArray, '/obstacle_markers', 10)
+        self.start_pub = n.create_publisher(PoseStamped, '/start_pose', 10)
+        self.goal_pub = n.create_publisher(PoseStamped, '/goal_pose', 10)
+        n.create_subscription(Path, '/plan', self._record(self.plans), latched())
+        n.create_subscription(Float64MultiArray, f'/{node_name}/convergence',
+                              self._on_sample, 1000)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
+        n.create_subscription(MarkerArray, f'/{node_name}/markers',
+                              self._record(self.markers), latched())
+        self.client = n.create_client(GetPlan, '/plan_path')
+
+    def _record(self, store):
+        def callback(msg):
+            with self._cond:
+                store.append(msg)
+                self._cond.notify_all()
+        return callback
+
+    def _on_sample(self, msg):
+        with self._cond:
+            self.samples.append(conv.convergence_from_msg(msg))
+            self._cond.notify_all()
+
+    def _on_diagnostics(self, msg):
+        with self._cond:
+            for s in msg.status:
+                values = conv.status_values(s)
+                values.update(_name=s.name, _level=s.level, _message=s.message)
+                self.statuses.append(values)
+            self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[], object], timeout: float, what: str = ''):
+        """Wait until ``predicate()`` is truthy (re-checked on every message); return it."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+                self._cond.wait(min(left, 0.2))
+
+    def status(self, name_suffix: str, **match) -> Optional[dict]:
+        """Return the latest status whose name ends with ``name_suffix`` and matches."""
+        for s in reversed(self.statuses):
+            if s['_name'].endswith(name_suffix) and all(s.get(k) == v
+                                                        for k, v in match.items()):
+                return s
+        return None
+
+    def call(self, start, goal, *, tolerance: float = 0.0, frame: str = 'map',
+             timeout: float = FIRST_PLAN_TIMEOUT):
+        """Call plan_path and return ``(path, goal_stamp)``."""
+        assert self.client.wait_for_service(timeout_sec=10.0), 'plan_path not available'
+        future = self.call_async(start, goal, tolerance=tolerance, frame=frame)
+        return self.result(future, timeout)
+
+    def call_async(self, start, goal, *, tolerance: float = 0.0, frame: str = 'map'):
+        stamp = self.node.get_clock().now().to_msg()
+        req = GetPlan.Request()
+        req.start = conv.point_to_pose(start, frame, stamp)
+        req.goal = conv.point_to_pose(goal, frame, stamp)
+        req.tolerance = float(tolerance)
+        future = self.client.call_async(req)
+        future.goal_stamp = conv.format_stamp(stamp)
+        return future
+
+    def result(self, future, timeout: float):
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f'plan_path gave no answer within {timeout} s'
+        return future.result().plan, future.goal_stamp
+
+
+class Spinner:
+    """A MultiThreadedExecutor spun by a thread until :meth:`close`."""
+
+    def __init__(self, context: Context, nodes) -> None:
+        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._halt = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        # spin_once in a loop, so close() can stop the loop before the executor is shut
+        # down (shutting down a MultiThreadedExecutor mid-spin races with its own pool).
+        while not self._halt.is_set() and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=0.1)
+
+    def close(self) -> None:
+        self._halt.set()
+        self._thread.join(5.0)
+        self.executor.shutdown(timeout_sec=5.0)
+
+
+class Harness:
+    """A PlannerNode and a Peer in one context, spun by a MultiThreadedExecutor thread."""
+
+    def __init__(self, context: Context, overrides: Optional[dict] = None):
+        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        self.node = PlannerNode(context=context, parameter_overrides=params)
+        self.peer = Peer(context)
+        self.spinner = Spinner(context, [self.node, self.peer.node])
+
+    def wait_matched(self, timeout: float = 10.0) -> None:
+        """Wait until every publisher on both sides has matched its subscriber.
+
+        Discovery has no future to wait on, so this polls the match counts.
+        """
+        n, p = self.node, self.peer
+        pubs = [n._plan_pub, n._convergence_pub, n._diagnostics_pub, n._markers_pub,
+                p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub]
+        deadline = time.monotonic() + timeout
+        while not all(pub.get_subscription_count() > 0 for pub in pubs):
+            if time.monotonic() > deadline:
+                raise AssertionError('publishers and subscriptions did not match')
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self.node.stop()
+        self.spinner.close()
+        self.node.destroy_node()
+        self.peer.node.destroy_node()

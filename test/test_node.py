@@ -1,0 +1,373 @@
+"""The planner node over DDS: topics, service, preemption, world updates, parameters, stop."""
+
+import math
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Point
+from nav_msgs.msg import OccupancyGrid
+import numpy as np
+from numpy.testing import assert_allclose
+from pfaco_ros import conversions as conv
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import load_world_file
+from pfaco_ros.resources import default_params_path
+from planner_harness import dds_domain, Harness, isolate_dds, SMALL
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import PointCloud2, PointField
+from visualization_msgs.msg import Marker, MarkerArray
+import yaml
+
+LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
+
+
+@pytest.fixture
+def make():
+    """Return a factory of harnesses, each in its own context; all closed at the end."""
+    made = []
+
+    def factory(overrides=None, args=None):
+        domain = dds_domain()
+        isolate_dds(domain)
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=domain, args=args)
+        h = Harness(ctx, SMALL if overrides is None else overrides)
+        made.append((h, ctx))
+        h.wait_matched()
+        return h
+
+    yield factory
+    for h, ctx in made:
+        h.close()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _world(h):
+    return load_world_file(h.node.config.world_file)
+
+
+def _pose(h, x, y, z=0.0, frame='map'):
+    return conv.point_to_pose([x, y, z], frame, h.peer.node.get_clock().now().to_msg())
+
+
+def _samples(h, plan_id):
+    return [s for pid, s in h.peer.samples if pid == plan_id]
+
+
+def _ends_at(msg, point):
+    pts = conv.path_to_points(msg)
+    return len(pts) > 0 and np.allclose(pts[-1][:len(point)], point)
+
+
+def _wall_grid():
+    """OccupancyGrid over the default world's x-y extent with a wall at y in [5, 6)."""
+    values = np.zeros((52, 24), np.int8)
+    values[22:24, 0:18] = 100
+    msg = OccupancyGrid()
+    msg.header.frame_id = 'map'
+    msg.info.width, msg.info.height, msg.info.resolution = 24, 52, 0.5
+    msg.info.origin.position.x, msg.info.origin.position.y = -2.0, -6.0
+    msg.info.origin.orientation.w = 1.0
+    msg.data = values.tobytes()
+    return msg
+
+
+def _wall_cloud():
+    xs, ys, zs = np.meshgrid(np.arange(-2.0, 7.0, 0.25), np.arange(5.0, 6.0, 0.25),
+                             np.arange(0.0, 6.0, 0.25), indexing='ij')
+    pts = np.stack([xs.ravel(), ys.ravel(), zs.ravel()], axis=1).astype('<f4')
+    msg = PointCloud2()
+    msg.header.frame_id = 'map'
+    msg.height, msg.width = 1, len(pts)
+    msg.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
+                  for k, n in enumerate('xyz')]
+    msg.point_step, msg.row_step = 12, 12 * len(pts)
+    msg.data = pts.tobytes()
+    return msg
+
+
+def _cube(mid, centre, size, action=Marker.ADD):
+    m = Marker(ns='walls', id=mid, type=Marker.CUBE, action=action)
+    m.header.frame_id = 'map'
+    m.pose.position = Point(x=centre[0], y=centre[1], z=centre[2])
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = size
+    return m
+
+
+# ---------------------------------------------------------------------- service
+def test_service_plan_topics_and_diagnostics(make):
+    h = make()
+    world = _world(h)
+    path_msg, stamp = h.peer.call(world.start, world.goal)
+    pts = conv.path_to_points(path_msg)
+    assert path_msg.header.frame_id == 'map' and len(pts) >= 2
+    assert_allclose(pts[0], world.start)
+    assert_allclose(pts[-1], world.goal)
+    assert Planner(world).checker.path_free(pts)
+    last = path_msg.poses[-1].pose.orientation
+    assert (last.x, last.y, last.z, last.w) == (0.0, 0.0, 0.0, 1.0)
+    status = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10,
+                             'the plan status')
+    assert status['_level'] == DiagnosticStatus.OK and status['error_code'] == 'NONE'
+    assert status['iterations'] == '10' and int(status['convergence_iteration']) >= 1
+    assert float(status['length_m']) == pytest.approx(np.sum(np.linalg.norm(
+        np.diff(pts, axis=0), axis=1)), rel=1e-3)
+    plan_id = int(status['plan_id'])
+    samples = h.peer.wait_for(lambda: len(_samples(h, plan_id)) == 10 and _samples(h, plan_id),
+                              10, 'ten convergence samples')
+    best = [s.best_length for s in sorted(samples, key=lambda s: s.iteration)]
+    assert all(b2 <= b1 for b1, b2 in zip(best, best[1:]))
+    plan = h.peer.wait_for(lambda: h.peer.plans and h.peer.plans[-1], 10, 'the plan topic')
+    assert_allclose(conv.path_to_points(plan), pts)
+    arrays = h.peer.wait_for(lambda: [a for a in h.peer.markers
+                                      if any(m.ns == 'plan' for m in a.markers)], 10,
+                             'plan markers')
+    namespaces = [m.ns for m in arrays[-1].markers]
+    assert namespaces.count('obstacles') == len(world.boxes) and 'bounds' in namespaces
+
+
+def test_service_failures_keep_the_node_serving(make):
+    h = make()
+    world = _world(h)
+    start = world.start
+
+    def failed(goal, code, **kw):
+        path_msg, stamp = h.peer.call(start if 'start' not in kw else kw.pop('start'),
+                                      goal, **kw)
+        assert not path_msg.poses
+        s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, code)
+        assert s['_level'] == DiagnosticStatus.ERROR and s['error_code'] == code, s
+        return s
+
+    failed([3.0, 1.0, 1.0], 'GOAL_OCCUPIED')
+    failed([30.0, 1.0, 1.0], 'GOAL_OUTSIDE_MAP')
+    failed(world.goal, 'START_OUTSIDE_MAP', start=[-9.0, 0.0, 1.0])
+    failed([math.nan, 1.0, 1.0], 'INVALID_POSE')
+    s = failed(world.goal, 'TF_ERROR', frame='odom')
+    assert "'odom'" in s['_message'] and "'map'" in s['_message']
+    path_msg, stamp = h.peer.call(start, [3.0, 1.0, 1.0], tolerance=2.0)
+    pts = conv.path_to_points(path_msg)
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'moved goal')
+    assert s['_level'] == DiagnosticStatus.WARN and 0.0 < float(s['goal_moved_m']) <= 2.0
+    assert np.linalg.norm(pts[-1] - [3.0, 1.0, 1.0]) <= 2.0
+    assert Planner(world).checker.path_free(pts)
+    path_msg, _ = h.peer.call(start, world.goal)
+    assert _ends_at(path_msg, world.goal)
+
+
+def test_service_is_not_blocking_topics(make):
+    h = make(LONG)
+    world = _world(h)
+    future = h.peer.call_async(world.start, world.goal)
+    h.peer.wait_for(lambda: h.peer.samples, 60, 'the long plan to run')
+    # While the call waits for its plan, topic callbacks keep being served.
+    h.peer.start_pub.publish(_pose(h, 1.0, -4.0, 1.0))
+    h.peer.goal_pub.publish(_pose(h, math.nan, 0.0, 0.0))
+    h.peer.wait_for(lambda: h.peer.status(': input', topic='goal_pose'), 10, 'a refusal')
+    h.peer.wait_for(lambda: h.node._start is not None, 10, 'the start pose')
+    assert not future.done()
+    h.node.set_parameters([Parameter('colony.iterations', value=10)])
+    h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
+    h.peer.map_pub.publish(_wall_grid())
+    path_msg, _ = h.peer.result(future, 60)
+    assert path_msg.poses
+    h.peer.wait_for(lambda: any(_ends_at(p, [8.0, 18.0]) for p in h.peer.plans), 60,
+                    'the topic goal to be planned after the call')
+
+
+# ------------------------------------------------------------------------ topics
+def test_goal_topic_plans_from_start_pose(make):
+    h = make()
+    world = _world(h)
+    h.peer.goal_pub.publish(_pose(h, *world.goal))
+    plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if _ends_at(p, world.goal)], 60,
+                           'a plan from the default start')[-1]
+    assert_allclose(conv.path_to_points(plan)[0], world.start)
+    h.peer.start_pub.publish(_pose(h, 8.0, -4.0, 2.0))
+    h.peer.wait_for(lambda: h.node._start is not None, 10, 'the start pose')
+    h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
+    plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if _ends_at(p, [8, 18, 2])], 60,
+                           'a plan from the start pose')[-1]
+    pts = conv.path_to_points(plan)
+    assert_allclose(pts[0], [8.0, -4.0, 2.0])
+    assert Planner(world).checker.path_free(pts)
+
+
+def test_new_goal_preempts_the_running_plan(make):
+    h = make(LONG)
+    world = _world(h)
+    goal_a, goal_b = world.goal, np.array([8.0, 18.0, 2.0])
+    h.peer.goal_pub.publish(_pose(h, *goal_a))
+    first = h.peer.wait_for(lambda: h.peer.samples, 60, 'plan A to run')[0][0]
+    h.node.set_parameters([Parameter('colony.iterations', value=10)])
+    h.peer.goal_pub.publish(_pose(h, *goal_b))
+    h.peer.wait_for(lambda: any(_ends_at(p, goal_b) for p in h.peer.plans), 60, 'plan B')
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', plan_id=str(first)), 10, 'A status')
+    assert s['error_code'] == 'CANCELLED' and 'preempted' in s['_message']
+    assert s['_level'] == DiagnosticStatus.WARN
+    assert not any(_ends_at(p, goal_a) for p in h.peer.plans), 'A must never be published'
+
+
+def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
+    h = make(LONG)
+    world = _world(h)
+    future = h.peer.call_async(world.start, world.goal)
+    h.peer.wait_for(lambda: h.peer.samples, 60, 'the plan to run on the world file')
+    h.node.set_parameters([Parameter('colony.iterations', value=10)])
+    grid = _wall_grid()
+    h.peer.map_pub.publish(grid)
+    path_msg, stamp = h.peer.result(future, 60)
+    pts = conv.path_to_points(path_msg)
+    assert len(pts) >= 2 and np.all(pts[:, 2] == 0.0)
+    assert_allclose(pts[0, :2], world.start[:2])
+    assert_allclose(pts[-1, :2], world.goal[:2])
+    grid_world = conv.grid_to_world(grid, robot_radius=h.node.config.robot_radius)
+    assert Planner(grid_world).checker.path_free(pts[:, :2])
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'the status')
+    assert s['world'].startswith('map') and s['_level'] == DiagnosticStatus.OK
+
+
+def test_obstacle_cloud_becomes_the_world(make):
+    h = make()
+    world = _world(h)
+    cloud = _wall_cloud()
+    h.peer.cloud_pub.publish(cloud)
+    h.peer.wait_for(lambda: h.peer.status(': world', source='obstacles'), 30, 'cloud world')
+    cfg = h.node.config
+    cloud_world, _ = conv.cloud_to_world(cloud, bounds_min=cfg.bounds_min,
+                                         bounds_max=cfg.bounds_max, resolution=cfg.resolution,
+                                         robot_radius=cfg.robot_radius)
+    path_msg, _ = h.peer.call(world.start, world.goal)
+    pts = conv.path_to_points(path_msg)
+    assert _ends_at(path_msg, world.goal)
+    checker = Planner(cloud_world).checker
+    assert checker.path_free(pts)
+    assert not checker.segment_free(world.start, world.goal), 'the wall must be in the way'
+    # A malformed cloud is refused; the cloud world stays.
+    bad = _wall_cloud()
+    bad.row_step += 1
+    h.peer.cloud_pub.publish(bad)
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic='obstacles'), 10, 'refusal')
+    assert s['error_code'] == 'INVALID_WORLD'
+    path_msg, stamp = h.peer.call(world.start, world.goal)
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'status')
+    assert s['world'].startswith('obstacles')
+
+
+def test_obstacle_markers_become_the_world(make):
+    h = make()
+    world = _world(h)
+    walls = MarkerArray(markers=[_cube(0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
+                                 _cube(1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))])
+    h.peer.markers_pub.publish(walls)
+    h.peer.wait_for(lambda: h.peer.status(': world', source='obstacle_markers'), 30, 'boxes')
+    cfg = h.node.config
+    obstacles, _ = conv.MarkerObstacles().apply(walls)
+    box_world = conv.markers_to_world(obstacles, bounds_min=cfg.bounds_min,
+                                      bounds_max=cfg.bounds_max, resolution=cfg.resolution,
+                                      robot_radius=cfg.robot_radius)
+    path_msg, _ = h.peer.call(world.start, world.goal)
+    assert Planner(box_world).checker.path_free(conv.path_to_points(path_msg))
+    n_worlds = len([s for s in h.peer.statuses if s['_name'].endswith(': world')])
+    h.peer.markers_pub.publish(MarkerArray(markers=[Marker(action=Marker.DELETEALL)]))
+    h.peer.wait_for(lambda: len([s for s in h.peer.statuses
+                                 if s['_name'].endswith(': world')]) > n_worlds, 30, 'clear')
+    path_msg, _ = h.peer.call(world.start, world.goal)
+    assert len(path_msg.poses) == 2, 'an empty world gives the straight line'
+
+
+def test_bad_input_is_refused_and_the_node_keeps_serving(make):
+    h = make(LONG)
+    world = _world(h)
+    h.peer.goal_pub.publish(_pose(h, *world.goal))
+    plan_id = h.peer.wait_for(lambda: h.peer.samples, 60, 'a running plan')[0][0]
+    bad_grid = _wall_grid()
+    bad_grid.info.width = 25
+    h.peer.map_pub.publish(bad_grid)
+    h.peer.goal_pub.publish(_pose(h, math.nan, 0.0, 1.0))
+    h.peer.goal_pub.publish(_pose(h, 1.0, 0.0, 1.0, frame='odom'))
+    h.peer.wait_for(lambda: (h.peer.status(': input', topic='map')
+                             and h.peer.status(': input', topic='goal_pose',
+                                               error_code='INVALID_POSE')
+                             and h.peer.status(': input', topic='goal_pose',
+                                               error_code='TF_ERROR')), 10, 'refusals')
+    assert h.peer.status(': plan', plan_id=str(plan_id)) is None, 'bad input must not preempt'
+    h.node.set_parameters([Parameter('colony.iterations', value=10)])
+    h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
+    plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if _ends_at(p, [8, 18, 2])], 60,
+                           'a plan after bad input')[-1]
+    assert Planner(world).checker.path_free(conv.path_to_points(plan))
+
+
+# -------------------------------------------------------------------- parameters
+def _flatten(tree, prefix=''):
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            yield from _flatten(value, f'{prefix}{key}.')
+        else:
+            yield prefix + key, value
+
+
+def test_parameters_from_config_yaml(make):
+    path = default_params_path()
+    h = make({}, args=['--ros-args', '--params-file', path])
+    with open(path, encoding='utf-8') as f:
+        expected = dict(_flatten(yaml.safe_load(f)['planner_node']['ros__parameters']))
+    assert expected, 'config/planner.yaml sets no parameter'
+    for name, value in expected.items():
+        got = h.node.get_parameter(name).value
+        if isinstance(value, list):
+            assert list(got) == value, name
+        else:
+            assert got == value, name
+    assert h.node.config.settings.ants == expected['colony.ants']
+
+
+def test_invalid_parameter_values_are_rejected(make):
+    h = make()
+    node = h.node
+    before = node.config
+
+    def rejected(name, value, match):
+        old = node.get_parameter(name).value
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and match in result.reason, result.reason
+        assert node.get_parameter(name).value == old, f'{name} must keep its value'
+
+    rejected('colony.ants', 0, 'out of range')
+    rejected('colony.tau_min', 20.0, 'tau_min')
+    rejected('colony.q0', 1.5, 'out of range')
+    rejected('colony.ants', 'many', 'type')
+    rejected('planner', 'dijkstra', 'planner must be one of')
+    rejected('map_frame', 'odom', 'read-only')
+    rejected('bounds_min', [0.0, 0.0], '3 values')
+    rejected('resolution', 0.0, 'positive')
+    assert node.config is before
+    assert node.get_parameter('planner').value == 'pfaco'
+    assert list(node.get_parameter('bounds_min').value) == list(before.bounds_min)
+    result = node.set_parameters([Parameter('colony.ants', value=12),
+                                  Parameter('colony.tau_max', value=5.0)])
+    assert all(r.successful for r in result)
+    assert node.config.settings.ants == 12 and node.config.settings.tau_max == 5.0
+
+
+# ---------------------------------------------------------------------- shutdown
+def test_stop_while_planning_is_prompt_and_clean(make, monkeypatch):
+    errors = []
+    monkeypatch.setattr(threading, 'excepthook', lambda args: errors.append(args))
+    h = make(LONG)
+    world = _world(h)
+    future = h.peer.call_async(world.start, world.goal)
+    h.peer.wait_for(lambda: h.peer.samples, 60, 'the long plan to run')
+    t0 = time.monotonic()
+    h.node.stop()
+    assert time.monotonic() - t0 < 2.0
+    assert not h.node._worker.is_alive()
+    path_msg, _ = h.peer.result(future, 10)
+    assert not path_msg.poses, 'a call cut short by shutdown gets an empty path'
+    assert not errors

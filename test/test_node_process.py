@@ -1,0 +1,132 @@
+"""The installed planner_node, started as ``ros2 run pfaco_ros planner_node`` would start it.
+
+The executable is the one ``colcon build`` installs in ``lib/pfaco_ros`` of the package
+prefix (found through the ament index); the test talks to it over DDS (loopback only, a
+domain of its own) and stops it with a signal.
+"""
+
+import os
+import signal
+import subprocess
+import tempfile
+import time
+
+from ament_index_python.packages import get_package_prefix
+from pfaco_ros import conversions as conv
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import load_world_file
+from pfaco_ros.resources import default_world_path
+from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, Spinner
+import pytest
+import rclpy
+from rclpy.context import Context
+
+ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
+LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
+        '-p', 'max_planning_time:=0.0']
+
+
+def executable(name: str) -> str:
+    path = os.path.join(get_package_prefix('pfaco_ros'), 'lib', 'pfaco_ros', name)
+    assert os.access(path, os.X_OK), f'{path} is not installed: run colcon build'
+    return path
+
+
+class Process:
+    """A child process with its output in temporary files."""
+
+    def __init__(self, argv, env):
+        self.out = tempfile.TemporaryFile('w+')
+        self.err = tempfile.TemporaryFile('w+')
+        self.popen = subprocess.Popen(argv, env=env, stdout=self.out, stderr=self.err)
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 10.0):
+        if self.popen.poll() is None:
+            self.popen.send_signal(sig)
+        try:
+            self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait()
+            raise
+        return self.popen.returncode
+
+    def output(self):
+        self.out.seek(0)
+        self.err.seek(0)
+        return self.out.read(), self.err.read()
+
+
+@pytest.fixture
+def dds():
+    """Loopback DDS on a domain of this test; a peer node spinning in it."""
+    domain = dds_domain(offset=50)
+    isolate_dds(domain)
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    peer = Peer(ctx)
+    spinner = Spinner(ctx, [peer.node])
+    started = []
+
+    def start(argv):
+        proc = Process(argv, env)
+        started.append(proc)
+        return proc
+
+    yield peer, env, start
+    for proc in started:
+        if proc.popen.poll() is None:
+            proc.popen.kill()
+            proc.popen.wait()
+    spinner.close()
+    peer.node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _clean(err: str) -> None:
+    for bad in ('Traceback', 'terminate called', 'Aborted', 'Segmentation fault',
+                'Failed to publish'):
+        assert bad not in err, err
+
+
+def test_installed_node_plans_over_dds_and_stops_on_sigint(dds):
+    peer, env, start = dds
+    node = start([executable('planner_node')] + ARGS)
+    world = load_world_file(default_world_path())
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    path_msg, _ = peer.call(world.start, world.goal, timeout=FIRST_PLAN_TIMEOUT)
+    pts = conv.path_to_points(path_msg)
+    assert len(pts) >= 2 and path_msg.header.frame_id == 'map'
+    assert Planner(world).checker.path_free(pts)
+    # The client executable, as a user runs it.
+    client = subprocess.run([executable('plan_client'), '--start', *map(str, world.start),
+                             '--goal', *map(str, world.goal), '--timeout', '60'],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert client.returncode == 0, client.stdout + client.stderr
+    assert 'plan: length' in client.stdout and 'convergence iteration' in client.stdout
+    # A refused goal exits plan_client with 1.
+    client = subprocess.run([executable('plan_client'), '--start', *map(str, world.start),
+                             '--goal', '3', '1', '1', '--timeout', '60'],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert client.returncode == 1 and 'GOAL_OCCUPIED' in client.stdout, client.stdout
+    assert node.stop(signal.SIGINT) == 0
+    out, err = node.output()
+    _clean(err)
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_during_a_plan_exits_promptly_with_0(dds, sig):
+    peer, env, start = dds
+    node = start([executable('planner_node')] + LONG)
+    world = load_world_file(default_world_path())
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    peer.call_async(world.start, world.goal)
+    peer.wait_for(lambda: peer.samples, FIRST_PLAN_TIMEOUT, 'the plan to run')
+    t0 = time.monotonic()
+    code = node.stop(sig, timeout=10.0)
+    elapsed = time.monotonic() - t0
+    assert code == 0
+    assert elapsed < 2.0, f'took {elapsed:.2f} s to exit'
+    out, err = node.output()
+    _clean(err)
