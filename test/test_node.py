@@ -64,7 +64,7 @@ def _ends_at(msg, point):
 
 
 def _wall_grid():
-    """OccupancyGrid over the default world's x-y extent with a wall at y in [5, 6)."""
+    """Return an OccupancyGrid over the default world with a wall at y in [5, 6)."""
     values = np.zeros((52, 24), np.int8)
     values[22:24, 0:18] = 100
     msg = OccupancyGrid()
