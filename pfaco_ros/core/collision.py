@@ -12,6 +12,7 @@ as the discretisation rule makes those cells part of the grid.
 
 from __future__ import annotations
 
+import math
 from typing import Optional, Sequence
 
 import fcl
@@ -96,18 +97,20 @@ def _to3(v: np.ndarray, fill: float) -> np.ndarray:
 
 
 def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> fcl.CollisionObject:
-    d = b - a
-    length = float(np.linalg.norm(d))
+    """The robot's sphere swept from ``a`` to ``b``: a capsule along the segment."""
+    ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+    dx, dy, dz = float(b[0]) - ax, float(b[1]) - ay, float(b[2]) - az
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    centre = np.array([ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz])
     if length < 1e-12:
-        return fcl.CollisionObject(fcl.Sphere(radius), fcl.Transform(a))
-    u = d / length
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.cross(z, u)
-    s = float(np.linalg.norm(v))
-    c = float(u[2])
-    if s < 1e-12:
-        rot = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+        return fcl.CollisionObject(fcl.Sphere(radius), fcl.Transform(centre))
+    ux, uy, uz = dx / length, dy / length, dz / length
+    # The rotation taking the capsule's axis z onto u: axis z × u, angle acos(u_z),
+    # as the quaternion (w, x, y, z) = normalise(1 + u_z, −u_y, u_x, 0).
+    w = 1.0 + uz
+    if w < 1e-9:                              # u = −z: half a turn about x
+        quat = np.array([0.0, 1.0, 0.0, 0.0])
     else:
-        vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-        rot = np.eye(3) + vx + vx @ vx * ((1.0 - c) / s ** 2)
-    return fcl.CollisionObject(fcl.Capsule(radius, length), fcl.Transform(rot, (a + b) / 2.0))
+        n = math.sqrt(w * w + uy * uy + ux * ux)
+        quat = np.array([w / n, -uy / n, ux / n, 0.0])
+    return fcl.CollisionObject(fcl.Capsule(radius, length), fcl.Transform(quat, centre))

@@ -21,7 +21,7 @@ from .collision import CollisionChecker
 
 
 def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
-                rng: Optional[np.random.Generator] = None, shortcuts: int = 150
+                rng: Optional[np.random.Generator] = None, shortcuts: int = 1000
                 ) -> np.ndarray:
     """Return a shortened, collision-free version of ``points`` (N, ndim) [m].
 
