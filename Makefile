@@ -35,7 +35,7 @@ test: build
 	colcon test-result --verbose
 
 demo: build
-	source install/setup.bash && bash scripts/demo.sh
+	set +u && source install/setup.bash && set -u && bash scripts/demo.sh
 
 clean:
 	rm -rf build install log
