@@ -89,6 +89,7 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, 
     for k in range(ndim):
         gcoords[k] = rem // strides[k]
         rem = rem % strides[k]
+    halves = alpha == 0.5 and beta == 0.5
     half_contrast = 0.5 * contrast
     if beta != 0.5:
         half_contrast = contrast
@@ -180,11 +181,28 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, 
                     best_w = -1.0
                     ties = 0
                     total = 0.0
+                    greedy = _rand(rng) <= q0                    # eq. (1): q ≤ q0
                     for c in range(nc):
                         j = cur + deltas[cand[c]]
                         # Unvisited cells may have evaporated below τmin: read them
                         # at the floor τmin (MMAS), as the bound rules apply on update.
                         t = max(tau[j] * scale, tau_min)
+                        if greedy and halves:
+                            # eq. (1) only needs the argmax, and for α = β = 1/2 the
+                            # argmax of [τ]^α[η]^β is that of τ·η: no square roots.
+                            if mode == 2:
+                                wc = t * (1.0 - dl[c] / dsum) * qv[c] * qv[c]
+                            else:
+                                wc = t * qv[c]
+                            if wc > best_w:
+                                best_w = wc
+                                chosen = cand[c]
+                                ties = 1
+                            elif wc == best_w:
+                                ties += 1
+                                if _rand(rng) * ties < 1.0:
+                                    chosen = cand[c]
+                            continue
                         # [τ]^α [η]^β, eq. (9) for PFACO: η = [1 − (d+L)/Σ(d+L)]·q
                         if alpha == 0.5:
                             wc = np.sqrt(t)
@@ -210,7 +228,7 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, 
                             ties += 1
                             if _rand(rng) * ties < 1.0:
                                 chosen = cand[c]
-                    if _rand(rng) > q0 and total > 0.0:
+                    if not greedy and total > 0.0:
                         # eq. (2): roulette-wheel selection.
                         r = _rand(rng) * total
                         acc = 0.0
