@@ -34,7 +34,7 @@ if str(REPO) not in sys.path:
 #: Default world of the paper benchmarks.
 PAPER_WORLD = REPO / 'config' / 'worlds' / 'paper_city.yaml'
 #: Shared Moving AI data.
-MOVINGAI_DIR = Path('/work/shared/benchmarks/movingai')
+MOVINGAI_DIR = Path(__file__).resolve().parent.parent / 'test' / 'data' / 'movingai'
 #: The paper's Table I (MATLAB R2016a, Core i7): length, cost, duration [s].
 PAPER_TABLE_I = {'ACO': (43.562, 230.084, 12.31), 'PFACO': (36.213, 227.142, 11.45)}
 
