@@ -57,9 +57,11 @@ from .core.world import load_world_file, World
 from .goal_tolerance import resolve_goal
 from .parameters import all_specs, NodeConfig
 
-#: Threads of the executor in ``main()``: each ``plan_path`` call waiting for its plan
-#: holds one, so this many minus one calls can wait while topics are still served.
-EXECUTOR_THREADS = 8
+#: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
+#: holds one (blocked on an event, using no CPU), so this many minus one calls can wait
+#: while topics are still served; further calls, and then topic callbacks, queue until a
+#: call is answered.
+EXECUTOR_THREADS = 16
 
 
 class NoMapError(PlanningError):
@@ -346,7 +348,7 @@ class PlannerNode(Node):
                 if self._stop.is_set():
                     return
                 state = self._world
-                job = None
+                job, planner = None, None
                 if state is None or state is self._prepared:
                     if self._service_jobs:
                         job = self._service_jobs.popleft()
@@ -365,17 +367,35 @@ class PlannerNode(Node):
                 else:
                     self._run(job, state, planner)
             except Exception as exc:  # the worker must survive any bug
-                self.get_logger().error(f'internal error in the planner thread: {exc!r}')
-                if job is not None:
-                    self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'))
+                self._internal_error(job, state, exc)
             finally:
                 with self._lock:
                     self._current = None
 
+    def _internal_error(self, job: Optional[_Job], state: Optional[_WorldState],
+                        exc: Exception) -> None:
+        """Report a bug met by the worker and answer the job; never raise."""
+        try:
+            if self.context.ok():
+                self.get_logger().error(f'internal error in the planner thread: {exc!r}')
+            if job is not None:
+                self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'))
+        except Exception:  # reporting failed too: at least release a waiting call
+            pass
+        finally:
+            if job is not None:
+                job.done.set()
+
     def _prepare(self, state: _WorldState) -> None:
         """Build the planner (move graph, components, fcl) and markers of a new world."""
         t0 = time.perf_counter()
-        planner = Planner(state.world)
+        try:
+            planner = Planner(state.world)
+        except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
+            with self._lock:
+                self._prepared, self._planner, self._world_markers = state, None, []
+            self._input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
+            return
         markers = conv.world_markers(state.world, stamp=self._now())
         with self._lock:
             self._prepared, self._planner, self._world_markers = state, planner, markers
@@ -449,14 +469,19 @@ class PlannerNode(Node):
         with self._lock:
             reason = self._cancel_reason if self._cancel.is_set() else None
             if reason == 'map' and not self._stop.is_set():
-                if job.source == 'service':
-                    self._service_jobs.appendleft(job)
-                elif self._topic_job is None:
-                    self._topic_job = job
-                if self.context.ok():
-                    self.get_logger().info(f'plan {job.id}: the world changed, planning again '
-                                           'on the new one')
-                return
+                if job.source == 'service' or self._topic_job is None:
+                    # Run the same request again on the new world, under a new plan id so
+                    # its convergence samples are not mixed with the cancelled run's.
+                    old_id, job.id = job.id, next(self._ids)
+                    if job.source == 'service':
+                        self._service_jobs.appendleft(job)
+                    else:
+                        self._topic_job = job
+                    if self.context.ok():
+                        self.get_logger().info(f'plan {old_id}: the world changed, planning '
+                                               f'again on the new one as plan {job.id}')
+                    return
+                reason = 'goal'  # a newer topic goal is waiting: this one is superseded
         if reason == 'goal':
             error = PlanningCancelledError('preempted by a newer goal')
             result = None
@@ -492,8 +517,12 @@ class PlannerNode(Node):
                     + (f' (stopped by {result.stopped_by})' if result.stopped_by else ''))
         elif not quiet:
             assert error is not None
-            log = self.get_logger().warn if error.code == 'CANCELLED' else self.get_logger().error
-            log(f'plan {job.id} ({job.source}) failed: {error.code}: {error}')
+            text = f'plan {job.id} ({job.source}) failed: {error.code}: {error}'
+            # Two call sites: rclpy refuses one call site with two severities.
+            if error.code == 'CANCELLED':
+                self.get_logger().warn(text)
+            else:
+                self.get_logger().error(text)
         if job.source == 'service':
             job.response = path_msg
             job.done.set()

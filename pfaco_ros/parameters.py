@@ -274,3 +274,30 @@ class NodeConfig:
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
                    allow_unknown=bool(v['allow_unknown']))
+
+
+def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:
+    """Return the parameter table of docs/ros_interface.md (name, type, default, range)."""
+    rows = ['| name | type | default | range | description |', '|---|---|---|---|---|']
+    for spec in all_specs(default_world):
+        kind = {bool: 'bool', int: 'int', float: 'double', str: 'string',
+                list: 'double[]'}[type(spec.default)]
+        d = spec.descriptor()
+        if d.integer_range:
+            r = d.integer_range[0]
+            rng = f'{r.from_value} .. ' + ('' if r.to_value == _INT_MAX else f'{r.to_value}')
+        elif d.floating_point_range:
+            r = d.floating_point_range[0]
+            rng = (('' if math.isinf(r.from_value) else f'{r.from_value:g} ') + '.. '
+                   + ('' if math.isinf(r.to_value) else f'{r.to_value:g}'))
+        else:
+            rng = spec.additional_constraints
+        default = str(spec.default).lower() if isinstance(spec.default, bool) else spec.default
+        note = ' (read-only)' if spec.read_only else ''
+        rows.append(f'| `{spec.name}` | {kind} | `{default}` | {rng} | '
+                    f'{spec.description}{note} |')
+    return '\n'.join(rows)
+
+
+if __name__ == '__main__':
+    print(markdown_table())

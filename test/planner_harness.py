@@ -139,7 +139,7 @@ class Spinner:
     """A MultiThreadedExecutor spun by a thread until :meth:`close`."""
 
     def __init__(self, context: Context, nodes) -> None:
-        self.executor = MultiThreadedExecutor(num_threads=4, context=context)
+        self.executor = MultiThreadedExecutor(num_threads=8, context=context)
         for node in nodes:
             self.executor.add_node(node)
         self._halt = threading.Event()

@@ -156,8 +156,27 @@ def test_service_failures_keep_the_node_serving(make):
     assert s['_level'] == DiagnosticStatus.WARN and 0.0 < float(s['goal_moved_m']) <= 2.0
     assert np.linalg.norm(pts[-1] - [3.0, 1.0, 1.0]) <= 2.0
     assert Planner(world).checker.path_free(pts)
+    path_msg, _ = h.peer.call(start, start)
+    assert len(path_msg.poses) >= 1 and _ends_at(path_msg, start), 'start == goal is a plan'
     path_msg, _ = h.peer.call(start, world.goal)
     assert _ends_at(path_msg, world.goal)
+
+
+def test_concurrent_calls_each_get_their_own_answer(make):
+    h = make()
+    world = _world(h)
+    h.peer.call(world.start, world.goal)
+    goals = [[8.0, 18.0, 2.0], [0.0, 18.0, 1.0], [9.0, -5.0, 1.0], [5.0, 17.0, 3.0],
+             [1.0, 4.0, 5.0]]
+    futures = [h.peer.call_async(world.start, g) for g in goals]
+    for k in range(3):
+        h.peer.goal_pub.publish(_pose(h, 8.0, 18.0 - k, 2.0))
+    for goal, future in zip(goals, futures):
+        path_msg, _ = h.peer.result(future, 60)
+        assert _ends_at(path_msg, goal), goal
+        assert Planner(world).checker.path_free(conv.path_to_points(path_msg))
+    h.peer.wait_for(lambda: any(_ends_at(p, [8.0, 16.0, 2.0]) for p in h.peer.plans), 60,
+                    'the newest topic goal')
 
 
 def test_service_is_not_blocking_topics(make):
@@ -211,6 +230,27 @@ def test_new_goal_preempts_the_running_plan(make):
     assert s['error_code'] == 'CANCELLED' and 'preempted' in s['_message']
     assert s['_level'] == DiagnosticStatus.WARN
     assert not any(_ends_at(p, goal_a) for p in h.peer.plans), 'A must never be published'
+
+
+def test_goal_storm_plans_only_the_newest(make):
+    h = make(LONG)
+    world = _world(h)
+    h.peer.goal_pub.publish(_pose(h, *world.goal))
+    h.peer.wait_for(lambda: h.peer.samples, 60, 'a running plan')
+    goals = [np.array([8.0, 18.0 - 0.1 * k, 2.0]) for k in range(100)]
+    for k, goal in enumerate(goals):
+        if k == 90:
+            h.node.set_parameters([Parameter('colony.iterations', value=10)])
+        h.peer.goal_pub.publish(_pose(h, *goal))
+        time.sleep(0.01)  # 100 Hz
+    h.peer.wait_for(lambda: any(_ends_at(p, goals[-1]) for p in h.peer.plans), 60,
+                    'the newest goal')
+    planner_threads = [t.name for t in threading.enumerate() if t.name.startswith('pfaco')]
+    assert len(planner_threads) <= 2, planner_threads  # the worker and one colony watchdog
+    for plan in h.peer.plans:
+        pts = conv.path_to_points(plan)
+        assert any(np.allclose(pts[-1], g) for g in goals), 'a plan answers one of the goals'
+        assert Planner(world).checker.path_free(pts)
 
 
 def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
