@@ -3,6 +3,7 @@
 import math
 
 from geometry_msgs.msg import Point, PoseStamped, Quaternion
+from hypothesis import given, settings, strategies as st
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
 from numpy.testing import assert_allclose
@@ -425,3 +426,70 @@ def test_planner_on_converted_grid():
     world = conv.grid_to_world(make_grid(values.ravel(), 10, 10))
     result = Planner(world).plan([0.5, 0.5], [0.5, 9.5], planner='astar')
     assert Planner(world).checker.path_free(result.path)
+
+
+# ------------------------------------------------------- property: never a crash
+FLOATS = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(max_examples=300, deadline=None)
+@given(fields=st.lists(st.tuples(st.sampled_from(['x', 'y', 'z', 'rgb']),
+                                 st.integers(0, 40), st.integers(0, 9), st.integers(0, 2)),
+                       max_size=5),
+       width=st.integers(0, 6), height=st.integers(0, 3), point_step=st.integers(0, 48),
+       row_step=st.integers(0, 300), bigendian=st.booleans(),
+       data=st.binary(max_size=600))
+def test_cloud_random_layouts_parse_or_refuse(fields, width, height, point_step, row_step,
+                                              bigendian, data):
+    msg = PointCloud2()
+    msg.fields = [PointField(name=n, offset=o, datatype=d, count=c) for n, o, d, c in fields]
+    msg.width, msg.height, msg.point_step, msg.row_step = width, height, point_step, row_step
+    msg.is_bigendian = bigendian
+    msg.data = data
+    try:
+        world, summary = conv.cloud_to_world(msg, **BOUNDS)
+    except PlanningError:
+        return
+    assert summary.points == width * height
+    assert summary.used + summary.non_finite + summary.outside == summary.points
+    assert world.raw.sum() <= summary.used
+
+
+@settings(max_examples=300, deadline=None)
+@given(width=st.integers(0, 2 ** 32 - 1) | st.integers(0, 8),
+       height=st.integers(0, 2 ** 32 - 1) | st.integers(0, 8),
+       resolution=FLOATS, values=st.lists(st.integers(-128, 127), max_size=64),
+       origin=st.tuples(FLOATS, FLOATS), q=st.tuples(FLOATS, FLOATS, FLOATS, FLOATS))
+def test_grid_random_messages_parse_or_refuse(width, height, resolution, values, origin, q):
+    msg = OccupancyGrid()
+    msg.info.width, msg.info.height, msg.info.resolution = width, height, resolution
+    msg.info.origin.position.x, msg.info.origin.position.y = origin
+    o = msg.info.origin.orientation
+    o.x, o.y, o.z, o.w = q
+    msg.data = np.asarray(values, np.int8).tobytes()
+    try:
+        world = conv.grid_to_world(msg, max_cells=10 ** 6)
+    except PlanningError:
+        return
+    assert world.shape == (width, height)
+
+
+@settings(max_examples=300, deadline=None)
+@given(markers=st.lists(st.tuples(st.integers(0, 11), st.sampled_from([0, 1, 2, 3, 4]),
+                                  st.tuples(FLOATS, FLOATS, FLOATS),
+                                  st.tuples(FLOATS, FLOATS, FLOATS),
+                                  st.tuples(FLOATS, FLOATS, FLOATS, FLOATS),
+                                  st.lists(st.tuples(FLOATS, FLOATS, FLOATS), max_size=3)),
+                        max_size=4))
+def test_markers_random_parse_or_refuse(markers):
+    msg = MarkerArray()
+    for k, (mtype, action, pos, scale, q, points) in enumerate(markers):
+        m = cube('r', k % 2, pos, scale, q=q, action=action, mtype=mtype)
+        m.points = [Point(x=a, y=b, z=c) for a, b, c in points]
+        msg.markers.append(m)
+    try:
+        obstacles, _ = conv.MarkerObstacles().apply(msg)
+        world = conv.markers_to_world(obstacles, **BOUNDS)
+    except PlanningError:
+        return
+    assert world.shape == (4, 4, 2)
