@@ -344,6 +344,18 @@ def test_bad_input_is_refused_and_the_node_keeps_serving(make):
     assert Planner(world).checker.path_free(conv.path_to_points(plan))
 
 
+def test_without_a_world_plans_answer_no_map_until_a_map_arrives(make):
+    h = make({**SMALL, 'world_file': '/nonexistent/world.yaml'})
+    path_msg, stamp = h.peer.call([1.0, -4.0, 1.0], [5.0, 17.0, 3.0])
+    assert not path_msg.poses
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'NO_MAP')
+    assert s['error_code'] == 'NO_MAP'
+    h.peer.map_pub.publish(_wall_grid())
+    h.peer.wait_for(lambda: h.peer.status(': world', source='map'), 30, 'the map world')
+    path_msg, _ = h.peer.call([1.0, -4.0, 1.0], [5.0, 17.0, 3.0])
+    assert _ends_at(path_msg, [5.0, 17.0, 0.0])
+
+
 # -------------------------------------------------------------------- parameters
 def _flatten(tree, prefix=''):
     for key, value in tree.items():

@@ -130,3 +130,18 @@ def test_signal_during_a_plan_exits_promptly_with_0(dds, sig):
     assert elapsed < 2.0, f'took {elapsed:.2f} s to exit'
     out, err = node.output()
     _clean(err)
+
+
+@pytest.mark.parametrize('override, reason', [
+    ('colony.ants:=0', 'out of range'),
+    ('colony.tau_min:=20.0', 'tau_min < tau_max'),
+    ('colony.alpha:=1', "expecting type 'DOUBLE'"),
+    ('planner:=dijkstra', 'planner must be one of'),
+])
+def test_invalid_parameters_at_startup_exit_1_with_the_reason(dds, override, reason):
+    _, env, _ = dds
+    proc = subprocess.run([executable('planner_node'), '--ros-args', '-p', override], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert 'invalid parameters' in proc.stderr and reason in proc.stderr, proc.stderr
+    assert 'Traceback' not in proc.stderr
