@@ -97,7 +97,7 @@ def _to3(v: np.ndarray, fill: float) -> np.ndarray:
 
 
 def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> fcl.CollisionObject:
-    """The robot's sphere swept from ``a`` to ``b``: a capsule along the segment."""
+    """Return the robot's sphere swept from ``a`` to ``b``: a capsule along the segment."""
     ax, ay, az = float(a[0]), float(a[1]), float(a[2])
     dx, dy, dz = float(b[0]) - ax, float(b[1]) - ay, float(b[2]) - az
     length = math.sqrt(dx * dx + dy * dy + dz * dz)

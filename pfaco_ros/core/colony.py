@@ -497,6 +497,13 @@ class Colony:
         self.scale = 1.0
         self.rng_state = np.array([self.rng.integers(0, 2 ** 63)], dtype=np.uint64)
         self.rho = s.rho
+        self.limit_boost = 1.0
+        # Q of eq. (4); 0 = auto: proportional to the start-goal distance, so that the
+        # deposit ρ·Q/L depends on how much longer than the straight line a path is,
+        # not on the world's scale.
+        ends = graph.points(np.array([self.start, self.goal]))
+        straight = max(float(np.linalg.norm(ends[1] - ends[0])), graph.world.resolution)
+        self.Q = s.Q if s.Q > 0 else s.Q_auto_factor * straight
         self.best_path = np.empty(0, dtype=np.int64)
         self.best_length = np.inf
         self.history = []
@@ -551,7 +558,7 @@ class Colony:
         it = len(self.history) + 1
         if np.isfinite(self.best_length) and s.step_limit_factor > 0:
             best_moves = max(self.best_path.size - 1, 1)
-            limit = int(np.ceil(s.step_limit_factor * best_moves)) + 1
+            limit = int(np.ceil(s.step_limit_factor * self.limit_boost * best_moves)) + 1
         else:
             limit = 2 * g.world.free_count + 2
         if s.iterations > 1:
@@ -579,6 +586,9 @@ class Colony:
             # Stopped mid-iteration: keep what arrived, but record no iteration.
             return None
         arrived = np.isfinite(lengths)
+        # No ant made it within the step limit: let the next iteration's ants walk
+        # twice as far (the pheromone cannot learn from ants that never arrive).
+        self.limit_boost = 1.0 if arrived.any() else min(self.limit_boost * 2.0, 1e6)
         rho = self.rho
         if arrived.any():
             self._global_update(lengths, paths, arrived, rho)
@@ -606,7 +616,7 @@ class Colony:
         if not self.pfaco:
             # eqs. (3)-(4): every arrived ant deposits ρ·Q/L_k on its path.
             for a in np.nonzero(arrived)[0]:
-                _add(self.tau, paths[a], rho * s.Q / lengths[a], self.scale, s.tau_min,
+                _add(self.tau, paths[a], rho * self.Q / lengths[a], self.scale, s.tau_min,
                      np.inf, 1.0)
                 _clamp(self.tau, paths[a], self.scale, s.tau_min, s.tau_max)
             return
@@ -616,7 +626,7 @@ class Colony:
         else:
             a = int(np.argmin(np.where(arrived, lengths, np.inf)))
             best_nodes, l_best = paths[a], lengths[a]
-        _add(self.tau, best_nodes, rho * s.Q / l_best, self.scale, s.tau_min, s.tau_max,
+        _add(self.tau, best_nodes, rho * self.Q / l_best, self.scale, s.tau_min, s.tau_max,
              s.tau_shrink)
         # ... and weaken the iteration's worst path, eq. (11): −ε·L_worst/L_best.
         w = int(np.argmax(np.where(arrived, lengths, -np.inf)))

@@ -36,8 +36,10 @@ class Settings:
     """Heuristic exponent β, eqs. (1)-(2) [-]."""
     q0: float = 0.9
     """Probability of the greedy choice in eq. (1) [-], in [0, 1]."""
-    Q: float = 500.0
-    """Pheromone intensity Q of eq. (4) [m]."""
+    Q: float = 0.0
+    """Pheromone intensity Q of eq. (4) [m]; 0 = auto: Q_auto_factor × start-goal distance."""
+    Q_auto_factor: float = 25.0
+    """Q for Q = 0, per metre of start-goal distance (paper_city: 25 × 21.5 m ≈ 540) [-]."""
     tau_min: float = 0.01
     """Lower pheromone bound τ_min, section V-C [-]."""
     tau_max: float = 15.0
@@ -113,7 +115,8 @@ class Settings:
         _at_least(self, 'iterations', 1)
         _at_least(self, 'rho_reset_iteration', 0)
         _at_least(self, 'local_search_ants', 1)
-        for name in ('alpha', 'beta', 'Q', 'K', 'xi_att', 'eta_rep', 'repulsion_range',
+        for name in ('alpha', 'beta', 'Q', 'Q_auto_factor', 'K', 'xi_att', 'eta_rep',
+                     'repulsion_range',
                      'corridor_margin', 'tau0', 'worst_penalty', 'time_budget'):
             if getattr(self, name) < 0:
                 raise SettingsError(f'{name} must not be negative, got {getattr(self, name)}')
