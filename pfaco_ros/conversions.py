@@ -41,7 +41,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
 from .core.result import IterationStats, PlanResult
-from .core.world import DEFAULT_MAX_CELLS, World
+from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
@@ -296,10 +296,11 @@ def _grid_geometry(bounds_min, bounds_max, resolution, max_cells):
     res = float(resolution)
     if not math.isfinite(res) or res <= 0.0:
         raise WorldError(f'resolution must be positive, got {res}')
-    shape = tuple(int(max(1, math.ceil((b - a) / res - _EPS))) for a, b in zip(lo, hi))
-    if math.prod(shape) > max_cells:
-        raise WorldTooLargeError(f'the bounds at resolution {res} m give {math.prod(shape)} '
-                                 f'cells {shape}, more than max_cells={max_cells}')
+    try:
+        shape = grid_shape(lo, hi, res, max_cells)
+    except WorldTooLargeError as exc:
+        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc} '
+                                 f'(max_cells={max_cells})') from exc
     return lo, hi, res, shape
 
 

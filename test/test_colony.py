@@ -203,3 +203,16 @@ def test_random_box_worlds_invariants():
         assert r.cell_length >= opt.cell_length - 1e-9
         assert p.checker.path_free(r.path)
         assert_allclose(r.path[[0, -1]], [pa, pb])
+
+
+def test_astar_cancel_and_budget():
+    from pfaco_ros.core.errors import PlanningTimeoutError
+    # A wall across the world with its only gap at the far end: A* must search
+    # most of the first half (hundreds of thousands of cells) before it finds it.
+    w = World.from_boxes(bounds_min=[0, 0, 0], bounds_max=[150, 150, 20], resolution=0.5,
+                         boxes=[([0, 74, 0], [149, 76, 20])])
+    p = Planner(w)
+    with pytest.raises(PlanningCancelledError):
+        p.plan([1, 1, 1], [149, 149, 59], planner='astar', cancel=lambda: True)
+    with pytest.raises(PlanningTimeoutError):
+        p.plan([1, 1, 1], [149, 149, 59], planner='astar', time_budget=1e-3)

@@ -7,11 +7,14 @@ baseline of every benchmark and the oracle of the tests.
 
 from __future__ import annotations
 
+from typing import Callable, Optional
+
 import numba
 import numpy as np
 
-from .errors import NoPathError
+from .errors import NoPathError, PlanningCancelledError, PlanningTimeoutError
 from .graph import GridGraph
+from .stopping import StopFlag
 
 _SQRT = np.sqrt(np.arange(4, dtype=np.float64))
 
@@ -86,7 +89,7 @@ def _heap_pop(hf, hn, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table):
+def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     n = mask.size
     g = np.full(n, np.inf)
     parent = np.full(n, -1, dtype=np.int64)
@@ -102,6 +105,8 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table):
     hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
     expanded = 0
     nm = deltas.size
+    if stop[0]:
+        size = 0
     while size > 0:
         f, cur, size = _heap_pop(hf, hn, size)
         if closed[cur]:
@@ -109,6 +114,8 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table):
         closed[cur] = 1
         expanded += 1
         if cur == goal:
+            break
+        if (expanded & 4095) == 0 and stop[0]:
             break
         m_bits = mask[cur]
         gcur = g[cur]
@@ -139,8 +146,12 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table):
     return path, g[goal], expanded
 
 
-def astar(graph: GridGraph, start: int, goal: int):
+def astar(graph: GridGraph, start: int, goal: int, *,
+          cancel: Optional[Callable[[], bool]] = None, time_budget: float = 0.0):
     """Shortest path between two free padded flat indices.
+
+    ``cancel`` (polled every few milliseconds) and ``time_budget`` [s] stop the
+    search early with :class:`PlanningCancelledError` / :class:`PlanningTimeoutError`.
 
     Returns
     -------
@@ -156,9 +167,15 @@ def astar(graph: GridGraph, start: int, goal: int):
     NoPathError
         If the goal cannot be reached.
     """
-    path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
-                                    np.int64(start), np.int64(goal),
-                                    float(graph.world.resolution), _SQRT)
+    with StopFlag(cancel, time_budget) as stop:
+        path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
+                                        np.int64(start), np.int64(goal),
+                                        float(graph.world.resolution), _SQRT, stop.flag)
+    if stop.reason == 'cancel' and path.size == 0:
+        raise PlanningCancelledError(f'A* cancelled after {expanded} cells')
+    if stop.reason == 'timeout' and path.size == 0:
+        raise PlanningTimeoutError(f'A* ran out of its {time_budget} s budget after '
+                                   f'{expanded} cells')
     if path.size == 0:
         raise NoPathError('no collision-free path connects start and goal '
                           f'({expanded} cells searched)')

@@ -24,6 +24,7 @@ from .graph import GridGraph
 from .potential import repulsion_vectors
 from .result import IterationStats
 from .settings import Settings
+from .stopping import StopFlag
 
 MODE_ACO_GOAL = 0
 MODE_ACO_STEP = 1
@@ -653,37 +654,12 @@ class Colony:
         """
         s = self.settings
         self.scratch.fresh()
-        stop = np.zeros(1, dtype=np.uint8)
         t0 = time.perf_counter()
-        deadline = t0 + s.time_budget if s.time_budget > 0 else None
-        reason = [None]
-        done = threading.Event()
-
-        def should_stop() -> Optional[str]:
-            if cancel is not None and cancel():
-                return 'cancel'
-            if deadline is not None and time.perf_counter() >= deadline:
-                return 'timeout'
-            return None
-
-        watchdog = None
-        if cancel is not None or deadline is not None:
-            def watch() -> None:
-                while not done.wait(0.005):
-                    why = should_stop()
-                    if why:
-                        reason[0] = reason[0] or why
-                        stop[0] = 1
-                        return
-            watchdog = threading.Thread(target=watch, name='pfaco-watchdog', daemon=True)
-            watchdog.start()
-        try:
+        with StopFlag(cancel, s.time_budget) as stop:
             for _ in range(s.iterations):
-                why = should_stop()
-                if why:
-                    reason[0] = reason[0] or why
+                if stop.check():
                     break
-                stats = self.iterate(stop)
+                stats = self.iterate(stop.flag)
                 if np.isfinite(self.best_length) and np.isnan(self.first_path_time):
                     self.first_path_time = time.perf_counter() - t0
                 if stats is None:
@@ -693,8 +669,4 @@ class Colony:
                 self.history.append(stats)
                 if callback is not None:
                     callback(stats)
-        finally:
-            done.set()
-            if watchdog is not None:
-                watchdog.join()
-        return reason[0]
+        return stop.reason

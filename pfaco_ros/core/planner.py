@@ -130,7 +130,9 @@ class Planner:
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
-            nodes, _, _ = astar(g, s_flat, g_flat)
+            budget = time_budget if time_budget is not None else \
+                (settings.time_budget if settings is not None else 0.0)
+            nodes, _, _ = astar(g, s_flat, g_flat, cancel=cancel, time_budget=budget)
             first = time.perf_counter() - t0
         else:
             settings = (settings or Settings()).replace(algorithm=planner)

@@ -179,7 +179,7 @@ class World:
             Refuse (before allocating) a world with more cells than this.
         """
         lo, hi, res, radius = _check_geometry(bounds_min, bounds_max, resolution, robot_radius)
-        shape = _grid_shape(lo, hi, res, max_cells)
+        shape = grid_shape(lo, hi, res, max_cells)
         box_arr = _check_boxes(boxes, lo.size)
         occ = np.zeros(shape, dtype=bool)
         for bmin, bmax in box_arr:
@@ -207,7 +207,8 @@ class World:
     def from_voxels(cls, raw: np.ndarray, *, origin: Sequence[float], resolution: float,
                     robot_radius: float = 0.0, frame_id: str = 'map',
                     start: Optional[Sequence[float]] = None,
-                    goal: Optional[Sequence[float]] = None, name: str = '') -> 'World':
+                    goal: Optional[Sequence[float]] = None, name: str = '',
+                    max_cells: int = DEFAULT_MAX_CELLS) -> 'World':
         """Build a world from obstacle voxels (True = obstacle).
 
         Each obstacle voxel is a box of edge ``resolution``; inflation follows the
@@ -219,6 +220,9 @@ class World:
             raise WorldError(f'a voxel world must be 2D or 3D, got {raw.ndim} axes')
         if raw.size == 0:
             raise WorldError('a voxel world must have at least one cell')
+        if raw.size > max_cells:
+            raise WorldTooLargeError(f'the voxel world has {raw.size} cells {raw.shape}, more '
+                                     f'than the limit of {max_cells}')
         raw = raw.astype(bool, copy=False)
         lo, _, res, radius = _check_geometry(origin, np.asarray(origin, float) + 1.0,
                                              resolution, robot_radius)
@@ -343,7 +347,15 @@ def _check_geometry(bounds_min, bounds_max, resolution, robot_radius):
     return lo, hi, res, radius
 
 
-def _grid_shape(lo: np.ndarray, hi: np.ndarray, res: float, max_cells: int) -> tuple:
+def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
+               max_cells: int = DEFAULT_MAX_CELLS) -> tuple:
+    """Return the cells per axis, ``ceil((hi - lo) / res)``, refusing more than ``max_cells``.
+
+    Raises
+    ------
+    WorldTooLargeError
+        Before anything is allocated, if the grid would exceed ``max_cells``.
+    """
     shape = tuple(int(max(1, math.ceil((b - a) / res - _EPS))) for a, b in zip(lo, hi))
     cells = math.prod(shape)
     if cells > max_cells:
