@@ -213,6 +213,6 @@ def test_astar_cancel_and_budget():
                          boxes=[([0, 74, 0], [149, 76, 20])])
     p = Planner(w)
     with pytest.raises(PlanningCancelledError):
-        p.plan([1, 1, 1], [149, 149, 59], planner='astar', cancel=lambda: True)
+        p.plan([1, 1, 1], [149, 149, 10], planner='astar', cancel=lambda: True)
     with pytest.raises(PlanningTimeoutError):
-        p.plan([1, 1, 1], [149, 149, 59], planner='astar', time_budget=1e-3)
+        p.plan([1, 1, 1], [149, 149, 10], planner='astar', time_budget=1e-3)
