@@ -209,10 +209,10 @@ def test_astar_cancel_and_budget():
     from pfaco_ros.core.errors import PlanningTimeoutError
     # A wall across the world with its only gap at the far end: A* must search
     # most of the first half (hundreds of thousands of cells) before it finds it.
-    w = World.from_boxes(bounds_min=[0, 0, 0], bounds_max=[150, 150, 20], resolution=0.5,
-                         boxes=[([0, 74, 0], [149, 76, 20])])
+    w = World.from_boxes(bounds_min=[0, 0, 0], bounds_max=[150, 150, 4], resolution=0.5,
+                         boxes=[([0, 74, 0], [149, 76, 4])])
     p = Planner(w)
     with pytest.raises(PlanningCancelledError):
-        p.plan([1, 1, 1], [149, 149, 10], planner='astar', cancel=lambda: True)
+        p.plan([1, 1, 1], [149, 149, 2], planner='astar', cancel=lambda: True)
     with pytest.raises(PlanningTimeoutError):
-        p.plan([1, 1, 1], [149, 149, 10], planner='astar', time_budget=1e-3)
+        p.plan([1, 1, 1], [149, 149, 2], planner='astar', time_budget=1e-3)
