@@ -35,7 +35,7 @@ import numpy as np
 
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
-from pfaco_ros.core.settings import PAPER_ACO, PAPER_PFACO, Settings
+from pfaco_ros.core.settings import ACO_GOAL, PAPER_ACO, PAPER_PFACO, Settings
 from pfaco_ros.core.world import load_world_file
 
 
@@ -48,7 +48,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--seed0', type=int, default=0, help='first seed (runs use seed0 .. seed0+N-1)')
     p.add_argument('--ants', type=int, default=50, help='ants per iteration (default 50)')
     p.add_argument('--iterations', type=int, default=50, help='iterations (default 50)')
-    p.add_argument('--variants', default='aco,pfaco,paper_pfaco',
+    p.add_argument('--variants', default='aco,aco_goal,pfaco,paper_pfaco',
                    help='comma list of aco, pfaco (Settings()), paper_pfaco (PAPER_PFACO, '
                         'run only if it differs from Settings()); default %(default)s')
     p.add_argument('--no-smooth', action='store_true', help='skip smoothing the colony paths')
@@ -87,6 +87,8 @@ def variants(names: List[str], ants: int, iterations: int) -> List[tuple]:
     for name in names:
         if name == 'aco':
             out.append(('ACO (PAPER_ACO)', 'aco', PAPER_ACO))
+        elif name == 'aco_goal':
+            out.append(('ACO (ACO_GOAL)', 'aco', ACO_GOAL))
         elif name == 'pfaco':
             out.append(('PFACO (Settings())', 'pfaco', Settings()))
         elif name == 'paper_pfaco':
@@ -312,6 +314,24 @@ def targets(colonies, astar, ompl_rows, args) -> bl.Table:
     return t
 
 
+def comparisons(colonies) -> bl.Table:
+    """Every PFACO variant against every ACO variant: length gain and earlier convergence."""
+    t = bl.Table(['PFACO variant', 'ACO variant', 'mean cell length', 'shorter by',
+                  'convergence iteration', 'earlier by'],
+                 title='PFACO against each ACO baseline (same budget)')
+    for pl, pf in colonies.items():
+        if pf['algo'] != 'pfaco' or not pf['cell']:
+            continue
+        for al, ac in colonies.items():
+            if ac['algo'] != 'aco' or not ac['cell']:
+                continue
+            lp, la = float(np.mean(pf['cell'])), float(np.mean(ac['cell']))
+            cp, ca = float(np.mean(pf['conv'])), float(np.mean(ac['conv']))
+            t.add(pl, al, f'{lp:.2f} vs {la:.2f} m', f'{(1 - lp / la) * 100:.1f}%',
+                  f'{cp:.1f} vs {ca:.1f}', f'{(1 - cp / ca) * 100:.1f}%' if ca > 0 else '—')
+    return t
+
+
 # ------------------------------------------------------------------ figures
 def plot_convergence(colonies, astar, path: str) -> None:
     import matplotlib
@@ -442,8 +462,9 @@ def main(argv=None) -> int:
     table = build_table(colonies, astar, ompl_rows, args, boxes)
     timing = build_timing_table(colonies, astar, ompl_rows)
     goals = targets(colonies, astar, ompl_rows, args)
+    pairs = comparisons(colonies)
     ptab = paper_table()
-    for tab in (table, timing, ptab, goals):
+    for tab in (table, timing, ptab, goals, pairs):
         print()
         print(tab.text())
     print()
@@ -479,6 +500,7 @@ def main(argv=None) -> int:
             f'robot_radius {world.robot_radius} m, start {start.tolist()}, goal '
             f'{goal.tolist()}. Seeds {args.seed0}..{args.seed0 + args.seeds - 1}.',
             table.markdown(2), timing.markdown(2), ptab.markdown(2), goals.markdown(2),
+            pairs.markdown(2),
             '## Definitions\n\n' + bl.cost_definition(args.cost_eta, args.cost_rho0) + '\n\n'
             + ompl_md,
             '## Settings\n\n' + settings_lines,

@@ -84,7 +84,7 @@ class Settings:
     rho_reset_iteration: int = 25
     """R of eq. (11b): at iteration R, ρ returns to its initial value [-]."""
     # --- ants that get stuck, and engineering
-    step_limit_factor: float = 2.0
+    step_limit_factor: float = 1.5
     """Once a path is known, abandon an ant after factor × (best path moves) steps;
     0 = never (classic ACO: every ant walks until it arrives) [-]."""
     local_search: bool = True
