@@ -195,32 +195,24 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, 
                                 wc = t * (1.0 - dl[c] / dsum) * qv[c] * qv[c]
                             else:
                                 wc = t * qv[c]
-                            if wc > best_w:
-                                best_w = wc
-                                chosen = cand[c]
-                                ties = 1
-                            elif wc == best_w:
-                                ties += 1
-                                if _rand(rng) * ties < 1.0:
-                                    chosen = cand[c]
-                            continue
-                        # [τ]^α [η]^β, eq. (9) for PFACO: η = [1 − (d+L)/Σ(d+L)]·q
-                        if alpha == 0.5:
-                            wc = np.sqrt(t)
                         else:
-                            wc = t ** alpha
-                        if mode == 2:
-                            if beta == 0.5:
-                                wc *= np.sqrt(K * (1.0 - dl[c] / dsum)) * qv[c]
+                            # [τ]^α [η]^β; eq. (9) for PFACO: η = [1 − (d+L)/Σ(d+L)]·q
+                            if alpha == 0.5:
+                                wc = np.sqrt(t)
                             else:
-                                wc *= ((1.0 - dl[c] / dsum) * K) ** beta \
-                                    * qv[c] ** beta
-                        elif beta == 0.5:
-                            wc *= np.sqrt(qv[c])
-                        else:
-                            wc *= qv[c] ** beta
-                        w[c] = wc
-                        total += wc
+                                wc = t ** alpha
+                            if mode == 2:
+                                if beta == 0.5:
+                                    wc *= np.sqrt(K * (1.0 - dl[c] / dsum)) * qv[c]
+                                else:
+                                    wc *= ((1.0 - dl[c] / dsum) * K) ** beta \
+                                        * qv[c] ** beta
+                            elif beta == 0.5:
+                                wc *= np.sqrt(qv[c])
+                            else:
+                                wc *= qv[c] ** beta
+                            w[c] = wc
+                            total += wc
                         if wc > best_w:
                             best_w = wc
                             chosen = cand[c]
