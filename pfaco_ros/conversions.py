@@ -14,19 +14,20 @@ The rules (also in docs/ros_interface.md):
 * ``OccupancyGrid`` -> 2D voxel world: a cell is an obstacle when its value is at least
   ``occupied_threshold``; unknown (-1) is free if ``allow_unknown`` else an obstacle;
   values outside -1..100, a data length other than width x height, a non-positive
-  resolution, a rotated origin and worlds above ``max_cells`` (checked before
-  allocating) are refused.
+  resolution, an extent that is not a finite number, a rotated origin and worlds above
+  ``max_cells`` (checked before allocating) are refused.
 * ``PointCloud2`` -> 3D voxel world: each finite point inside the bounds marks its voxel;
   NaN/inf points and points outside the bounds are dropped and counted.
+* A grid or cloud without any obstacle gives a box world with no boxes (same grid).
 * ``MarkerArray`` -> 3D box world: CUBE and CUBE_LIST markers are boxes, kept by
   ``(ns, id)`` across messages as RViz does; DELETE removes one, DELETEALL removes all;
   rotated cubes are replaced by their axis-aligned bounding box (conservative);
-  other marker types are ignored and counted.
+  other marker types are ignored and counted; boxes are clipped to the bounds.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -167,12 +168,34 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     if abs(abs(q[3]) - 1.0) > 1e-6:
         raise WorldError('the map origin is rotated; only maps aligned with their frame '
                          '(identity origin orientation) are supported')
+    with np.errstate(over='ignore'):
+        upper = pos + np.array([width, height], dtype=float) * res
+    if not np.all(np.isfinite(upper)) or np.any(upper <= pos):
+        raise WorldError(f'the map extent is not representable: origin {pos.tolist()} + '
+                         f'{width} x {height} cells of {res} m')
     grid = data.reshape(height, width)
     raw = grid >= occupied_threshold
     if not allow_unknown:
         raw |= grid == -1
-    return World.from_voxels(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
-                             frame_id=map_frame, name='OccupancyGrid')
+    return voxel_world(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
+                       frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
+
+
+def voxel_world(raw: np.ndarray, *, origin: np.ndarray, resolution: float,
+                robot_radius: float, frame_id: str, name: str,
+                max_cells: int = DEFAULT_MAX_CELLS) -> World:
+    """Return the voxel world of ``raw`` (True = obstacle), also when it has no obstacle.
+
+    A voxel world without any obstacle voxel is returned as a box world with no boxes
+    (same grid, same bounds): the core cannot prepare an empty voxel world (see
+    docs/robustness.md), and an obstacle-free map or an empty cloud is a valid input.
+    """
+    world = World.from_voxels(raw, origin=origin, resolution=resolution,
+                              robot_radius=robot_radius, frame_id=frame_id, name=name,
+                              max_cells=max_cells)
+    if world.raw is not None and not world.raw.any():
+        world = replace(world, boxes=np.zeros((0, 2, world.ndim)), raw=None)
+    return world
 
 
 # ---------------------------------------------------------------- PointCloud2
@@ -279,8 +302,8 @@ def cloud_to_world(msg: PointCloud2, *, map_frame: str = 'map', bounds_min: Sequ
     n_finite = int(finite.sum())
     summary = CloudSummary(points=count, used=len(flat), non_finite=count - n_finite,
                            outside=n_finite - len(flat))
-    world = World.from_voxels(raw, origin=lo, resolution=res, robot_radius=robot_radius,
-                              frame_id=map_frame, name='PointCloud2')
+    world = voxel_world(raw, origin=lo, resolution=res, robot_radius=robot_radius,
+                        frame_id=map_frame, name='PointCloud2', max_cells=max_cells)
     return world, summary
 
 
@@ -385,11 +408,33 @@ def markers_to_world(obstacles: MarkerObstacles, *, map_frame: str = 'map',
                      bounds_min: Sequence[float], bounds_max: Sequence[float],
                      resolution: float, robot_radius: float = 0.0,
                      max_cells: int = DEFAULT_MAX_CELLS) -> World:
-    """Return the 3D box world of ``obstacles`` inside the given bounds [m]."""
+    """Return the 3D box world of ``obstacles`` inside the given bounds [m].
+
+    Boxes are first clipped to the bounds grown by ``robot_radius`` and one cell
+    (:func:`clip_boxes`): the world is the same, and a box of any finite size stays an
+    obstacle (the core drops boxes wider than about 1e18 cells, see docs/robustness.md).
+    """
     lo, hi, res, _ = _grid_geometry(bounds_min, bounds_max, resolution, max_cells)
+    radius = float(robot_radius)
+    boxes = clip_boxes(obstacles.all_boxes(), lo - radius - res, hi + radius + res)
     return World.from_boxes(bounds_min=lo, bounds_max=hi, resolution=res,
-                            boxes=list(obstacles.all_boxes()), robot_radius=robot_radius,
+                            boxes=boxes, robot_radius=robot_radius,
                             frame_id=map_frame, name='MarkerArray', max_cells=max_cells)
+
+
+def clip_boxes(boxes: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Return the boxes (B, 2, D) [m] intersected with ``lower``..``upper``.
+
+    Boxes that do not reach into the region are dropped. Used with the planning bounds
+    grown by the robot radius and a cell, where it changes no cell of the world.
+    """
+    b = np.asarray(boxes, dtype=float).reshape(-1, 2, len(lower))
+    if not np.all(np.isfinite(b)):
+        k = int(np.argmax(~np.all(np.isfinite(b), axis=(1, 2))))
+        raise WorldError(f'box {k} has a NaN or infinite coordinate')
+    keep = np.all(b[:, 1] >= lower, axis=1) & np.all(b[:, 0] <= upper, axis=1)
+    b = b[keep]
+    return np.stack([np.maximum(b[:, 0], lower), np.minimum(b[:, 1], upper)], axis=1)
 
 
 # ------------------------------------------------------------------------ Path

@@ -1,0 +1,249 @@
+"""Bad input below the node: conversions, world files and Moving AI files.
+
+Rows of docs/robustness.md that need no running node. Worlds built from messages must
+be plannable whatever they hold (none or all obstacles, boxes of any finite size); world
+files and benchmark files must fail with a domain error naming the problem. Known bugs
+of the core (owned elsewhere) are at the end as strict xfails: they pass once fixed.
+"""
+
+import math
+
+from geometry_msgs.msg import Point
+from hypothesis import given, settings, strategies as st
+from nav_msgs.msg import OccupancyGrid
+import numpy as np
+from pfaco_ros import conversions as conv
+from pfaco_ros.core.errors import WorldError
+from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import World, world_from_dict
+import pytest
+from sensor_msgs.msg import PointCloud2, PointField
+from visualization_msgs.msg import Marker, MarkerArray
+
+BOUNDS = dict(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0], resolution=0.5)
+
+
+def _grid(values, width, height, resolution=0.5):
+    msg = OccupancyGrid()
+    msg.header.frame_id = 'map'
+    msg.info.width, msg.info.height, msg.info.resolution = width, height, resolution
+    msg.info.origin.orientation.w = 1.0
+    msg.data = np.asarray(values, dtype=np.int8).tobytes()
+    return msg
+
+
+def _cloud(points):
+    pts = np.asarray(points, dtype='<f4').reshape(-1, 3)
+    msg = PointCloud2()
+    msg.height, msg.width = 1, len(pts)
+    msg.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
+                  for k, n in enumerate('xyz')]
+    msg.point_step, msg.row_step = 12, 12 * len(pts)
+    msg.data = pts.tobytes()
+    return msg
+
+
+def _cube(centre, size, mid=0):
+    m = Marker(ns='b', id=mid, type=Marker.CUBE, action=Marker.ADD)
+    m.pose.position = Point(x=float(centre[0]), y=float(centre[1]), z=float(centre[2]))
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
+    return m
+
+
+def _plans(world, start, goal):
+    planner = Planner(world)
+    result = planner.plan(start, goal, planner='astar', smooth=True, seed=0)
+    assert planner.checker.path_free(result.path)
+    return result
+
+
+# ---------------------------------------------------- worlds without obstacles
+@pytest.mark.parametrize('values', [np.zeros(12), np.full(12, -1), np.full(12, 64)],
+                         ids=['free', 'unknown', 'below threshold'])
+def test_obstacle_free_grid_is_plannable(values):
+    world = conv.grid_to_world(_grid(values, 4, 3), robot_radius=0.3)
+    assert world.shape == (4, 3) and not world.occupied.any()
+    result = _plans(world, [0.1, 0.1], [1.9, 1.4])
+    assert len(result.path) == 2, 'the straight line'
+
+
+@pytest.mark.parametrize('points', [np.zeros((0, 3)), np.full((4, 3), np.nan),
+                                    [[9.0, 9.0, 9.0], [-1.0, 0.0, 0.0]]],
+                         ids=['empty', 'only NaN', 'only outside'])
+def test_obstacle_free_cloud_is_plannable(points):
+    world, summary = conv.cloud_to_world(_cloud(points), **BOUNDS, robot_radius=0.3)
+    assert world.shape == (8, 8, 4) and not world.occupied.any() and summary.used == 0
+    _plans(world, [0.5, 0.5, 0.5], [3.5, 3.5, 1.5])
+
+
+def test_grid_extent_must_be_finite():
+    with pytest.raises(WorldError, match='extent'):
+        conv.grid_to_world(_grid(np.zeros(12), 4, 3, resolution=1e308))
+    msg = _grid(np.zeros(12), 4, 3, resolution=1e-300)
+    msg.info.origin.position.x = 1e6           # 1e6 + 4e-300 == 1e6: no extent at all
+    with pytest.raises(WorldError, match='extent'):
+        conv.grid_to_world(msg)
+
+
+# ------------------------------------------------------------ boxes of any size
+@pytest.mark.parametrize('size', [1e3, 1e19, 1e300])
+def test_a_cube_larger_than_the_world_blocks_it(size):
+    obstacles, _ = conv.MarkerObstacles().apply(MarkerArray(markers=[
+        _cube((2.0, 2.0, 1.0), (size, size, size))]))
+    world = conv.markers_to_world(obstacles, **BOUNDS, robot_radius=0.3)
+    assert world.occupied.all()
+    assert np.all(np.isfinite(world.boxes)) and np.all(np.abs(world.boxes) < 10.0)
+
+
+def test_a_slab_wider_than_the_world_blocks_its_row():
+    obstacles, _ = conv.MarkerObstacles().apply(MarkerArray(markers=[
+        _cube((0.0, 2.0, 1.0), (1e25, 0.4, 4.0))]))
+    world = conv.markers_to_world(obstacles, **BOUNDS)
+    assert world.occupied[:, 3:5, :].all() and not world.occupied[:, :3, :].any()
+    with pytest.raises(Exception):
+        Planner(world).plan([1.0, 0.5, 1.0], [1.0, 3.5, 1.0], planner='astar')
+
+
+COORD = st.floats(-6.0, 10.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(boxes=st.lists(st.tuples(st.tuples(COORD, COORD, COORD),
+                                st.tuples(st.floats(0.0, 8.0), st.floats(0.0, 8.0),
+                                          st.floats(0.0, 8.0))), max_size=6),
+       radius=st.sampled_from([0.0, 0.2, 0.3, 0.6]), res=st.sampled_from([0.5, 1.0]))
+def test_clipping_boxes_to_the_bounds_changes_no_cell(boxes, radius, res):
+    arr = np.array([[lo, np.add(lo, size)] for lo, size in boxes], dtype=float).reshape(
+        -1, 2, 3)
+    geometry = dict(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0], resolution=res)
+    whole = World.from_boxes(**geometry, boxes=arr, robot_radius=radius)
+    lo, hi = np.array(geometry['bounds_min']), np.array(geometry['bounds_max'])
+    clipped = World.from_boxes(**geometry, boxes=conv.clip_boxes(arr, lo - radius - res,
+                                                                 hi + radius + res),
+                               robot_radius=radius)
+    np.testing.assert_array_equal(clipped.occupied, whole.occupied)
+
+
+# ----------------------------------------------------------------- world files
+GOOD = {'resolution': 0.5, 'bounds': {'min': [0, 0, 0], 'max': [4, 4, 2]},
+        'boxes': [{'min': [1, 1, 0], 'max': [2, 2, 2]}], 'start': [0.5, 0.5, 0.5]}
+
+
+@pytest.mark.parametrize('change, needle', [
+    ({'bounds': None}, "missing key 'bounds'"),
+    ({'bounds': [[0, 0, 0], [4, 4, 2]]}, "'bounds' must be a mapping"),
+    ({'bounds': {'min': 'zero', 'max': [4, 4, 2]}}, "'bounds.min' must be a list"),
+    ({'bounds': {'min': [0, 0, 'a'], 'max': [4, 4, 2]}}, "'bounds.min' must be a number"),
+    ({'resolution': True}, "'resolution' must be a number"),
+    ({'resolution': math.nan}, "'resolution' must be finite"),
+    ({'resolution': 0}, 'positive'),
+    ({'robot_radius': '0.3'}, "'robot_radius' must be a number"),
+    ({'boxes': ['box']}, 'boxes[0] must be'),
+    ({'boxes': [{'min': [1, 1, 0], 'max': [2, 2, math.inf]}]}, 'must be finite'),
+    ({'boxes': [{'min': [3, 1, 0], 'max': [2, 2, 2]}]}, 'greater than max'),
+    ({'start': 'origin'}, "'start' must be a list"),
+    ({'goal': [1, 1]}, "'goal' has 2 coordinates"),
+    ({'frame_id': ''}, 'frame_id'),
+])
+def test_malformed_world_documents(change, needle):
+    doc = {k: v for k, v in GOOD.items()}
+    for key, value in change.items():
+        if value is None:
+            doc.pop(key)
+        else:
+            doc[key] = value
+    with pytest.raises(WorldError) as info:
+        world_from_dict(doc)
+    assert needle in str(info.value), str(info.value)
+
+
+def test_world_file_top_level_must_be_a_mapping():
+    for doc in ([1, 2, 3], 'text', None, 42):
+        with pytest.raises(WorldError, match='mapping'):
+            world_from_dict(doc)
+
+
+# ------------------------------------------------------------ Moving AI files
+@pytest.mark.parametrize('text, needle', [
+    ('type octile\nheight 2\nwidth 3\n', "no 'map' line"),
+    ('type octile\nheight 2\nwidth 3\n...\n...\n', 'expected a header line'),
+    ('type octile\nheight 0\nwidth 3\nmap\n', 'must be positive'),
+    ('type octile\nwidth 3\nmap\n...\n', 'integer "height" and "width"'),
+    ('type octile\nheight 3\nwidth 3\nmap\n...\n...\n', 'header says 3 rows'),
+    ('type octile\nheight 1\nwidth 3\nmap\n.x.\n', "unknown map character 'x'"),
+    ('type octile\nheight 1\nwidth 3\nmap\n.\t.\n', 'unknown map character'),
+    ('type octile extra\nheight 1\nwidth 3\nmap\n...\n', 'key value'),
+])
+def test_malformed_map_files(tmp_path, text, needle):
+    path = tmp_path / 'bad.map'
+    path.write_text(text)
+    with pytest.raises(WorldError) as info:
+        load_map(str(path))
+    assert needle in str(info.value) and 'bad.map' in str(info.value), str(info.value)
+
+
+@pytest.mark.parametrize('name, text, needle', [
+    ('a.map.scen', '0\ta.map\t3\t2\t0\t0\t1\t1\t2.0\n', 'expected a "version" line'),
+    ('a.map.scen', 'version 1\n0\ta.map\t3\t2\t0\t0\t1\t1\n', 'expected 9 tab-separated'),
+    ('a.map.scen', 'version 1\n0 a.map 3 2 0 0 1 1 2.0\n', 'expected 9 tab-separated'),
+    ('a.map.scen', 'version 1\n0\ta.map\t3\t2\t0\t0\t1\t1\tlong\n', 'cannot parse'),
+    ('b.3dmap.3dscen', 'version 1\nb.3dmap\n1 2 3 4 5 6 x 1\n', 'cannot parse'),
+    ('b.3dmap.3dscen', 'version 1\nb.3dmap\n1 2 3 4 5 6 7.0 1 9\n', 'expected 8 fields'),
+])
+def test_malformed_scenario_files(tmp_path, name, text, needle):
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(WorldError) as info:
+        load_scenarios(str(path))
+    assert needle in str(info.value), str(info.value)
+
+
+@pytest.mark.parametrize('text, needle', [
+    ('', 'empty file'),
+    ('voxel 2 2 x\n', 'integers'),
+    ('voxel 2 0 2\n', 'positive'),
+    ('voxel 2 2 2\n0 0\n', 'three integers'),
+    ('voxel 2 2 2\n0 0 one\n', 'three integers'),
+    ('voxel 2 2 2\n0 -1 0\n', 'outside'),
+])
+def test_malformed_3dmap_files(tmp_path, text, needle):
+    path = tmp_path / 'c.3dmap'
+    path.write_text(text)
+    with pytest.raises(WorldError) as info:
+        load_any(str(path))
+    assert needle in str(info.value), str(info.value)
+
+
+def test_unknown_benchmark_extension(tmp_path):
+    with pytest.raises(WorldError, match='expected a .map or .3dmap'):
+        load_any(str(tmp_path / 'x.txt'))
+
+
+# ------------------------------------------- known core bugs (owned by the core)
+@pytest.mark.xfail(strict=True, raises=IndexError,
+                   reason='CORE BUG: Planner(world) fails for a voxel world without any '
+                          'obstacle voxel (world._voxel_runs_to_boxes indexes an empty '
+                          'array); conversions works around it (voxel_world)')
+def test_core_bug_voxel_world_without_obstacles():
+    world = World.from_voxels(np.zeros((4, 3), bool), origin=[0.0, 0.0], resolution=1.0)
+    Planner(world)
+
+
+@pytest.mark.xfail(strict=True, raises=IndexError,
+                   reason='CORE BUG: the same, for a Moving AI map with no blocked cell')
+def test_core_bug_moving_ai_map_without_obstacles(tmp_path):
+    path = tmp_path / 'open.map'
+    path.write_text('type octile\nheight 2\nwidth 3\nmap\n...\n...\n')
+    Planner(load_map(str(path)))
+
+
+@pytest.mark.xfail(strict=True,
+                   reason='CORE BUG: World.from_boxes drops a box wider than ~4.6e18 cells '
+                          '(its cell indices overflow int64 in astype), so the planner goes '
+                          'through it; conversions clips marker boxes to the bounds')
+def test_core_bug_huge_box_is_dropped():
+    world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0], resolution=1.0,
+                             boxes=[([-1e19, -1e19], [1e19, 1e19])])
+    assert world.occupied.all()
