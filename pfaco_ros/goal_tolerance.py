@@ -49,22 +49,55 @@ def resolve_goal(planner: Planner, start: Sequence[float], goal: Sequence[float]
 
 def nearest_free(planner: Planner, start_cell: tuple, goal: np.ndarray,
                  tolerance: float) -> Optional[np.ndarray]:
-    """Return the nearest usable cell centre within ``tolerance`` of ``goal``, or None."""
+    """Return the nearest usable cell centre within ``tolerance`` of ``goal``, or None.
+
+    The search looks at a window of cells around the goal that doubles until it holds
+    the answer or covers ``tolerance``, so its memory and time grow with the distance to
+    the answer, not with the tolerance (any tolerance, even 1e300 m, is safe). Ties in
+    distance go to the lower cell index, as a search of the whole window would.
+    """
     world = planner.world
-    reach = int(np.ceil(tolerance / world.resolution)) + 1
-    centre = np.floor((goal - world.origin) / world.resolution).astype(np.int64)
-    lo = np.maximum(centre - reach, 0)
-    hi = np.minimum(centre + reach + 1, np.asarray(world.shape))
-    if np.any(hi <= lo):
-        return None
-    axes = [np.arange(a, b) for a, b in zip(lo, hi)]
-    cells = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, world.ndim)
-    points = world.points_of(cells)
-    dist = np.linalg.norm(points - goal, axis=1)
-    index = tuple(cells.T)
+    res = world.resolution
+    shape = np.asarray(world.shape)
+    # No cell centre is farther from a goal inside the bounds than the diagonal.
+    tolerance = min(float(tolerance), float(np.linalg.norm(world.upper - world.origin)))
+    reach = int(np.ceil(tolerance / res)) + 1
+    centre = np.floor((goal - world.origin) / res).astype(np.int64)
     label = planner.labels[start_cell]
-    ok = (dist <= tolerance + 1e-9) & ~world.occupied[index] & (planner.labels[index] == label)
-    for k in np.flatnonzero(ok)[np.argsort(dist[ok], kind='stable')]:
-        if planner.checker.point_free(points[k]):
-            return points[k]
+    checked = -1.0   # every candidate at most this far [m] has been tried already
+    radius = 1
+    while True:
+        radius = min(2 * radius, reach)
+        # Every cell whose centre is within (radius - 1) cells of the goal is inside
+        # the window centre +- radius: the window is complete up to that distance.
+        complete = tolerance if radius >= reach else min(tolerance, (radius - 1) * res)
+        lo = np.maximum(centre - radius, 0)
+        hi = np.minimum(centre + radius + 1, shape)
+        if np.all(hi > lo):
+            found = _nearest_in_window(planner, label, goal, lo, hi, checked, complete)
+            if found is not None:
+                return found
+        if radius >= reach:
+            return None
+        checked = complete
+
+
+def _nearest_in_window(planner: Planner, label: int, goal: np.ndarray, lo: np.ndarray,
+                       hi: np.ndarray, farther_than: float,
+                       within: float) -> Optional[np.ndarray]:
+    """Return the nearest usable cell centre of the window lo..hi in the distance range."""
+    world = planner.world
+    window = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
+    axes = [world.origin[k] + (np.arange(lo[k], hi[k]) + 0.5) * world.resolution - goal[k]
+            for k in range(world.ndim)]
+    dist = np.sqrt(sum(np.square(a).reshape([-1 if j == k else 1 for j in range(len(axes))])
+                       for k, a in enumerate(axes)))
+    ok = ((dist <= within + 1e-9) & (dist > farther_than + 1e-9)
+          & ~world.occupied[window] & (planner.labels[window] == label))
+    candidates = np.flatnonzero(ok)
+    for k in candidates[np.argsort(dist.reshape(-1)[candidates], kind='stable')]:
+        cell = lo + np.array(np.unravel_index(k, dist.shape))
+        point = world.point_of(cell)
+        if planner.checker.point_free(point):
+            return point
     return None
