@@ -20,7 +20,7 @@ def share_directory() -> str:
     """
     try:
         return get_package_share_directory(PACKAGE)
-    except PackageNotFoundError as exc:
+    except (PackageNotFoundError, OSError, LookupError) as exc:
         raise FileNotFoundError(
             f'{PACKAGE} is not installed in the ament index: run `colcon build` and '
             '`source install/setup.bash` (or use `make demo`), or pass a file explicitly'

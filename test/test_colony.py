@@ -216,3 +216,38 @@ def test_astar_cancel_and_budget():
         p.plan([1, 1, 1], [149, 149, 2], planner='astar', cancel=lambda: True)
     with pytest.raises(PlanningTimeoutError):
         p.plan([1, 1, 1], [149, 149, 2], planner='astar', time_budget=1e-3)
+
+
+@pytest.mark.parametrize('bad', [{'q0': '0.5'}, {'alpha': None}, {'local_search': 1},
+                                 {'algorithm': 3}, {'ants': 10 ** 9}])
+def test_settings_types_and_budget_limits(bad):
+    with pytest.raises(SettingsError):
+        Settings(**bad)
+
+
+def test_stamps_reset_before_overflow(paper_city):
+    p = Planner(paper_city)
+    p._scratch.stamp = 2 ** 31 - 3
+    r = p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=0)
+    assert all(h.arrived > 0 for h in r.history)
+    assert p._scratch.stamp < 1000
+
+
+def test_start_and_goal_in_one_cell_near_an_obstacle():
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[3, 3], resolution=1.0,
+                         boxes=[([0.6, 0.6], [2, 2])])
+    p = Planner(w)
+    r = p.plan([0.95, 0.55], [0.55, 0.95], planner='pfaco', settings=SMALL, seed=0)
+    assert p.checker.path_free(r.path)
+    assert_allclose(r.path[[0, -1]], [[0.95, 0.55], [0.55, 0.95]])
+
+
+def test_huge_and_degenerate_geometry_gives_domain_errors():
+    from pfaco_ros.core.errors import WorldTooLargeError
+    w = World.from_boxes(bounds_min=[0, 0], bounds_max=[10, 10], resolution=1.0,
+                         boxes=[([4, -1e30], [5, 1e30])])
+    assert w.occupied[4].all() and w.occupied.sum() == 10
+    with pytest.raises(WorldTooLargeError):
+        World.from_boxes(bounds_min=[0, 0], bounds_max=[1, 1], resolution=1e-320)
+    with pytest.raises(WorldTooLargeError):
+        World.from_boxes(bounds_min=[-1e308, 0], bounds_max=[1e308, 1], resolution=1.0)

@@ -49,7 +49,7 @@ def _rand(state):
 @numba.njit(cache=True, nogil=True)
 def _bound(t, tau_min, tau_max, reset_value, shrink):
     """Section V-C bound rules: τ < τmin → (τmin + τmax)·0.4; τ > τmax → τ·0.6."""
-    if t < tau_min:
+    if t < tau_min * (1.0 - 1e-9):
         t = reset_value
     while t > tau_max:
         t *= shrink
@@ -57,6 +57,8 @@ def _bound(t, tau_min, tau_max, reset_value, shrink):
 
 
 _FAST = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}   # no 'nnan'/'ninf': inf is used
+#: How far ahead along a path the local search tries a straight line [nodes].
+_LS_WINDOW = 200
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
@@ -280,6 +282,9 @@ def _walk_ants(mask, deltas, costs, unit, vecs, strides, tau, scale, repulsion, 
             # eq. (10): local update on the ant's path, τ = (1 − λ)τ + λτ0.
             for k in range(offsets[a], n_out):
                 j = out[k]
+                # As the paper writes it: a cell below τmin after this update (one the
+                # ants wore down, or that evaporated before an ant came back to it)
+                # is reset to (τmin + τmax)·0.4 by the bound rule.
                 t = (1.0 - local_rate) * tau[j] * scale + local_rate * tau0
                 tau[j] = _bound(t, tau_min, tau_max, reset_value, shrink) / scale
     return lengths, steps, out[:n_out], offsets, stamp, ran
@@ -344,8 +349,12 @@ def _line_moves(mask, costs, strides, a, b, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _straighten(path, mask, deltas, costs, strides):
-    """Local search: replace sub-paths by shorter free grid lines (farthest first)."""
+def _straighten(path, mask, deltas, costs, strides, window, stop):
+    """Local search: replace sub-paths by shorter free grid lines (farthest first).
+
+    From each node, the nodes up to ``window`` ahead are tried, farthest first;
+    the search polls ``stop`` and returns what it has when the flag is raised.
+    """
     n = path.size
     prefix = np.zeros(max(n, 1))
     for i in range(1, n):
@@ -367,7 +376,9 @@ def _straighten(path, mask, deltas, costs, strides):
         jump = i + 1
         jump_cost = prefix[i + 1] - prefix[i]
         n_best = -1
-        for k in range(n - 1, i + 1, -1):
+        if stop[0]:
+            window = 0                       # stopped: copy the rest unchanged
+        for k in range(min(n - 1, i + window), i + 1, -1):
             old = prefix[k] - prefix[i]
             cnt, c = _line_moves(mask, costs, strides, path[i], path[k], buf)
             if cnt > 0 and c < old - 1e-9:
@@ -431,9 +442,9 @@ class Scratch:
         self.stamp = 0
         self.lock = threading.Lock()
 
-    def fresh(self) -> None:
-        """Clear the stamps before they could overflow int32."""
-        if self.stamp > 2 ** 31 - 10_000_000:
+    def fresh(self, ants: int = 0) -> None:
+        """Clear the stamps if ``ants`` more walks could overflow int32."""
+        if self.stamp + ants + 1 >= 2 ** 31 - 1:
             self.visited[:] = 0
             self.stamp = 0
 
@@ -560,6 +571,7 @@ class Colony:
             contrast = 1.0
         reset_value = s.tau_reset_factor * (s.tau_min + s.tau_max)
         sc = self.scratch
+        sc.fresh(s.ants)
         lengths, steps, flat, offsets, sc.stamp, ran = _walk_ants(
             g.mask, g.deltas, g.costs, g.unit, g.move_vecs, g.strides, self.tau, self.scale,
             self.repulsion, s.xi_att, self.start, self.goal, self.mode, s.alpha, s.beta,
@@ -568,12 +580,12 @@ class Colony:
             sc.stamp, self.rng_state, stop)
         self.ant_steps += int(steps.sum())
         paths = [flat[offsets[a]:offsets[a + 1]] for a in range(s.ants)]
-        if s.local_search:
+        if s.local_search and not stop[0]:
             order = np.argsort(lengths)
             for a in order[:s.local_search_ants]:
                 if np.isfinite(lengths[a]):
                     paths[a], lengths[a] = _straighten(paths[a], g.mask, g.deltas, g.costs,
-                                                       g.strides)
+                                                       g.strides, _LS_WINDOW, stop)
         self._take_best(lengths, paths)
         if ran < s.ants:
             # Stopped mid-iteration: keep what arrived, but record no iteration.

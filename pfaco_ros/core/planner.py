@@ -114,6 +114,8 @@ class Planner:
         if planner not in PLANNERS:
             raise PlanningError(f'unknown planner {planner!r}; choose one of {PLANNERS}')
         t0 = time.perf_counter()
+        start = self.world.check_point(start, 'start')
+        goal = self.world.check_point(goal, 'goal')
         s_cell = self.snap(start, is_goal=False)
         g_cell = self.snap(goal, is_goal=True)
         if not self.connected(s_cell, g_cell):
@@ -184,6 +186,10 @@ class Planner:
         bad = self.checker.first_collision(grid)
         if bad is None:
             return grid
+        if len(centres) == 1:                 # same cell: through its centre instead
+            cand = np.vstack([start, centres[0], goal])
+            if self.checker.first_collision(cand) is None:
+                return cand
         for k in range(1, min(4, len(centres))):
             cand = _with_endpoints(centres[k:], start, goal)
             if self.checker.first_collision(cand) is None:

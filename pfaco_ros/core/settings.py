@@ -12,6 +12,9 @@ import math
 from .errors import SettingsError
 
 ALGORITHMS = ('aco', 'pfaco')
+#: Upper limits of a run's budget (memory per iteration grows with the ants).
+MAX_ANTS = 100_000
+MAX_ITERATIONS = 1_000_000
 ACO_HEURISTICS = ('goal', 'step')
 
 
@@ -103,8 +106,14 @@ class Settings:
         """Raise :class:`SettingsError` naming the first invalid field."""
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, float) and not math.isfinite(value):
-                raise SettingsError(f'{f.name} must be finite, got {value}')
+            kind = type(f.default)
+            if kind is float:
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise SettingsError(f'{f.name} must be a number, got {value!r}')
+                if not math.isfinite(value):
+                    raise SettingsError(f'{f.name} must be finite, got {value}')
+            elif kind in (bool, str) and not isinstance(value, kind):
+                raise SettingsError(f'{f.name} must be a {kind.__name__}, got {value!r}')
         if self.algorithm not in ALGORITHMS:
             raise SettingsError(f'algorithm must be one of {ALGORITHMS}, '
                                 f'got {self.algorithm!r}')
@@ -113,6 +122,9 @@ class Settings:
                                 f'got {self.aco_heuristic!r}')
         _at_least(self, 'ants', 1)
         _at_least(self, 'iterations', 1)
+        if self.ants > MAX_ANTS or self.iterations > MAX_ITERATIONS:
+            raise SettingsError(f'at most {MAX_ANTS} ants and {MAX_ITERATIONS} iterations, got '
+                                f'{self.ants} and {self.iterations}')
         _at_least(self, 'rho_reset_iteration', 0)
         _at_least(self, 'local_search_ants', 1)
         for name in ('alpha', 'beta', 'Q', 'Q_auto_factor', 'K', 'xi_att', 'eta_rep',

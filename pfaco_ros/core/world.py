@@ -183,15 +183,18 @@ class World:
         box_arr = _check_boxes(boxes, lo.size)
         occ = np.zeros(shape, dtype=bool)
         for bmin, bmax in box_arr:
-            lo_i = np.ceil((bmin - radius - lo) / res - 0.5 - _EPS).astype(np.int64)
-            hi_i = np.floor((bmax + radius - lo) / res - 0.5 + _EPS).astype(np.int64)
+            # Clip in floats first: a huge coordinate would overflow the int cast.
+            lo_f = np.clip((bmin - radius - lo) / res, -2.0, np.asarray(shape) + 2.0)
+            hi_f = np.clip((bmax + radius - lo) / res, -2.0, np.asarray(shape) + 2.0)
+            lo_i = np.ceil(lo_f - 0.5 - _EPS).astype(np.int64)
+            hi_i = np.floor(hi_f - 0.5 + _EPS).astype(np.int64)
             # A grown box so thin that no cell centre lies inside it along an axis
             # would be invisible to the centre rule and grid paths would cross it:
             # along such an axis it blocks the cells it overlaps instead.
             thin = hi_i < lo_i
             if thin.any():
-                lo_o = np.floor((bmin - radius - lo) / res).astype(np.int64)
-                hi_o = np.ceil((bmax + radius - lo) / res).astype(np.int64) - 1
+                lo_o = np.floor(lo_f).astype(np.int64)
+                hi_o = np.ceil(hi_f).astype(np.int64) - 1
                 lo_i = np.where(thin, lo_o, lo_i)
                 hi_i = np.where(thin, np.maximum(hi_o, lo_o), hi_i)
             lo_i = np.maximum(lo_i, 0)
@@ -356,7 +359,12 @@ def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
     WorldTooLargeError
         Before anything is allocated, if the grid would exceed ``max_cells``.
     """
-    shape = tuple(int(max(1, math.ceil((b - a) / res - _EPS))) for a, b in zip(lo, hi))
+    with np.errstate(over='ignore', invalid='ignore'):
+        spans = [float((np.float64(b) - np.float64(a)) / np.float64(res)) for a, b in zip(lo, hi)]
+    if not all(math.isfinite(s) and s < 1e15 for s in spans):
+        raise WorldTooLargeError(f'bounds {np.asarray(lo).tolist()}..{np.asarray(hi).tolist()} '
+                                 f'at resolution {res} give an unbounded number of cells')
+    shape = tuple(int(max(1, math.ceil(s - _EPS))) for s in spans)
     cells = math.prod(shape)
     if cells > max_cells:
         raise WorldTooLargeError(f'the world would have {cells} cells {shape}, more than the '
