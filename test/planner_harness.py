@@ -17,7 +17,7 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.node import PlannerNode
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
@@ -136,10 +136,11 @@ class Peer:
 
 
 class Spinner:
-    """A MultiThreadedExecutor spun by a thread until :meth:`close`."""
+    """An executor spun by a thread until :meth:`close` (multi-threaded unless threads=1)."""
 
-    def __init__(self, context: Context, nodes) -> None:
-        self.executor = MultiThreadedExecutor(num_threads=8, context=context)
+    def __init__(self, context: Context, nodes, threads: int = 8) -> None:
+        self.executor = (SingleThreadedExecutor(context=context) if threads == 1 else
+                         MultiThreadedExecutor(num_threads=threads, context=context))
         for node in nodes:
             self.executor.add_node(node)
         self._halt = threading.Event()
@@ -159,13 +160,20 @@ class Spinner:
 
 
 class Harness:
-    """A PlannerNode and a Peer in one context, spun by a MultiThreadedExecutor thread."""
+    """A PlannerNode and a Peer in one context, each spun by its own executor thread.
+
+    The node gets a MultiThreadedExecutor like ``main()``; the peer, a separate program
+    in real use, its own single-threaded one. (On one shared MultiThreadedExecutor the
+    peer's callbacks for the node's per-iteration messages made plans 10-50 times slower
+    through contention for the GIL.)
+    """
 
     def __init__(self, context: Context, overrides: Optional[dict] = None):
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         self.node = PlannerNode(context=context, parameter_overrides=params)
         self.peer = Peer(context)
-        self.spinner = Spinner(context, [self.node, self.peer.node])
+        self.spinner = Spinner(context, [self.node])
+        self.peer_spinner = Spinner(context, [self.peer.node], threads=1)
 
     def wait_matched(self, timeout: float = 10.0) -> None:
         """Wait until every publisher on both sides has matched its subscriber.
@@ -184,5 +192,27 @@ class Harness:
     def close(self) -> None:
         self.node.stop()
         self.spinner.close()
+        self.peer_spinner.close()
         self.node.destroy_node()
         self.peer.node.destroy_node()
+
+
+def open_harness(overrides: Optional[dict] = None, args=None, offset: int = 0) -> Harness:
+    """Return a matched Harness in a fresh context on this process's DDS domain.
+
+    ``overrides`` default to :data:`SMALL`; close it with :func:`close_harness`.
+    """
+    domain = dds_domain(offset)
+    isolate_dds(domain)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=args)
+    h = Harness(ctx, SMALL if overrides is None else overrides)
+    h.context = ctx
+    h.wait_matched()
+    return h
+
+
+def close_harness(h: Harness) -> None:
+    """Close a harness of :func:`open_harness` and shut its context down."""
+    h.close()
+    rclpy.try_shutdown(context=h.context)
