@@ -14,22 +14,26 @@ Concurrency, in short:
   the newest topic goal. A new topic goal cancels a running topic goal (preemption);
   it does not cancel a service call.
 * A new world (map, obstacles, obstacle_markers) cancels the running plan, whatever its
-  source, and the same request is run again on the new world. A plan therefore never
-  mixes two worlds: each run holds one immutable ``World`` and the ``Planner`` prepared
-  for it.
+  source, and the same request is run again on the new world, at most
+  ``MAX_WORLD_RERUNS`` times per request; after that the request finishes on the world
+  it runs on. A plan therefore never mixes two worlds: each run holds one immutable
+  ``World`` and the ``Planner`` prepared for it.
+* A bug met by a callback is reported (code ``UNKNOWN``) instead of raised: rclpy
+  would re-raise it from ``spin()`` and end the node.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+import functools
 import itertools
 import math
 import os
 import sys
 import threading
 import time
-from typing import Any, Deque, Dict, List, Optional
+from typing import Any, Callable, Deque, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
@@ -62,6 +66,10 @@ from .parameters import all_specs, NodeConfig
 #: while topics are still served; further calls, and then topic callbacks, queue until a
 #: call is answered.
 EXECUTOR_THREADS = 16
+#: A new world cancels a running plan and reruns it on the new world at most this many
+#: times per request; after that the request finishes on the (immutable) world it runs
+#: on, so a stream of worlds faster than a plan cannot starve a request.
+MAX_WORLD_RERUNS = 2
 
 
 class NoMapError(PlanningError):
@@ -81,6 +89,7 @@ class _Job:
     tolerance: float
     done: threading.Event = field(default_factory=threading.Event)
     response: Optional[Path] = None
+    reruns: int = 0
 
 
 @dataclass(frozen=True)
@@ -115,8 +124,26 @@ def _default_world() -> str:
     try:
         from .resources import default_world_path
         return default_world_path()
-    except FileNotFoundError:
+    except OSError:  # not installed, or no ament index at all (AMENT_PREFIX_PATH unset)
         return ''
+
+
+def _guarded(what: str) -> Callable:
+    """Decorate a subscription callback so that a bug it meets cannot stop the node.
+
+    rclpy's executor re-raises a callback's exception from ``spin()``, which would end
+    the process; instead the error is reported like a refused input (code ``UNKNOWN``)
+    and the node keeps serving with its previous world, start and plan.
+    """
+    def decorate(method: Callable) -> Callable:
+        @functools.wraps(method)
+        def callback(self: 'PlannerNode', msg: Any) -> None:
+            try:
+                method(self, msg)
+            except Exception as exc:  # the node must survive any message
+                self._callback_error(what, exc)
+        return callback
+    return decorate
 
 
 class PlannerNode(Node):
@@ -198,6 +225,8 @@ class PlannerNode(Node):
             NodeConfig.from_values(values)
         except SettingsError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        except (TypeError, ValueError, KeyError) as exc:  # never raise into rclpy
+            return SetParametersResult(successful=False, reason=f'invalid value: {exc!r}')
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params) -> None:
@@ -233,13 +262,14 @@ class PlannerNode(Node):
     def _set_world(self, world: World, source: str, summary: str = '') -> None:
         with self._wake:
             self._world = _WorldState(next(self._versions), world, source, summary)
-            if self._current is not None:
+            if self._current is not None and self._current.reruns < MAX_WORLD_RERUNS:
                 self._cancel_locked('map')
             self._wake.notify_all()
         self.get_logger().info(f'new world from {source}: {world.ndim}D, '
                                f'{"x".join(map(str, world.shape))} cells'
                                + (f'; {summary}' if summary else ''))
 
+    @_guarded('map')
     def _on_map(self, msg: OccupancyGrid) -> None:
         cfg = self._config
         try:
@@ -252,6 +282,7 @@ class PlannerNode(Node):
             return
         self._set_world(world, 'map')
 
+    @_guarded('obstacles')
     def _on_obstacles(self, msg: PointCloud2) -> None:
         cfg = self._config
         try:
@@ -266,6 +297,7 @@ class PlannerNode(Node):
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
         self._set_world(world, 'obstacles', str(summary))
 
+    @_guarded('obstacle_markers')
     def _on_obstacle_markers(self, msg: MarkerArray) -> None:
         cfg = self._config
         try:
@@ -285,6 +317,7 @@ class PlannerNode(Node):
         self._set_world(world, 'obstacle_markers', summary)
 
     # ------------------------------------------------------------ requests
+    @_guarded('start_pose')
     def _on_start(self, msg: PoseStamped) -> None:
         try:
             conv.check_pose(msg, map_frame=self._config.map_frame, what='start_pose')
@@ -294,6 +327,7 @@ class PlannerNode(Node):
         with self._lock:
             self._start = msg
 
+    @_guarded('goal_pose')
     def _on_goal(self, msg: PoseStamped) -> None:
         cfg = self._config
         try:
@@ -312,6 +346,15 @@ class PlannerNode(Node):
 
     def _on_plan_path(self, request: GetPlan.Request,
                       response: GetPlan.Response) -> GetPlan.Response:
+        try:
+            return self._serve_plan_path(request, response)
+        except Exception as exc:  # an exception here would end the node: answer instead
+            self._callback_error('plan_path', exc)
+            response.plan = Path()
+            return response
+
+    def _serve_plan_path(self, request: GetPlan.Request,
+                         response: GetPlan.Response) -> GetPlan.Response:
         job = _Job(next(self._ids), 'service', request.goal, request.start,
                    float(request.tolerance))
         with self._wake:
@@ -379,7 +422,8 @@ class PlannerNode(Node):
             if self.context.ok():
                 self.get_logger().error(f'internal error in the planner thread: {exc!r}')
             if job is not None:
-                self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'))
+                self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'),
+                             values=self._job_values(job))
         except Exception:  # reporting failed too: at least release a waiting call
             pass
         finally:
@@ -428,9 +472,7 @@ class PlannerNode(Node):
     def _run(self, job: _Job, state: Optional[_WorldState],
              planner: Optional[Planner]) -> None:
         cfg = self._config
-        values: Dict[str, object] = {'plan_id': job.id, 'source': job.source,
-                                     'planner': cfg.planner,
-                                     'goal_stamp': conv.format_stamp(job.goal.header.stamp)}
+        values = self._job_values(job, cfg)
         result: Optional[PlanResult] = None
         error: Optional[PlanningError] = None
         goal_q = None
@@ -473,6 +515,7 @@ class PlannerNode(Node):
                     # Run the same request again on the new world, under a new plan id so
                     # its convergence samples are not mixed with the cancelled run's.
                     old_id, job.id = job.id, next(self._ids)
+                    job.reruns += 1
                     if job.source == 'service':
                         self._service_jobs.appendleft(job)
                     else:
@@ -489,6 +532,13 @@ class PlannerNode(Node):
             error = PlanningCancelledError('the node is shutting down')
             result = None
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
+
+    def _job_values(self, job: _Job, cfg: Optional[NodeConfig] = None) -> Dict[str, object]:
+        """Return the key-values that tie a plan status to its request."""
+        cfg = cfg or self._config
+        return {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
+                'goal_stamp': conv.format_stamp(job.goal.header.stamp),
+                'world_reruns': job.reruns}
 
     def _finish(self, job: _Job, state: Optional[_WorldState], *,
                 result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
@@ -562,6 +612,13 @@ class PlannerNode(Node):
         msg.header.stamp = self._now()
         self._publish(self._diagnostics_pub, msg)
 
+    def _callback_error(self, what: str, exc: Exception) -> None:
+        """Report a bug met by a callback as a refused input; never raise."""
+        try:
+            self._input_error(what, PlanningError(f'internal error: {exc!r}'))
+        except Exception:  # reporting failed too (e.g. shutting down): stay up
+            pass
+
     def _input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
         self.get_logger().error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
@@ -611,6 +668,12 @@ def main(args: Optional[List[str]] = None) -> int:
     except (SettingsError, ParameterException) as exc:
         rclpy.logging.get_logger('planner_node').fatal(f'invalid parameters: {exc}')
         code = 1
+    except Exception:
+        # SIGINT/SIGTERM while the node is being built: rclpy's handler shuts the
+        # context down and the constructor's next rcl call fails. That is a shutdown
+        # asked for by the user (exit 0), not an error.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.stop()
