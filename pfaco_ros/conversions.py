@@ -411,8 +411,9 @@ def markers_to_world(obstacles: MarkerObstacles, *, map_frame: str = 'map',
     """Return the 3D box world of ``obstacles`` inside the given bounds [m].
 
     Boxes are first clipped to the bounds grown by ``robot_radius`` and one cell
-    (:func:`clip_boxes`): the world is the same, and a box of any finite size stays an
-    obstacle (the core drops boxes wider than about 1e18 cells, see docs/robustness.md).
+    (:func:`clip_boxes`): the world is the same, and the boxes handed to fcl and drawn
+    as markers stay finite and small whatever their size (a cube of 1e19 m once made
+    the core drop it, see docs/robustness.md).
     """
     lo, hi, res, _ = _grid_geometry(bounds_min, bounds_max, resolution, max_cells)
     radius = float(robot_radius)

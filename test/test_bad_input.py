@@ -239,11 +239,9 @@ def test_core_bug_moving_ai_map_without_obstacles(tmp_path):
     Planner(load_map(str(path)))
 
 
-@pytest.mark.xfail(strict=True,
-                   reason='CORE BUG: World.from_boxes drops a box wider than ~4.6e18 cells '
-                          '(its cell indices overflow int64 in astype), so the planner goes '
-                          'through it; conversions clips marker boxes to the bounds')
-def test_core_bug_huge_box_is_dropped():
+def test_huge_box_blocks_the_world_in_the_core_too():
+    # Was a core bug (int64 overflow dropped boxes wider than ~4.6e18 cells), fixed in
+    # the core by 2a1d629; conversions clips marker boxes to the bounds regardless.
     world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0], resolution=1.0,
                              boxes=[([-1e19, -1e19], [1e19, 1e19])])
     assert world.occupied.all()
