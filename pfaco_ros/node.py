@@ -570,7 +570,9 @@ class PlannerNode(Node):
             text = f'plan {job.id} ({job.source}) failed: {error.code}: {error}'
             # Two call sites: rclpy refuses one call site with two severities.
             if error.code == 'CANCELLED':
-                self.get_logger().warn(text)
+                # Throttled: a goal stream (RViz, a 50 Hz storm) would flood /rosout;
+                # every preemption still has its /diagnostics status.
+                self.get_logger().warn(text, throttle_duration_sec=1.0)
             else:
                 self.get_logger().error(text)
         if job.source == 'service':
