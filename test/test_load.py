@@ -140,8 +140,8 @@ def test_concurrent_clients_during_topic_goals_each_get_their_own_answer(harness
             for j in range(n_calls):
                 start, goal = points[2 * (k * n_calls + j)], points[2 * (k * n_calls + j) + 1]
                 stamp = clients[k].get_clock().now().to_msg()
-                req = GetPlan.Request(start=pose(start, stamp=stamp), goal=pose(goal,
-                                                                              stamp=stamp))
+                req = GetPlan.Request(start=pose(start, stamp=stamp),
+                                      goal=pose(goal, stamp=stamp))
                 future = cli.call_async(req)
                 done = threading.Event()
                 future.add_done_callback(lambda _: done.set())
