@@ -221,22 +221,23 @@ def test_unknown_benchmark_extension(tmp_path):
         load_any(str(tmp_path / 'x.txt'))
 
 
-# ------------------------------------------- known core bugs (owned by the core)
-@pytest.mark.xfail(strict=True, raises=IndexError,
-                   reason='CORE BUG: Planner(world) fails for a voxel world without any '
-                          'obstacle voxel (world._voxel_runs_to_boxes indexes an empty '
-                          'array); conversions works around it (voxel_world)')
-def test_core_bug_voxel_world_without_obstacles():
+# ------------------------------------ former core bugs, fixed in the core since
+def test_voxel_world_without_obstacles_plans():
+    # Was: Planner(world) raised IndexError (world._voxel_runs_to_boxes indexed an empty
+    # array) for a voxel world without any obstacle voxel.
     world = World.from_voxels(np.zeros((4, 3), bool), origin=[0.0, 0.0], resolution=1.0)
-    Planner(world)
+    p = Planner(world)
+    assert p.checker.box_count == 0
+    r = p.plan([0.5, 0.5], [3.5, 2.5], planner='astar')
+    assert p.checker.path_free(r.path)
 
 
-@pytest.mark.xfail(strict=True, raises=IndexError,
-                   reason='CORE BUG: the same, for a Moving AI map with no blocked cell')
-def test_core_bug_moving_ai_map_without_obstacles(tmp_path):
+def test_moving_ai_map_without_obstacles_plans(tmp_path):
     path = tmp_path / 'open.map'
     path.write_text('type octile\nheight 2\nwidth 3\nmap\n...\n...\n')
-    Planner(load_map(str(path)))
+    p = Planner(load_map(str(path)))
+    r = p.plan([0, 0], [2, 1], planner='pfaco', seed=0)
+    assert abs(r.cell_length - (1 + 2 ** 0.5)) < 1e-9
 
 
 def test_huge_box_blocks_the_world_in_the_core_too():

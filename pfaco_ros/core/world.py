@@ -422,6 +422,8 @@ def _voxel_runs_to_boxes(raw: np.ndarray, origin: np.ndarray, res: float) -> np.
     diff = np.diff(padded, axis=1)
     rows, starts = np.nonzero(diff == 1)
     _, ends = np.nonzero(diff == -1)
+    if rows.size == 0:
+        return np.zeros((0, 2, ndim), dtype=float)
     rest = np.array(np.unravel_index(rows, raw.shape[1:])).T.reshape(rows.size, ndim - 1)
     y = rest[:, 0]
     others = rest[:, 1:]
