@@ -101,3 +101,24 @@ def test_cli_moving_ai_map(capsys, benchmarks):
                    '23', '--goal', '8', '23', '--planner', 'astar', '--json'])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and abs(out['cell_length'] - 3.0) < 1e-9
+
+
+def test_smoothed_paths_stay_free_where_they_graze_corners(city, paper_city):
+    # The soak found smoothed paths whose string-pulled segments grazed a building's
+    # corner at exactly robot_radius, so a piece of them failed the exact check. The
+    # smoother now keeps a millimetre more, and the planner falls back to the grid path.
+    from pfaco_ros.core.errors import PlanningError
+    from pfaco_ros.core.settings import Settings
+    rng = np.random.default_rng(1)
+    planned = 0
+    while planned < 40:
+        a = np.round(rng.uniform(paper_city.origin, paper_city.upper), 3)
+        b = np.round(rng.uniform(paper_city.origin, paper_city.upper), 3)
+        try:
+            r = city.plan(a, b, settings=Settings(ants=5, iterations=3), seed=planned,
+                          smooth=True)
+        except PlanningError:
+            continue
+        planned += 1
+        assert city.checker.path_free(r.path), (a, b)
+        assert city.checker.path_free(r.path[-2:]) and city.checker.path_free(r.path[:2])

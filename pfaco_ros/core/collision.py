@@ -56,14 +56,19 @@ class CollisionChecker:
         obj = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(_to3(p, 0.0)))
         return not self._collides(obj)
 
-    def segment_free(self, a: Sequence[float], b: Sequence[float]) -> bool:
-        """Return True if the robot swept from ``a`` to ``b`` [m] touches nothing."""
+    def segment_free(self, a: Sequence[float], b: Sequence[float], margin: float = 0.0) -> bool:
+        """Return True if the robot swept from ``a`` to ``b`` [m] touches nothing.
+
+        ``margin`` [m] grows the robot's radius for this query (the smoother keeps a
+        millimetre, so that any piece of a segment it accepts also passes the exact
+        check, whatever fcl's rounding when a segment grazes a corner).
+        """
         a3, b3 = _to3(np.asarray(a, float), 0.0), _to3(np.asarray(b, float), 0.0)
         if not (self._inside(a) and self._inside(b)):
             return False
         if not self.box_count:
             return True
-        return not self._collides(_capsule(a3, b3, self.radius))
+        return not self._collides(_capsule(a3, b3, self.radius + margin))
 
     def first_collision(self, path: np.ndarray) -> Optional[int]:
         """Index of the first colliding segment of ``path`` (N, ndim), or None."""

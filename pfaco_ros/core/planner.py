@@ -167,6 +167,8 @@ class Planner:
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
             path = smooth_path(grid, self.checker, rng=rng)
+            if not self.checker.path_free(path):      # never return an unchecked path
+                path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,
                           grid_length=path_length(grid), cell_length=path_length(centres),
                           history=list(history),

@@ -19,6 +19,10 @@ import numpy as np
 
 from .collision import CollisionChecker
 
+#: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
+#: must pass the exact check too, even where a segment grazes an obstacle's corner.
+MARGIN = 1e-3
+
 
 def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
                 rng: Optional[np.random.Generator] = None, shortcuts: int = 1000
@@ -51,7 +55,7 @@ def _string_pull(pts: np.ndarray, checker: CollisionChecker) -> np.ndarray:
     n = len(pts)
     while i < n - 1:
         j = i + 1
-        while j + 1 < n and checker.segment_free(pts[i], pts[j + 1]):
+        while j + 1 < n and checker.segment_free(pts[i], pts[j + 1], MARGIN):
             j += 1
         out.append(pts[j])
         i = j
@@ -74,7 +78,7 @@ def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker,
                + np.linalg.norm(b - pts[j]))
         if np.linalg.norm(b - a) >= old - 1e-9:
             continue
-        if checker.segment_free(a, b):
+        if checker.segment_free(a, b, MARGIN):
             pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
     return _drop_duplicates(pts)
 
@@ -85,7 +89,7 @@ def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker) -> np.ndarray:
         changed = False
         k = 1
         while k < len(pts) - 1:
-            if checker.segment_free(pts[k - 1], pts[k + 1]):
+            if checker.segment_free(pts[k - 1], pts[k + 1], MARGIN):
                 pts = np.delete(pts, k, axis=0)
                 changed = True
             else:
