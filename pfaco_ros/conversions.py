@@ -18,7 +18,7 @@ The rules (also in docs/ros_interface.md):
   ``max_cells`` (checked before allocating) are refused.
 * ``PointCloud2`` -> 3D voxel world: each finite point inside the bounds marks its voxel;
   NaN/inf points and points outside the bounds are dropped and counted.
-* A grid or cloud without any obstacle gives a box world with no boxes (same grid).
+* A grid or cloud without any obstacle gives an obstacle-free world.
 * ``MarkerArray`` -> 3D box world: CUBE and CUBE_LIST markers are boxes, kept by
   ``(ns, id)`` across messages as RViz does; DELETE removes one, DELETEALL removes all;
   rotated cubes are replaced by their axis-aligned bounding box (conservative);
@@ -27,7 +27,7 @@ The rules (also in docs/ros_interface.md):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import math
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -177,25 +177,8 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     raw = grid >= occupied_threshold
     if not allow_unknown:
         raw |= grid == -1
-    return voxel_world(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
-                       frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
-
-
-def voxel_world(raw: np.ndarray, *, origin: np.ndarray, resolution: float,
-                robot_radius: float, frame_id: str, name: str,
-                max_cells: int = DEFAULT_MAX_CELLS) -> World:
-    """Return the voxel world of ``raw`` (True = obstacle), also when it has no obstacle.
-
-    A voxel world without any obstacle voxel is returned as a box world with no boxes
-    (same grid, same bounds): the core cannot prepare an empty voxel world (see
-    docs/robustness.md), and an obstacle-free map or an empty cloud is a valid input.
-    """
-    world = World.from_voxels(raw, origin=origin, resolution=resolution,
-                              robot_radius=robot_radius, frame_id=frame_id, name=name,
-                              max_cells=max_cells)
-    if world.raw is not None and not world.raw.any():
-        world = replace(world, boxes=np.zeros((0, 2, world.ndim)), raw=None)
-    return world
+    return World.from_voxels(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
+                             frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
 
 
 # ---------------------------------------------------------------- PointCloud2
@@ -302,8 +285,8 @@ def cloud_to_world(msg: PointCloud2, *, map_frame: str = 'map', bounds_min: Sequ
     n_finite = int(finite.sum())
     summary = CloudSummary(points=count, used=len(flat), non_finite=count - n_finite,
                            outside=n_finite - len(flat))
-    world = voxel_world(raw, origin=lo, resolution=res, robot_radius=robot_radius,
-                        frame_id=map_frame, name='PointCloud2', max_cells=max_cells)
+    world = World.from_voxels(raw, origin=lo, resolution=res, robot_radius=robot_radius,
+                              frame_id=map_frame, name='PointCloud2', max_cells=max_cells)
     return world, summary
 
 
