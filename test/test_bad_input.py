@@ -7,12 +7,14 @@ of the core (owned elsewhere) are at the end as strict xfails: they pass once fi
 """
 
 import math
+import os
 
 from geometry_msgs.msg import Point
 from hypothesis import given, settings, strategies as st
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
 from pfaco_ros import conversions as conv
+from pfaco_ros.core.collision import CollisionChecker
 from pfaco_ros.core.errors import WorldError
 from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
 from pfaco_ros.core.planner import Planner
@@ -246,3 +248,31 @@ def test_huge_box_blocks_the_world_in_the_core_too():
     world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0], resolution=1.0,
                              boxes=[([-1e19, -1e19], [1e19, 1e19])])
     assert world.occupied.all()
+
+
+# ------------------------------------------- known core bugs (owned by the core)
+def _rss_mb():
+    with open(f'/proc/{os.getpid()}/status', encoding='ascii') as f:
+        return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024.0
+
+
+@pytest.mark.xfail(strict=True,
+                   reason='CORE BUG (with python-fcl 0.7.0.11): every CollisionChecker query '
+                          'builds a new fcl.CollisionObject, and python-fcl frees those with '
+                          'free() instead of delete, leaking the shared_ptr control block '
+                          '(~31 B) each time: ~30 KB per smoothed plan (1000 shortcuts), '
+                          '+20 % VmRSS over the 6,000-plan soak. Fix: reuse one sphere and '
+                          'one capsule object per checker (set lz, computeLocalAABB, '
+                          'setTransform)')
+def test_core_bug_collision_queries_leak_memory():
+    world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0],
+                             resolution=0.5, boxes=[([1.0, 1.0, 0.0], [2.0, 2.0, 2.0])],
+                             robot_radius=0.3)
+    checker = CollisionChecker(world)
+    points = np.random.default_rng(0).uniform([0, 0, 0], [4, 4, 2], size=(1000, 3))
+    for p in points:
+        checker.point_free(p)
+    before = _rss_mb()
+    for k in range(60_000):      # leaks ~1.8 MB
+        checker.point_free(points[k % 1000])
+    assert _rss_mb() - before < 0.5
