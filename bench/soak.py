@@ -226,6 +226,7 @@ class Soak:
         points = reachable_points(self.planner, 2 * n, self.rng)
         for start, goal in zip(points[0::2], points[1::2]):
             t0 = time.perf_counter()
+            seen = len(self.client.plans)
             pts = self.client.call(start, goal, self.args.timeout)
             self.call_times.append(time.perf_counter() - t0)
             self.calls += 1
@@ -238,6 +239,11 @@ class Soak:
                           f'{goal}')
             elif not self.planner.checker.path_free(pts):
                 self.fail(f'call {self.calls}: path collides')
+            # Service plans are published on plan too; wait for it, so that it is not
+            # taken for a plan of the next goal batch.
+            elif not self.client.wait(lambda: any(np.allclose(p[-1], goal) for p in
+                                                  self.client.plans[seen:]), 5.0):
+                self.fail(f'call {self.calls}: its plan was not published on plan')
 
     def topic_goals(self, n: int) -> None:
         goals = reachable_points(self.planner, n, self.rng)
