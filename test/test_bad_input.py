@@ -276,3 +276,22 @@ def test_core_bug_collision_queries_leak_memory():
     for k in range(60_000):      # leaks ~1.8 MB
         checker.point_free(points[k % 1000])
     assert _rss_mb() - before < 0.5
+
+
+@pytest.mark.parametrize('name, text, code', [
+    ('bad.map', 'type octile\nheight 1\nwidth 3\nmap\n.?.\n', 'INVALID_WORLD'),
+    ('bad.3dmap', 'voxel 2 2 2\n0 0 5\n', 'INVALID_WORLD'),
+    ('bad.yaml', 'resolution: 0.5\nbounds: {min: [0, 0], max: [4, 4]}\n'
+                 'boxes: [{min: [3, 3], max: [1, 1]}]\n', 'INVALID_WORLD'),
+    ('missing.yaml', None, 'INVALID_WORLD'),
+])
+def test_cli_reports_malformed_files_with_exit_1(tmp_path, capsys, name, text, code):
+    from pfaco_ros.plan import main as cli_main
+    path = tmp_path / name
+    if text is not None:
+        path.write_text(text)
+    option = '--world' if name.endswith('.yaml') else '--map'
+    rc = cli_main([option, str(path), '--start', '0', '0', '0', '--goal', '1', '1', '1',
+                   '--json'])
+    out = capsys.readouterr().out
+    assert rc == 1 and f'"error": "{code}"' in out and name in out, out

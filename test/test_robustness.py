@@ -120,14 +120,16 @@ IN_POCKET = [8.0, 15.0, 3.0]
 class Session:
     """Feeds one node bad input and checks, after each, that it still plans correctly."""
 
-    def __init__(self, h):
+    def __init__(self, h, with_world: bool = True):
         self.h, self.peer, self.node = h, h.peer, h.node
+        self.rows = []
+        if not with_world:
+            return
         self.world = load_world_file(h.node.config.world_file)
         # The first world's status went out before the peer subscribed: ask the node.
         state = self.peer.wait_for(lambda: h.node._prepared, 30, 'the first world')
         self.world_key = f'{state.source} (version {state.version})'
         self.start, self.goal = self.world.start, self.world.goal
-        self.rows = []
 
     # statuses after a mark, so that two refusals of one topic are told apart
     def mark(self):
@@ -647,3 +649,28 @@ def test_every_parameter_rule_is_refused_with_a_reason_and_keeps_the_old_value(h
     assert future.result().values[0].integer_value == SMALL['colony.ants']
     t.serving('after every refused parameter')
     assert len(tried) == ranged + len(RULES)
+
+
+# ------------------------------------------------------------------ world files
+@pytest.mark.parametrize('text, code', [
+    ('resolution: 0.5\nbounds: {min: [0, 0, 0], max: [4, 4, 2]}\n'
+     'boxes: [{min: [3, 3, 0], max: [1, 1, 1]}]\n', 'INVALID_WORLD'),
+    ('bounds: {min: [0, 0, 0], max: [4, 4, 2]}\n', 'INVALID_WORLD'),
+    ('resolution: 0.001\nbounds: {min: [0, 0, 0], max: [40, 40, 20]}\n', 'WORLD_TOO_LARGE'),
+], ids=['min > max', 'missing resolution', 'over max_cells'])
+def test_malformed_world_file_leaves_the_node_up_waiting_for_a_map(harness, tmp_path, capfd,
+                                                                   text, code):
+    path = tmp_path / 'world.yaml'
+    path.write_text(text)
+    h = harness({**SMALL, 'smooth': False, 'world_file': str(path)})
+    assert f'world_file refused: {code}' in capfd.readouterr().err
+    t = Session(h, with_world=False)
+    pts, s = t.call(t.request([1.0, -4.0, 1.0], [5.0, 17.0, 3.0]))
+    assert len(pts) == 0 and s['error_code'] == 'NO_MAP'
+    walls = wall_grid()
+    h.peer.map_pub.publish(walls)
+    h.peer.wait_for(lambda: h.peer.status(': world', source='map'), 30, 'the map')
+    pts, s = t.call(t.request([1.0, -4.0, 1.0], [5.0, 17.0, 3.0]))
+    assert s['_level'] == DiagnosticStatus.OK and len(pts) >= 2
+    grid_world = conv.grid_to_world(walls, robot_radius=h.node.config.robot_radius)
+    assert Planner(grid_world).checker.path_free(pts[:, :2])
