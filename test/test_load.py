@@ -117,7 +117,7 @@ def test_goal_storm_50hz_for_10s_plans_only_the_newest(harness):
     assert h.node._topic_job is None
     print(f'\nstorm: {len(goals)} goals in {storm:.1f} s ({len(goals) / storm:.1f} Hz); '
           f'plans started {len(statuses)}, completed {len(ok)}, preempted {len(cancelled)}, '
-          f'dropped while waiting {len(goals) - len(statuses)}; plans received '
+          f'no status (replaced while waiting) {len(goals) - len(statuses)}; plans received '
           f'{len(answered)} (all valid, in goal order); threads {baseline} before, at most '
           f'{most} during, planner threads at most {max(p for _, _, p in samples)}')
 
