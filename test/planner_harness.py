@@ -164,8 +164,8 @@ class Harness:
 
     The node gets a MultiThreadedExecutor like ``main()``; the peer, a separate program
     in real use, its own single-threaded one. (On one shared MultiThreadedExecutor the
-    peer's callbacks for the node's per-iteration messages made plans 10-50 times slower
-    through contention for the GIL.)
+    peer's callbacks for the node's per-iteration messages slowed the node's plans
+    through contention for the GIL: 1.5-2x on an idle machine, far more on a busy one.)
     """
 
     def __init__(self, context: Context, overrides: Optional[dict] = None):
