@@ -250,31 +250,30 @@ def test_huge_box_blocks_the_world_in_the_core_too():
     assert world.occupied.all()
 
 
-# ------------------------------------------- known core bugs (owned by the core)
+# ---------------------------------------------- core bugs found here, now fixed
 def _rss_mb():
     with open(f'/proc/{os.getpid()}/status', encoding='ascii') as f:
         return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024.0
 
 
-@pytest.mark.xfail(strict=True,
-                   reason='CORE BUG (with python-fcl 0.7.0.11): every CollisionChecker query '
-                          'builds a new fcl.CollisionObject, and python-fcl frees those with '
-                          'free() instead of delete, leaking the shared_ptr control block '
-                          '(~31 B) each time: ~30 KB per smoothed plan (1000 shortcuts), '
-                          '+20 % VmRSS over the 6,000-plan soak. Fix: reuse one sphere and '
-                          'one capsule object per checker (set lz, computeLocalAABB, '
-                          'setTransform)')
-def test_core_bug_collision_queries_leak_memory():
+def test_collision_queries_do_not_grow_memory():
+    # Was a core bug: every CollisionChecker query built a new fcl.CollisionObject, and
+    # python-fcl 0.7.0.11 frees those with free() instead of delete, leaking the
+    # shared_ptr control block (~31 B) each time: ~30 KB per smoothed plan, +20 % VmRSS
+    # over the 6,000-plan soak. The checker now moves and resizes one sphere and one
+    # capsule; 60,000 queries of each kind used to leak ~1.8 MB apiece.
     world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0],
                              resolution=0.5, boxes=[([1.0, 1.0, 0.0], [2.0, 2.0, 2.0])],
                              robot_radius=0.3)
     checker = CollisionChecker(world)
     points = np.random.default_rng(0).uniform([0, 0, 0], [4, 4, 2], size=(1000, 3))
-    for p in points:
+    for k, p in enumerate(points):
         checker.point_free(p)
+        checker.segment_free(p, points[k - 1], 1e-3)
     before = _rss_mb()
-    for k in range(60_000):      # leaks ~1.8 MB
+    for k in range(60_000):
         checker.point_free(points[k % 1000])
+        checker.segment_free(points[k % 1000], points[(7 * k) % 1000], 1e-3)
     assert _rss_mb() - before < 0.5
 
 

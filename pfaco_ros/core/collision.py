@@ -13,6 +13,7 @@ as the discretisation rule makes those cells part of the grid.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Optional, Sequence
 
 import fcl
@@ -46,6 +47,18 @@ class CollisionChecker:
         if objects:
             self._manager.registerObjects(objects)
         self._manager.setup()
+        # One sphere and one capsule, moved and resized for every query. python-fcl
+        # leaks the shared_ptr control block of each CollisionObject it frees (~31 B),
+        # so building an object per query grew a long-running node by ~30 KB per
+        # smoothed plan. The lock keeps a query's resize, move and collide together
+        # when several threads (service and topic plans) share the checker.
+        self._lock = threading.Lock()
+        self._sphere = fcl.Sphere(self.radius)
+        self._sphere_obj = fcl.CollisionObject(self._sphere, fcl.Transform())
+        self._capsule = fcl.Capsule(self.radius, 1.0)
+        self._capsule_obj = fcl.CollisionObject(self._capsule, fcl.Transform())
+        self._tf = fcl.Transform()
+        self._request = fcl.CollisionRequest()
 
     # --------------------------------------------------------------- queries
     def point_free(self, point: Sequence[float]) -> bool:
@@ -53,8 +66,9 @@ class CollisionChecker:
         p = np.asarray(point, dtype=float)
         if not self._inside(p):
             return False
-        obj = fcl.CollisionObject(fcl.Sphere(self.radius), fcl.Transform(_to3(p, 0.0)))
-        return not self._collides(obj)
+        if not self.box_count:
+            return True
+        return not self._sphere_collides(_to3(p, 0.0), self.radius)
 
     def segment_free(self, a: Sequence[float], b: Sequence[float], margin: float = 0.0) -> bool:
         """Return True if the robot swept from ``a`` to ``b`` [m] touches nothing.
@@ -68,7 +82,7 @@ class CollisionChecker:
             return False
         if not self.box_count:
             return True
-        return not self._collides(_capsule(a3, b3, self.radius + margin))
+        return not self._capsule_collides(a3, b3, self.radius + margin)
 
     def first_collision(self, path: np.ndarray) -> Optional[int]:
         """Index of the first colliding segment of ``path`` (N, ndim), or None."""
@@ -88,10 +102,53 @@ class CollisionChecker:
         p = np.asarray(p, dtype=float)
         return bool(np.all(p >= self.lower - 1e-9) and np.all(p <= self.upper + 1e-9))
 
+    def _sphere_collides(self, centre: np.ndarray, radius: float) -> bool:
+        with self._lock:
+            if self._sphere.radius != radius:
+                self._sphere.radius = radius
+                self._sphere.computeLocalAABB()
+            self._tf.setQuatRotation(_IDENTITY)
+            self._tf.setTranslation(centre)
+            self._sphere_obj.setTransform(self._tf)
+            return self._collides(self._sphere_obj)
+
+    def _capsule_collides(self, a: np.ndarray, b: np.ndarray, radius: float) -> bool:
+        """Collide the robot's sphere swept from ``a`` to ``b``: a capsule along it."""
+        ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+        dx, dy, dz = float(b[0]) - ax, float(b[1]) - ay, float(b[2]) - az
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        centre = np.array([ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz])
+        if length < 1e-12:
+            return self._sphere_collides(centre, radius)
+        with self._lock:
+            self._capsule.radius = radius
+            self._capsule.lz = length
+            self._capsule.computeLocalAABB()
+            self._tf.setQuatRotation(capsule_rotation(dx / length, dy / length, dz / length))
+            self._tf.setTranslation(centre)
+            self._capsule_obj.setTransform(self._tf)
+            return self._collides(self._capsule_obj)
+
     def _collides(self, obj: fcl.CollisionObject) -> bool:
-        data = fcl.CollisionData(request=fcl.CollisionRequest())
+        data = fcl.CollisionData(request=self._request)
         self._manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
+
+
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def capsule_rotation(ux: float, uy: float, uz: float) -> np.ndarray:
+    """Return the quaternion (w, x, y, z) turning a capsule's axis z onto unit ``u``.
+
+    The rotation is about the axis z × u by the angle acos(u_z): the quaternion
+    normalise(1 + u_z, −u_y, u_x, 0).
+    """
+    w = 1.0 + uz
+    if w < 1e-9:                              # u = −z: half a turn about x
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    n = math.sqrt(w * w + uy * uy + ux * ux)
+    return np.array([w / n, -uy / n, ux / n, 0.0])
 
 
 def _to3(v: np.ndarray, fill: float) -> np.ndarray:
@@ -99,23 +156,3 @@ def _to3(v: np.ndarray, fill: float) -> np.ndarray:
     if v.size == 3:
         return v
     return np.array([v[0], v[1], fill], dtype=float)
-
-
-def _capsule(a: np.ndarray, b: np.ndarray, radius: float) -> fcl.CollisionObject:
-    """Return the robot's sphere swept from ``a`` to ``b``: a capsule along the segment."""
-    ax, ay, az = float(a[0]), float(a[1]), float(a[2])
-    dx, dy, dz = float(b[0]) - ax, float(b[1]) - ay, float(b[2]) - az
-    length = math.sqrt(dx * dx + dy * dy + dz * dz)
-    centre = np.array([ax + 0.5 * dx, ay + 0.5 * dy, az + 0.5 * dz])
-    if length < 1e-12:
-        return fcl.CollisionObject(fcl.Sphere(radius), fcl.Transform(centre))
-    ux, uy, uz = dx / length, dy / length, dz / length
-    # The rotation taking the capsule's axis z onto u: axis z × u, angle acos(u_z),
-    # as the quaternion (w, x, y, z) = normalise(1 + u_z, −u_y, u_x, 0).
-    w = 1.0 + uz
-    if w < 1e-9:                              # u = −z: half a turn about x
-        quat = np.array([0.0, 1.0, 0.0, 0.0])
-    else:
-        n = math.sqrt(w * w + uy * uy + ux * ux)
-        quat = np.array([w / n, -uy / n, ux / n, 0.0])
-    return fcl.CollisionObject(fcl.Capsule(radius, length), fcl.Transform(quat, centre))
