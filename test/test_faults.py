@@ -15,25 +15,10 @@ from pfaco_ros import conversions as conv
 from pfaco_ros import node as node_module
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
-from planner_harness import close_harness, open_harness, SMALL
-import pytest
+from planner_harness import SMALL
 import rclpy
 from rclpy.parameter import Parameter
 from test_robustness import grid, pose, Session, wall_grid
-
-
-@pytest.fixture
-def harness():
-    made = []
-
-    def factory(overrides=None):
-        h = open_harness(overrides)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        close_harness(h)
 
 
 def _boom(*args, **kwargs):

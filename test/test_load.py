@@ -17,26 +17,11 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
-from planner_harness import close_harness, open_harness, SMALL, Spinner
-import pytest
+from planner_harness import SMALL, Spinner
 import rclpy
 from test_robustness import pose
 
 STORM_HZ, STORM_S = 50.0, 10.0
-
-
-@pytest.fixture
-def harness():
-    made = []
-
-    def factory(overrides=None):
-        h = open_harness(overrides)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        close_harness(h)
 
 
 def reachable_points(world, count, seed):

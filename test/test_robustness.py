@@ -18,7 +18,7 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.parameters import all_specs
-from planner_harness import close_harness, open_harness, SMALL
+from planner_harness import SMALL
 import pytest
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -30,20 +30,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 NAN, INF = math.nan, math.inf
 ANSWER = 60.0   # generous: a fresh process may compile numba kernels
 LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
-
-
-@pytest.fixture
-def harness():
-    made = []
-
-    def factory(overrides=None, args=None):
-        h = open_harness(overrides, args)
-        made.append(h)
-        return h
-
-    yield factory
-    for h in made:
-        close_harness(h)
 
 
 # ------------------------------------------------------------------- messages
