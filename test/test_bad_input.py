@@ -9,9 +9,8 @@ of the core (owned elsewhere) are at the end as strict xfails: they pass once fi
 import math
 import os
 
-from geometry_msgs.msg import Point
 from hypothesis import given, settings, strategies as st
-from nav_msgs.msg import OccupancyGrid
+from messages import cloud, cube, grid
 import numpy as np
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.collision import CollisionChecker
@@ -20,38 +19,9 @@ from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import World, world_from_dict
 import pytest
-from sensor_msgs.msg import PointCloud2, PointField
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 BOUNDS = dict(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0], resolution=0.5)
-
-
-def _grid(values, width, height, resolution=0.5):
-    msg = OccupancyGrid()
-    msg.header.frame_id = 'map'
-    msg.info.width, msg.info.height, msg.info.resolution = width, height, resolution
-    msg.info.origin.orientation.w = 1.0
-    msg.data = np.asarray(values, dtype=np.int8).tobytes()
-    return msg
-
-
-def _cloud(points):
-    pts = np.asarray(points, dtype='<f4').reshape(-1, 3)
-    msg = PointCloud2()
-    msg.height, msg.width = 1, len(pts)
-    msg.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
-                  for k, n in enumerate('xyz')]
-    msg.point_step, msg.row_step = 12, 12 * len(pts)
-    msg.data = pts.tobytes()
-    return msg
-
-
-def _cube(centre, size, mid=0):
-    m = Marker(ns='b', id=mid, type=Marker.CUBE, action=Marker.ADD)
-    m.pose.position = Point(x=float(centre[0]), y=float(centre[1]), z=float(centre[2]))
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
-    return m
 
 
 def _plans(world, start, goal):
@@ -65,7 +35,7 @@ def _plans(world, start, goal):
 @pytest.mark.parametrize('values', [np.zeros(12), np.full(12, -1), np.full(12, 64)],
                          ids=['free', 'unknown', 'below threshold'])
 def test_obstacle_free_grid_is_plannable(values):
-    world = conv.grid_to_world(_grid(values, 4, 3), robot_radius=0.3)
+    world = conv.grid_to_world(grid(values, 4, 3, resolution=0.5), robot_radius=0.3)
     assert world.shape == (4, 3) and not world.occupied.any()
     result = _plans(world, [0.1, 0.1], [1.9, 1.4])
     assert len(result.path) == 2, 'the straight line'
@@ -75,15 +45,15 @@ def test_obstacle_free_grid_is_plannable(values):
                                     [[9.0, 9.0, 9.0], [-1.0, 0.0, 0.0]]],
                          ids=['empty', 'only NaN', 'only outside'])
 def test_obstacle_free_cloud_is_plannable(points):
-    world, summary = conv.cloud_to_world(_cloud(points), **BOUNDS, robot_radius=0.3)
+    world, summary = conv.cloud_to_world(cloud(points, frame=''), **BOUNDS, robot_radius=0.3)
     assert world.shape == (8, 8, 4) and not world.occupied.any() and summary.used == 0
     _plans(world, [0.5, 0.5, 0.5], [3.5, 3.5, 1.5])
 
 
 def test_grid_extent_must_be_finite():
     with pytest.raises(WorldError, match='extent'):
-        conv.grid_to_world(_grid(np.zeros(12), 4, 3, resolution=1e308))
-    msg = _grid(np.zeros(12), 4, 3, resolution=1e-300)
+        conv.grid_to_world(grid(np.zeros(12), 4, 3, resolution=1e308))
+    msg = grid(np.zeros(12), 4, 3, resolution=1e-300)
     msg.info.origin.position.x = 1e6           # 1e6 + 4e-300 == 1e6: no extent at all
     with pytest.raises(WorldError, match='extent'):
         conv.grid_to_world(msg)
@@ -93,7 +63,7 @@ def test_grid_extent_must_be_finite():
 @pytest.mark.parametrize('size', [1e3, 1e19, 1e300])
 def test_a_cube_larger_than_the_world_blocks_it(size):
     obstacles, _ = conv.MarkerObstacles().apply(MarkerArray(markers=[
-        _cube((2.0, 2.0, 1.0), (size, size, size))]))
+        cube('b', 0, (2.0, 2.0, 1.0), (size, size, size), frame='')]))
     world = conv.markers_to_world(obstacles, **BOUNDS, robot_radius=0.3)
     assert world.occupied.all()
     assert np.all(np.isfinite(world.boxes)) and np.all(np.abs(world.boxes) < 10.0)
@@ -101,7 +71,7 @@ def test_a_cube_larger_than_the_world_blocks_it(size):
 
 def test_a_slab_wider_than_the_world_blocks_its_row():
     obstacles, _ = conv.MarkerObstacles().apply(MarkerArray(markers=[
-        _cube((0.0, 2.0, 1.0), (1e25, 0.4, 4.0))]))
+        cube('b', 0, (0.0, 2.0, 1.0), (1e25, 0.4, 4.0), frame='')]))
     world = conv.markers_to_world(obstacles, **BOUNDS)
     assert world.occupied[:, 3:5, :].all() and not world.occupied[:, :3, :].any()
     with pytest.raises(Exception):

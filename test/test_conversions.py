@@ -2,8 +2,9 @@
 
 import math
 
-from geometry_msgs.msg import Point, PoseStamped, Quaternion
+from geometry_msgs.msg import Point
 from hypothesis import given, settings, strategies as st
+from messages import cloud, cube, grid, pose
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
 from numpy.testing import assert_allclose
@@ -18,63 +19,6 @@ from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
 
 
-# ------------------------------------------------------------------ builders
-def make_grid(values, width, height, *, resolution=1.0, origin=(0.0, 0.0), frame='map'):
-    msg = OccupancyGrid()
-    msg.header.frame_id = frame
-    msg.info.width, msg.info.height, msg.info.resolution = width, height, resolution
-    msg.info.origin.position.x, msg.info.origin.position.y = origin
-    msg.info.origin.orientation.w = 1.0
-    msg.data = np.asarray(values, dtype=np.int8).tobytes()
-    return msg
-
-
-def make_cloud(points, *, dtype='<f4', point_step=None, offsets=(0, None, None), height=1,
-               row_pad=0, bigendian=False, frame='map', datatype=None):
-    """Build a PointCloud2 of points (N, 3) with a chosen layout."""
-    points = np.asarray(points, dtype=float).reshape(-1, 3)
-    item = np.dtype(dtype).itemsize
-    offs = [offsets[0], offsets[1] if offsets[1] is not None else offsets[0] + item,
-            offsets[2] if offsets[2] is not None else offsets[0] + 2 * item]
-    step = point_step or (max(offs) + item)
-    width = len(points) // height
-    rec = np.zeros(len(points), dtype=np.dtype({'names': ['x', 'y', 'z'],
-                                                'formats': [dtype] * 3, 'offsets': offs,
-                                                'itemsize': step}))
-    rec['x'], rec['y'], rec['z'] = points.T
-    rows = np.frombuffer(rec.tobytes(), np.uint8).reshape(height, width * step)
-    rows = np.hstack([rows, np.full((height, row_pad), 0xAB, np.uint8)])
-    msg = PointCloud2()
-    msg.header.frame_id = frame
-    msg.height, msg.width = height, width
-    dt = datatype or (PointField.FLOAT32 if item == 4 else PointField.FLOAT64)
-    msg.fields = [PointField(name=n, offset=o, datatype=dt, count=1)
-                  for n, o in zip('xyz', offs)]
-    msg.is_bigendian = bigendian
-    msg.point_step = step
-    msg.row_step = width * step + row_pad
-    msg.data = rows.tobytes()
-    return msg
-
-
-def make_pose(x, y, z=0.0, *, q=(0.0, 0.0, 0.0, 1.0), frame='map'):
-    msg = PoseStamped()
-    msg.header.frame_id = frame
-    msg.pose.position = Point(x=float(x), y=float(y), z=float(z))
-    msg.pose.orientation = Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
-    return msg
-
-
-def cube(ns, mid, centre, size, *, q=(0.0, 0.0, 0.0, 1.0), action=Marker.ADD,
-         mtype=Marker.CUBE, frame='map'):
-    m = Marker(ns=ns, id=mid, type=mtype, action=action)
-    m.header.frame_id = frame
-    m.pose.position = Point(x=float(centre[0]), y=float(centre[1]), z=float(centre[2]))
-    m.pose.orientation = Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])
-    m.scale.x, m.scale.y, m.scale.z = (float(s) for s in size)
-    return m
-
-
 BOUNDS = dict(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0], resolution=1.0)
 
 
@@ -83,7 +27,7 @@ def test_grid_axes_threshold_and_unknown():
     # 3 wide, 2 high: data[iy * 3 + ix]
     values = [0, 65, -1,
               64, 100, 0]
-    msg = make_grid(values, 3, 2, resolution=0.5, origin=(1.0, -2.0))
+    msg = grid(values, 3, 2, resolution=0.5, origin=(1.0, -2.0))
     w = conv.grid_to_world(msg, occupied_threshold=65, allow_unknown=True)
     assert w.shape == (3, 2)
     assert_allclose(w.origin, [1.0, -2.0])
@@ -99,7 +43,7 @@ def test_grid_axes_threshold_and_unknown():
 def test_grid_inflation_and_empty_frame():
     values = np.zeros((5, 5), np.int8)
     values[2, 2] = 100
-    w = conv.grid_to_world(make_grid(values.ravel(), 5, 5, frame=''), robot_radius=1.0)
+    w = conv.grid_to_world(grid(values.ravel(), 5, 5, frame=''), robot_radius=1.0)
     assert w.frame_id == 'map'
     assert w.occupied[1:4, 1:4].all() and w.occupied.sum() == 9
 
@@ -107,7 +51,7 @@ def test_grid_inflation_and_empty_frame():
 def test_grid_large_converts():
     rng = np.random.default_rng(0)
     values = rng.choice(np.array([-1, 0, 100], np.int8), size=1000 * 1000)
-    w = conv.grid_to_world(make_grid(values, 1000, 1000, resolution=0.05))
+    w = conv.grid_to_world(grid(values, 1000, 1000, resolution=0.05))
     assert w.shape == (1000, 1000)
     assert w.raw.sum() == (values == 100).sum()
 
@@ -124,30 +68,30 @@ def test_grid_large_converts():
 def test_grid_malformed(change, match):
     args = dict(values=[0] * 6, width=3, height=2, resolution=1.0)
     args.update(change)
-    msg = make_grid(args['values'], args['width'], args['height'],
-                    resolution=args['resolution'])
+    msg = grid(args['values'], args['width'], args['height'],
+               resolution=args['resolution'])
     with pytest.raises(WorldError, match=match):
         conv.grid_to_world(msg)
 
 
 def test_grid_huge_is_refused_before_allocating():
-    msg = make_grid([], 1, 1)
+    msg = grid([], 1, 1)
     msg.info.width, msg.info.height = 2 ** 31 - 1, 2 ** 31 - 1
     with pytest.raises(WorldTooLargeError, match='max_cells'):
         conv.grid_to_world(msg, max_cells=10 ** 7)
 
 
 def test_grid_rotated_origin_and_frame():
-    msg = make_grid([0] * 4, 2, 2)
+    msg = grid([0] * 4, 2, 2)
     msg.info.origin.orientation.z, msg.info.origin.orientation.w = 0.3826834, 0.9238795
     with pytest.raises(WorldError, match='rotated'):
         conv.grid_to_world(msg)
-    msg = make_grid([0] * 4, 2, 2)
+    msg = grid([0] * 4, 2, 2)
     msg.info.origin.orientation.w = 0.0
     with pytest.raises(WorldError, match='zero quaternion'):
         conv.grid_to_world(msg)
     with pytest.raises(conv.FrameMismatchError, match="'odom'.*'map'"):
-        conv.grid_to_world(make_grid([0] * 4, 2, 2, frame='odom'))
+        conv.grid_to_world(grid([0] * 4, 2, 2, frame='odom'))
 
 
 # ---------------------------------------------------------------- PointCloud2
@@ -166,14 +110,14 @@ POINTS = np.array([[0.5, 0.5, 0.5], [3.2, 1.7, 1.2], [4.0, 4.0, 2.0]])
 def test_cloud_layouts(layout):
     pts = np.vstack([POINTS, POINTS + 0.25])
     height = 2 if layout.get('row_pad') else 1
-    msg = make_cloud(pts, height=height, **layout)
+    msg = cloud(pts, height=height, **layout)
     assert_allclose(conv.cloud_to_points(msg), pts, atol=1e-6)
 
 
 def test_cloud_voxels_nan_and_outside():
     pts = np.vstack([POINTS, [[math.nan, 1.0, 1.0], [1.0, math.inf, 1.0],
                               [9.0, 1.0, 1.0], [1.0, 1.0, -0.5]]])
-    world, summary = conv.cloud_to_world(make_cloud(pts), **BOUNDS, robot_radius=0.0)
+    world, summary = conv.cloud_to_world(cloud(pts), **BOUNDS, robot_radius=0.0)
     assert (summary.points, summary.used, summary.non_finite, summary.outside) == (7, 3, 2, 2)
     assert world.shape == (4, 4, 2)
     assert set(map(tuple, np.argwhere(world.raw))) == {(0, 0, 0), (3, 1, 1), (3, 3, 1)}
@@ -181,19 +125,19 @@ def test_cloud_voxels_nan_and_outside():
 
 
 def test_cloud_empty_is_free_world():
-    world, summary = conv.cloud_to_world(make_cloud(np.zeros((0, 3))), **BOUNDS)
+    world, summary = conv.cloud_to_world(cloud(np.zeros((0, 3))), **BOUNDS)
     assert summary.points == 0 and not world.occupied.any()
 
 
 def test_cloud_million_points():
     rng = np.random.default_rng(1)
     pts = rng.uniform([0, 0, 0], [4, 4, 2], size=(1_000_000, 3))
-    world, summary = conv.cloud_to_world(make_cloud(pts), **BOUNDS)
+    world, summary = conv.cloud_to_world(cloud(pts), **BOUNDS)
     assert summary.used == 1_000_000 and world.raw.all()
 
 
 def _broken(kind):
-    msg = make_cloud(POINTS)
+    msg = cloud(POINTS)
     if kind == 'no z':
         msg.fields = msg.fields[:2]
     elif kind == 'int16':
@@ -232,12 +176,12 @@ def test_cloud_malformed(kind, match):
 ])
 def test_cloud_bad_bounds(bounds, error):
     with pytest.raises(error):
-        conv.cloud_to_world(make_cloud(POINTS), **bounds)
+        conv.cloud_to_world(cloud(POINTS), **bounds)
 
 
 def test_cloud_frame():
     with pytest.raises(conv.FrameMismatchError, match="'base_link'"):
-        conv.cloud_to_world(make_cloud(POINTS, frame='base_link'), **BOUNDS)
+        conv.cloud_to_world(cloud(POINTS, frame='base_link'), **BOUNDS)
 
 
 # ------------------------------------------------------------------ MarkerArray
@@ -300,22 +244,22 @@ def test_markers_malformed_changes_nothing(bad, match):
 
 # ---------------------------------------------------------------------- poses
 def test_pose_valid_2d_3d_and_empty_frame():
-    assert_allclose(conv.pose_to_point(make_pose(1, 2, 3), map_frame='map', ndim=3,
+    assert_allclose(conv.pose_to_point(pose((1, 2, 3)), map_frame='map', ndim=3,
                                        what='goal'), [1, 2, 3])
-    assert_allclose(conv.pose_to_point(make_pose(1, 2, 3, frame=''), map_frame='map', ndim=2,
+    assert_allclose(conv.pose_to_point(pose((1, 2, 3), frame=''), map_frame='map', ndim=2,
                                        what='goal'), [1, 2])
-    q = conv.check_pose(make_pose(0, 0, q=(0, 0, 0.7071, 0.7071)), map_frame='map',
+    q = conv.check_pose(pose((0, 0), q=(0, 0, 0.7071, 0.7071)), map_frame='map',
                         what='goal')
     assert_allclose(np.linalg.norm(q), 1.0)
 
 
 @pytest.mark.parametrize('pose, error, match', [
-    (make_pose(math.nan, 0), InvalidPoseError, 'NaN'),
-    (make_pose(0, math.inf), InvalidPoseError, 'NaN'),
-    (make_pose(0, 0, q=(0, 0, 0, 0)), InvalidPoseError, 'zero quaternion'),
-    (make_pose(0, 0, q=(0, 0, 1, 1)), InvalidPoseError, 'not a unit quaternion'),
-    (make_pose(0, 0, q=(0, 0, 0, math.nan)), InvalidPoseError, 'NaN'),
-    (make_pose(0, 0, frame='odom'), conv.FrameMismatchError, "'odom'.*'map'"),
+    (pose((math.nan, 0)), InvalidPoseError, 'NaN'),
+    (pose((0, math.inf)), InvalidPoseError, 'NaN'),
+    (pose((0, 0), q=(0, 0, 0, 0)), InvalidPoseError, 'zero quaternion'),
+    (pose((0, 0), q=(0, 0, 1, 1)), InvalidPoseError, 'not a unit quaternion'),
+    (pose((0, 0), q=(0, 0, 0, math.nan)), InvalidPoseError, 'NaN'),
+    (pose((0, 0), frame='odom'), conv.FrameMismatchError, "'odom'.*'map'"),
 ])
 def test_pose_invalid(pose, error, match):
     with pytest.raises(error, match=match):
@@ -331,7 +275,7 @@ def _rotate_x(q):
 def test_path_orientation_along_travel():
     path = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 1], [1, 1, 1], [0, 1, 1]], dtype=float)
     goal_q = (0.0, 0.0, 1.0, 0.0)
-    msg = conv.path_to_msg(path, frame_id='map', stamp=make_pose(0, 0).header.stamp,
+    msg = conv.path_to_msg(path, frame_id='map', stamp=pose((0, 0)).header.stamp,
                            goal_orientation=goal_q)
     assert msg.header.frame_id == 'map' and len(msg.poses) == 5
     assert_allclose(conv.path_to_points(msg), path)
@@ -352,7 +296,7 @@ def test_path_orientation_along_travel():
 
 def test_path_2d_and_degenerate():
     msg = conv.path_to_msg(np.array([[0.0, 0.0], [0.0, 2.0]]), frame_id='map',
-                           stamp=make_pose(0, 0).header.stamp)
+                           stamp=pose((0, 0)).header.stamp)
     assert_allclose(conv.path_to_points(msg), [[0, 0, 0], [0, 2, 0]])
     q = msg.poses[0].pose.orientation
     assert_allclose(_rotate_x((q.x, q.y, q.z, q.w)), [0, 1, 0], atol=1e-9)
@@ -406,7 +350,7 @@ def test_plan_status_levels():
 
 # ------------------------------------------------------------------ out markers
 def test_world_and_plan_markers(paper_city):
-    stamp = make_pose(0, 0).header.stamp
+    stamp = pose((0, 0)).header.stamp
     ms = conv.world_markers(paper_city, stamp=stamp)
     assert [m.ns for m in ms].count('obstacles') == len(paper_city.boxes)
     assert ms[0].ns == 'bounds' and len(ms[0].points) == 24
@@ -423,7 +367,7 @@ def test_world_and_plan_markers(paper_city):
 def test_planner_on_converted_grid():
     values = np.zeros((10, 10), np.int8)
     values[5, :8] = 100
-    world = conv.grid_to_world(make_grid(values.ravel(), 10, 10))
+    world = conv.grid_to_world(grid(values.ravel(), 10, 10))
     result = Planner(world).plan([0.5, 0.5], [0.5, 9.5], planner='astar')
     assert Planner(world).checker.path_free(result.path)
 

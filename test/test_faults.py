@@ -8,6 +8,7 @@ reports it, stays up, and answers the next valid request correctly.
 import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from messages import DEFAULT_MAP, grid, pose, wall_grid
 from nav_msgs.srv import GetPlan
 import numpy as np
 from numpy.testing import assert_allclose
@@ -18,7 +19,7 @@ from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL
 import rclpy
 from rclpy.parameter import Parameter
-from test_robustness import grid, pose, Session, wall_grid
+from test_robustness import Session
 
 
 def _boom(*args, **kwargs):
@@ -102,7 +103,7 @@ def _gap_grid(gap_left: bool, width: int):
         values[22:24, 4:] = 100
     else:
         values[22:24, :20] = 100
-    return grid(values.ravel(), width, 52)
+    return grid(values.ravel(), width, 52, **DEFAULT_MAP)
 
 
 def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):

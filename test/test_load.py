@@ -10,6 +10,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
+from messages import pose
 from nav_msgs.srv import GetPlan
 import numpy as np
 from numpy.testing import assert_allclose
@@ -19,7 +20,6 @@ from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL, Spinner
 import rclpy
-from test_robustness import pose
 
 STORM_HZ, STORM_S = 50.0, 10.0
 

@@ -5,8 +5,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point
-from nav_msgs.msg import OccupancyGrid
+from messages import cloud, cube, pose, wall_grid, wall_points
 import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros import conversions as conv
@@ -18,7 +17,6 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -51,7 +49,7 @@ def _world(h):
 
 
 def _pose(h, x, y, z=0.0, frame='map'):
-    return conv.point_to_pose([x, y, z], frame, h.peer.node.get_clock().now().to_msg())
+    return pose((x, y, z), frame=frame, stamp=h.peer.node.get_clock().now().to_msg())
 
 
 def _samples(h, plan_id):
@@ -61,42 +59,6 @@ def _samples(h, plan_id):
 def _ends_at(msg, point):
     pts = conv.path_to_points(msg)
     return len(pts) > 0 and np.allclose(pts[-1][:len(point)], point)
-
-
-def _wall_grid():
-    """Return an OccupancyGrid over the default world with a wall at y in [5, 6)."""
-    values = np.zeros((52, 24), np.int8)
-    values[22:24, 0:18] = 100
-    msg = OccupancyGrid()
-    msg.header.frame_id = 'map'
-    msg.info.width, msg.info.height, msg.info.resolution = 24, 52, 0.5
-    msg.info.origin.position.x, msg.info.origin.position.y = -2.0, -6.0
-    msg.info.origin.orientation.w = 1.0
-    msg.data = values.tobytes()
-    return msg
-
-
-def _wall_cloud():
-    xs, ys, zs = np.meshgrid(np.arange(-2.0, 7.0, 0.25), np.arange(5.0, 6.0, 0.25),
-                             np.arange(0.0, 6.0, 0.25), indexing='ij')
-    pts = np.stack([xs.ravel(), ys.ravel(), zs.ravel()], axis=1).astype('<f4')
-    msg = PointCloud2()
-    msg.header.frame_id = 'map'
-    msg.height, msg.width = 1, len(pts)
-    msg.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
-                  for k, n in enumerate('xyz')]
-    msg.point_step, msg.row_step = 12, 12 * len(pts)
-    msg.data = pts.tobytes()
-    return msg
-
-
-def _cube(mid, centre, size, action=Marker.ADD):
-    m = Marker(ns='walls', id=mid, type=Marker.CUBE, action=action)
-    m.header.frame_id = 'map'
-    m.pose.position = Point(x=centre[0], y=centre[1], z=centre[2])
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = size
-    return m
 
 
 # ---------------------------------------------------------------------- service
@@ -192,7 +154,7 @@ def test_service_is_not_blocking_topics(make):
     assert not future.done()
     h.node.set_parameters([Parameter('colony.iterations', value=10)])
     h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
-    h.peer.map_pub.publish(_wall_grid())
+    h.peer.map_pub.publish(wall_grid())
     path_msg, _ = h.peer.result(future, 60)
     assert path_msg.poses
     h.peer.wait_for(lambda: any(_ends_at(p, [8.0, 18.0]) for p in h.peer.plans), 60,
@@ -259,7 +221,7 @@ def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the plan to run on the world file')
     h.node.set_parameters([Parameter('colony.iterations', value=10)])
-    grid = _wall_grid()
+    grid = wall_grid()
     h.peer.map_pub.publish(grid)
     path_msg, stamp = h.peer.result(future, 60)
     pts = conv.path_to_points(path_msg)
@@ -275,11 +237,11 @@ def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
 def test_obstacle_cloud_becomes_the_world(make):
     h = make()
     world = _world(h)
-    cloud = _wall_cloud()
-    h.peer.cloud_pub.publish(cloud)
+    walls = cloud(wall_points())
+    h.peer.cloud_pub.publish(walls)
     h.peer.wait_for(lambda: h.peer.status(': world', source='obstacles'), 30, 'cloud world')
     cfg = h.node.config
-    cloud_world, _ = conv.cloud_to_world(cloud, bounds_min=cfg.bounds_min,
+    cloud_world, _ = conv.cloud_to_world(walls, bounds_min=cfg.bounds_min,
                                          bounds_max=cfg.bounds_max, resolution=cfg.resolution,
                                          robot_radius=cfg.robot_radius)
     path_msg, _ = h.peer.call(world.start, world.goal)
@@ -289,7 +251,7 @@ def test_obstacle_cloud_becomes_the_world(make):
     assert checker.path_free(pts)
     assert not checker.segment_free(world.start, world.goal), 'the wall must be in the way'
     # A malformed cloud is refused; the cloud world stays.
-    bad = _wall_cloud()
+    bad = cloud(wall_points())
     bad.row_step += 1
     h.peer.cloud_pub.publish(bad)
     s = h.peer.wait_for(lambda: h.peer.status(': input', topic='obstacles'), 10, 'refusal')
@@ -302,8 +264,8 @@ def test_obstacle_cloud_becomes_the_world(make):
 def test_obstacle_markers_become_the_world(make):
     h = make()
     world = _world(h)
-    walls = MarkerArray(markers=[_cube(0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
-                                 _cube(1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))])
+    walls = MarkerArray(markers=[cube('walls', 0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
+                                 cube('walls', 1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))])
     h.peer.markers_pub.publish(walls)
     h.peer.wait_for(lambda: h.peer.status(': world', source='obstacle_markers'), 30, 'boxes')
     cfg = h.node.config
@@ -326,7 +288,7 @@ def test_bad_input_is_refused_and_the_node_keeps_serving(make):
     world = _world(h)
     h.peer.goal_pub.publish(_pose(h, *world.goal))
     plan_id = h.peer.wait_for(lambda: h.peer.samples, 60, 'a running plan')[0][0]
-    bad_grid = _wall_grid()
+    bad_grid = wall_grid()
     bad_grid.info.width = 25
     h.peer.map_pub.publish(bad_grid)
     h.peer.goal_pub.publish(_pose(h, math.nan, 0.0, 1.0))
@@ -350,7 +312,7 @@ def test_without_a_world_plans_answer_no_map_until_a_map_arrives(make):
     assert not path_msg.poses
     s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'NO_MAP')
     assert s['error_code'] == 'NO_MAP'
-    h.peer.map_pub.publish(_wall_grid())
+    h.peer.map_pub.publish(wall_grid())
     h.peer.wait_for(lambda: h.peer.status(': world', source='map'), 30, 'the map world')
     path_msg, _ = h.peer.call([1.0, -4.0, 1.0], [5.0, 17.0, 3.0])
     assert _ends_at(path_msg, [5.0, 17.0, 0.0])

@@ -16,6 +16,7 @@ import threading
 import time
 
 from ament_index_python.packages import get_package_prefix
+from messages import pose
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
@@ -24,7 +25,6 @@ from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, S
 import pytest
 import rclpy
 from rclpy.context import Context
-from test_robustness import pose
 
 ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
 LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',

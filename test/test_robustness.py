@@ -9,8 +9,7 @@ request must be answered correctly, on the world that should then be in force.
 import math
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Point, PoseStamped, Quaternion
-from nav_msgs.msg import OccupancyGrid
+from messages import cloud, cube, DEFAULT_MAP, grid, pose, wall_grid, wall_points
 from nav_msgs.srv import GetPlan
 import numpy as np
 from numpy.testing import assert_allclose
@@ -24,78 +23,17 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import PointCloud2, PointField
+from sensor_msgs.msg import PointField
 from visualization_msgs.msg import Marker, MarkerArray
 
 NAN, INF = math.nan, math.inf
 ANSWER = 60.0   # generous: a fresh process may compile numba kernels
 LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
 
-
-# ------------------------------------------------------------------- messages
-def pose(point, *, frame='map', q=(0.0, 0.0, 0.0, 1.0), stamp=None):
-    msg = PoseStamped()
-    msg.header.frame_id = frame
-    if stamp is not None:
-        msg.header.stamp = stamp
-    p = [float(v) for v in point] + [0.0] * (3 - len(point))
-    msg.pose.position = Point(x=p[0], y=p[1], z=p[2])
-    msg.pose.orientation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]),
-                                      w=float(q[3]))
-    return msg
-
-
-def grid(values, width, height, *, resolution=0.5, origin=(-2.0, -6.0), frame='map'):
-    msg = OccupancyGrid()
-    msg.header.frame_id = frame
-    msg.info.width, msg.info.height, msg.info.resolution = width, height, resolution
-    msg.info.origin.position.x, msg.info.origin.position.y = origin
-    msg.info.origin.orientation.w = 1.0
-    msg.data = np.asarray(values, dtype=np.int8).tobytes()
-    return msg
-
-
-def wall_grid(**kw):
-    """24 x 52 cells over the default bounds, a wall at y in [5, 6) for x < 7."""
-    values = np.zeros((52, 24), np.int8)
-    values[22:24, 0:18] = 100
-    return grid(values.ravel(), 24, 52, **kw)
-
-
-def cloud(points, *, dtype='<f4', frame='map'):
-    pts = np.asarray(points, dtype=float).reshape(-1, 3).astype(dtype)
-    item = np.dtype(dtype).itemsize
-    msg = PointCloud2()
-    msg.header.frame_id = frame
-    msg.height, msg.width = 1, len(pts)
-    dt = PointField.FLOAT32 if item == 4 else PointField.FLOAT64
-    msg.fields = [PointField(name=n, offset=item * k, datatype=dt, count=1)
-                  for k, n in enumerate('xyz')]
-    msg.point_step, msg.row_step = 3 * item, 3 * item * len(pts)
-    msg.data = pts.tobytes()
-    return msg
-
-
-def wall_points():
-    xs, ys, zs = np.meshgrid(np.arange(-2.0, 7.0, 0.25), np.arange(5.0, 6.0, 0.25),
-                             np.arange(0.0, 6.0, 0.25), indexing='ij')
-    return np.stack([xs.ravel(), ys.ravel(), zs.ravel()], axis=1)
-
-
-def cube(mid, centre, size, *, ns='walls', mtype=Marker.CUBE, action=Marker.ADD,
-         frame='map', q=(0.0, 0.0, 0.0, 1.0)):
-    m = Marker(ns=ns, id=mid, type=mtype, action=action)
-    m.header.frame_id = frame
-    m.pose.position = Point(x=float(centre[0]), y=float(centre[1]), z=float(centre[2]))
-    m.pose.orientation = Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]),
-                                    w=float(q[3]))
-    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in size)
-    return m
-
-
-WALLS = [cube(0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)), cube(1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))]
+WALLS = [cube('walls', 0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
+         cube('walls', 1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))]
 # A closed hollow box around (8, 15, 3): six walls 0.5 m thick.
-POCKET = [cube(k, c, s, ns='pocket') for k, (c, s) in enumerate([
+POCKET = [cube('pocket', k, c, s) for k, (c, s) in enumerate([
     ((6.75, 15.0, 3.0), (0.5, 3.0, 3.0)), ((9.25, 15.0, 3.0), (0.5, 3.0, 3.0)),
     ((8.0, 13.75, 3.0), (3.0, 0.5, 3.0)), ((8.0, 16.25, 3.0), (3.0, 0.5, 3.0)),
     ((8.0, 15.0, 1.75), (3.0, 3.0, 0.5)), ((8.0, 15.0, 4.25), (3.0, 3.0, 0.5))])]
@@ -367,18 +305,18 @@ def test_bad_world_messages_are_refused_and_the_world_stays(harness):
     walls = wall_grid()
     t.new_world('map: a wall', lambda: h.peer.map_pub.publish(walls), 'map', of_grid(walls))
     t.serving('map: a wall')
-    free = grid(np.zeros(24 * 52), 24, 52)
+    free = grid(np.zeros(24 * 52), 24, 52, **DEFAULT_MAP)
     t.new_world('map: no obstacle at all', lambda: h.peer.map_pub.publish(free), 'map',
                 of_grid(free))
     t.serving('map: no obstacle at all')
-    unknown = grid(np.full(24 * 52, -1), 24, 52)
+    unknown = grid(np.full(24 * 52, -1), 24, 52, **DEFAULT_MAP)
     t.new_world('map: all unknown (allow_unknown)', lambda: h.peer.map_pub.publish(unknown),
                 'map', of_grid(unknown))
     t.serving('map: all unknown')
     ring = np.zeros((52, 24), np.int8)   # [row y, column x]
     ring[4:15, 12:23] = 100
     ring[6:13, 14:21] = 0                # a free pocket around (6.75, -1.25), sealed
-    pocket_map = grid(ring.ravel(), 24, 52)
+    pocket_map = grid(ring.ravel(), 24, 52, **DEFAULT_MAP)
     pocket_world = of_grid(pocket_map)
     assert pocket_world.is_free(pocket_world.cell_of([6.75, -1.25]))
     t.new_world('map: an enclosed pocket', lambda: h.peer.map_pub.publish(pocket_map),
@@ -446,38 +384,40 @@ def test_bad_world_messages_are_refused_and_the_world_stays(harness):
     t.new_world('obstacle_markers: two walls', markers(*WALLS), 'obstacle_markers', world)
     t.serving('obstacle_markers: two walls')
     for row, bad, code in [
-            ('obstacle_markers: zero scale', cube(5, (1, 1, 1), (0.0, 1, 1)), 'INVALID_WORLD'),
-            ('obstacle_markers: negative scale', cube(5, (1, 1, 1), (1, -1, 1)),
+            ('obstacle_markers: zero scale', cube('walls', 5, (1, 1, 1), (0.0, 1, 1)),
              'INVALID_WORLD'),
-            ('obstacle_markers: NaN scale', cube(5, (1, 1, 1), (1, NAN, 1)), 'INVALID_WORLD'),
-            ('obstacle_markers: inf position', cube(5, (INF, 1, 1), (1, 1, 1)),
+            ('obstacle_markers: negative scale', cube('walls', 5, (1, 1, 1), (1, -1, 1)),
              'INVALID_WORLD'),
-            ('obstacle_markers: NaN orientation', cube(5, (1, 1, 1), (1, 1, 1),
+            ('obstacle_markers: NaN scale', cube('walls', 5, (1, 1, 1), (1, NAN, 1)),
+             'INVALID_WORLD'),
+            ('obstacle_markers: inf position', cube('walls', 5, (INF, 1, 1), (1, 1, 1)),
+             'INVALID_WORLD'),
+            ('obstacle_markers: NaN orientation', cube('walls', 5, (1, 1, 1), (1, 1, 1),
                                                        q=(0, 0, NAN, 1)), 'INVALID_WORLD'),
-            ('obstacle_markers: unknown action', cube(5, (1, 1, 1), (1, 1, 1), action=7),
-             'INVALID_WORLD'),
-            ('obstacle_markers: frame odom', cube(5, (1, 1, 1), (1, 1, 1), frame='odom'),
-             'TF_ERROR')]:
+            ('obstacle_markers: unknown action',
+             cube('walls', 5, (1, 1, 1), (1, 1, 1), action=7), 'INVALID_WORLD'),
+            ('obstacle_markers: frame odom',
+             cube('walls', 5, (1, 1, 1), (1, 1, 1), frame='odom'), 'TF_ERROR')]:
         # Refused as a whole: the DELETEALL before the bad marker does not happen either.
         t.refused(row, 'obstacle_markers', markers(Marker(action=Marker.DELETEALL), bad), code)
-    others = [cube(7, (1, 1, 1), (1, 1, 1), mtype=mtype, ns='other')
+    others = [cube('other', 7, (1, 1, 1), (1, 1, 1), mtype=mtype)
               for mtype in (Marker.SPHERE, Marker.ARROW, Marker.TEXT_VIEW_FACING)]
     s = t.new_world('obstacle_markers: markers that are not cubes', markers(*others),
                     'obstacle_markers', world)
     assert s['summary'] == '2 boxes, 3 markers of other types ignored', s['summary']
     t.serving('obstacle_markers: not cubes')
-    delete = cube(1, (0, 0, 0), (1, 1, 1), action=Marker.DELETE)
+    delete = cube('walls', 1, (0, 0, 0), (1, 1, 1), action=Marker.DELETE)
     obstacles, world = of_markers([delete], obstacles)
     s = t.new_world('obstacle_markers: DELETE one', markers(delete), 'obstacle_markers', world)
     assert s['summary'].startswith('1 boxes')
     t.serving('obstacle_markers: DELETE')
     yaw = (0.0, 0.0, math.sin(math.pi / 8), math.cos(math.pi / 8))
-    rotated = cube(2, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0), q=yaw)
+    rotated = cube('walls', 2, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0), q=yaw)
     obstacles, world = of_markers([rotated], obstacles)
     t.new_world('obstacle_markers: a rotated cube (bounded)', markers(rotated),
                 'obstacle_markers', world)
     t.serving('obstacle_markers: rotated cube')
-    everything = cube(3, (4.0, 7.0, 3.0), (1e19, 1e19, 1e19))
+    everything = cube('walls', 3, (4.0, 7.0, 3.0), (1e19, 1e19, 1e19))
     obstacles, world = of_markers([everything], obstacles)
     assert world.occupied.all()
     t.new_world('obstacle_markers: a cube of 1e19 m', markers(everything), 'obstacle_markers',
