@@ -34,14 +34,18 @@ class CollisionChecker:
         self.radius = max(world.robot_radius, _MIN_RADIUS)
         self.lower = world.origin
         self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
-        boxes = world.obstacle_boxes()
+        boxes = np.asarray(world.obstacle_boxes(), dtype=float).reshape(-1, 2, world.ndim)
         self.box_count = len(boxes)
-        objects = []
-        for bmin, bmax in boxes:
-            lo, hi = _to3(bmin, -1.0), _to3(bmax, 1.0)
-            size = np.maximum(hi - lo, 1e-9)
-            objects.append(fcl.CollisionObject(fcl.Box(*size),
-                                               fcl.Transform((lo + hi) / 2.0)))
+        lo, hi = boxes[:, 0], boxes[:, 1]
+        if world.ndim == 2:              # extruded through the plane z = 0
+            lo = np.column_stack([lo, np.full(len(lo), -1.0)])
+            hi = np.column_stack([hi, np.full(len(hi), 1.0)])
+        # Sizes and centres for all boxes at once: the Python loop only builds the fcl
+        # objects (a noisy 1000 x 1000 grid has ~84,000 boxes).
+        sizes = np.maximum(hi - lo, 1e-9).tolist()
+        centres = (0.5 * (lo + hi)).tolist()
+        Box, Obj, Tf = fcl.Box, fcl.CollisionObject, fcl.Transform
+        objects = [Obj(Box(*size), Tf(centre)) for size, centre in zip(sizes, centres)]
         self._objects = objects
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         if objects:
