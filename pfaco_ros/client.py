@@ -107,33 +107,14 @@ def _spin_until(node: Node, done, timeout: float) -> bool:
 def plot_received(world, path: np.ndarray, history: Sequence[IterationStats],
                   filename: str, title: str = '') -> None:
     """Write a PNG with the received path in ``world`` and its convergence curve."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from .plotting import write_figure
 
-    from .plotting import draw_world
-
-    fig = plt.figure(figsize=(11, 5))
-    ax = fig.add_subplot(1, 2, 1, projection='3d' if world.ndim == 3 else None)
     pts = path[:, :world.ndim]
     length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
-    draw_world(ax, world, [pts], [f'plan {length:.2f} m'])
-    ax.set_title(title or 'plan from planner_node')
-    ax2 = fig.add_subplot(1, 2, 2)
-    if history:
-        it = [h.iteration for h in history]
-        ax2.plot(it, [h.best_length for h in history], label='colony best so far (grid path)')
-        ax2.plot(it, [h.iteration_best for h in history], '.', label='iteration best')
-        ax2.set_xlabel('iteration')
-        ax2.set_ylabel('path length [m]')
-        ax2.legend()
-        ax2.set_title('convergence (from ~/convergence)')
-    else:
-        ax2.text(0.5, 0.5, 'no convergence samples received', ha='center', va='center')
-        ax2.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(filename, dpi=110)
-    plt.close(fig)
+    write_figure(world, [pts], [f'plan {length:.2f} m'], title or 'plan from planner_node',
+                 history, filename, best_label='colony best so far (grid path)',
+                 convergence_title='convergence (from ~/convergence)',
+                 no_history='no convergence samples received')
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -62,30 +62,44 @@ def draw_world(ax, world: World, paths: Sequence[np.ndarray] = (),
 
 def plot_plan(world: World, result: PlanResult, filename: str) -> None:
     """Write a PNG with the path in the world and, for a colony, its convergence."""
+    paths, labels = [result.grid_path], [f'grid path {result.grid_length:.2f} m']
+    if result.path is not result.grid_path:
+        paths.append(result.path)
+        labels.append(f'smoothed {result.length:.2f} m')
+    write_figure(world, paths, labels, f'{result.planner}: {world.name or "world"}',
+                 result.history, filename, best_label='best so far',
+                 convergence_title=f'convergence (iteration {result.convergence_iteration()})',
+                 no_history='no iterations (A*)')
+
+
+def write_figure(world: World, paths: Sequence[np.ndarray], labels: Sequence[str], title: str,
+                 history: Sequence, filename: str, *, best_label: str,
+                 convergence_title: str, no_history: str) -> None:
+    """Write a PNG: ``paths`` [m] in ``world`` on the left, ``history`` on the right.
+
+    ``history`` holds objects with ``iteration``, ``best_length`` and ``iteration_best``
+    (:class:`~pfaco_ros.core.result.IterationStats`); without any, the right panel says
+    ``no_history``.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     fig = plt.figure(figsize=(11, 5))
-    proj = '3d' if world.ndim == 3 else None
-    ax = fig.add_subplot(1, 2, 1, projection=proj)
-    paths, labels = [result.grid_path], [f'grid path {result.grid_length:.2f} m']
-    if result.path is not result.grid_path:
-        paths.append(result.path)
-        labels.append(f'smoothed {result.length:.2f} m')
-    draw_world(ax, world, paths, labels)
-    ax.set_title(f'{result.planner}: {world.name or "world"}')
+    ax = fig.add_subplot(1, 2, 1, projection='3d' if world.ndim == 3 else None)
+    draw_world(ax, world, list(paths), list(labels))
+    ax.set_title(title)
     ax2 = fig.add_subplot(1, 2, 2)
-    if result.history:
-        it = [h.iteration for h in result.history]
-        ax2.plot(it, [h.best_length for h in result.history], label='best so far')
-        ax2.plot(it, [h.iteration_best for h in result.history], '.', label='iteration best')
+    if history:
+        it = [h.iteration for h in history]
+        ax2.plot(it, [h.best_length for h in history], label=best_label)
+        ax2.plot(it, [h.iteration_best for h in history], '.', label='iteration best')
         ax2.set_xlabel('iteration')
         ax2.set_ylabel('path length [m]')
         ax2.legend()
-        ax2.set_title(f'convergence (iteration {result.convergence_iteration()})')
+        ax2.set_title(convergence_title)
     else:
-        ax2.text(0.5, 0.5, 'no iterations (A*)', ha='center', va='center')
+        ax2.text(0.5, 0.5, no_history, ha='center', va='center')
         ax2.set_axis_off()
     fig.tight_layout()
     fig.savefig(filename, dpi=110)
