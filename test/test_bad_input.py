@@ -138,22 +138,31 @@ def test_world_file_top_level_must_be_a_mapping():
 
 
 # ------------------------------------------------------------ Moving AI files
+def _refused(tmp_path, name, text, loader):
+    """Write ``text`` to ``name``, load it, return the WorldError's message."""
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(WorldError) as info:
+        loader(str(path))
+    return str(info.value)
+
+
 @pytest.mark.parametrize('text, needle', [
     ('type octile\nheight 2\nwidth 3\n', "no 'map' line"),
     ('type octile\nheight 2\nwidth 3\n...\n...\n', 'expected a header line'),
     ('type octile\nheight 0\nwidth 3\nmap\n', 'must be positive'),
     ('type octile\nwidth 3\nmap\n...\n', 'integer "height" and "width"'),
+    ('type octile\nheight two\nwidth 3\nmap\n...\n', 'integer'),
     ('type octile\nheight 3\nwidth 3\nmap\n...\n...\n', 'header says 3 rows'),
+    ('type octile\nheight 2\nwidth 3\nmap\n...\n..\n', '2 characters, expected 3'),
     ('type octile\nheight 1\nwidth 3\nmap\n.x.\n', "unknown map character 'x'"),
+    ('type octile\nheight 2\nwidth 3\nmap\n...\n.?.\n', "bad.map:6: unknown map character '?'"),
     ('type octile\nheight 1\nwidth 3\nmap\n.\t.\n', 'unknown map character'),
     ('type octile extra\nheight 1\nwidth 3\nmap\n...\n', 'key value'),
 ])
 def test_malformed_map_files(tmp_path, text, needle):
-    path = tmp_path / 'bad.map'
-    path.write_text(text)
-    with pytest.raises(WorldError) as info:
-        load_map(str(path))
-    assert needle in str(info.value) and 'bad.map' in str(info.value), str(info.value)
+    message = _refused(tmp_path, 'bad.map', text, load_map)
+    assert needle in message and 'bad.map' in message, message
 
 
 @pytest.mark.parametrize('name, text, needle', [
@@ -161,31 +170,29 @@ def test_malformed_map_files(tmp_path, text, needle):
     ('a.map.scen', 'version 1\n0\ta.map\t3\t2\t0\t0\t1\t1\n', 'expected 9 tab-separated'),
     ('a.map.scen', 'version 1\n0 a.map 3 2 0 0 1 1 2.0\n', 'expected 9 tab-separated'),
     ('a.map.scen', 'version 1\n0\ta.map\t3\t2\t0\t0\t1\t1\tlong\n', 'cannot parse'),
+    ('a.map.scen', 'version 1\n0\ta.map\t3\t2\t0\t0\tx\t1\t2.0\n', 'a.map.scen:2: cannot parse'),
     ('b.3dmap.3dscen', 'version 1\nb.3dmap\n1 2 3 4 5 6 x 1\n', 'cannot parse'),
     ('b.3dmap.3dscen', 'version 1\nb.3dmap\n1 2 3 4 5 6 7.0 1 9\n', 'expected 8 fields'),
+    ('b.3dmap.3dscen', 'version 1\nb.3dmap\n1 2 3 4 5\n', 'expected 8 fields'),
 ])
 def test_malformed_scenario_files(tmp_path, name, text, needle):
-    path = tmp_path / name
-    path.write_text(text)
-    with pytest.raises(WorldError) as info:
-        load_scenarios(str(path))
-    assert needle in str(info.value), str(info.value)
+    message = _refused(tmp_path, name, text, load_scenarios)
+    assert needle in message, message
 
 
 @pytest.mark.parametrize('text, needle', [
     ('', 'empty file'),
     ('voxel 2 2 x\n', 'integers'),
     ('voxel 2 0 2\n', 'positive'),
+    ('voxels 2 2\n', 'voxel X Y Z'),
     ('voxel 2 2 2\n0 0\n', 'three integers'),
     ('voxel 2 2 2\n0 0 one\n', 'three integers'),
     ('voxel 2 2 2\n0 -1 0\n', 'outside'),
+    ('voxel 2 2 2\n0 0 5\n', 'outside'),
 ])
 def test_malformed_3dmap_files(tmp_path, text, needle):
-    path = tmp_path / 'c.3dmap'
-    path.write_text(text)
-    with pytest.raises(WorldError) as info:
-        load_any(str(path))
-    assert needle in str(info.value), str(info.value)
+    message = _refused(tmp_path, 'c.3dmap', text, load_any)
+    assert needle in message, message
 
 
 def test_unknown_benchmark_extension(tmp_path):

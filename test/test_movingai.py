@@ -5,7 +5,6 @@ import os
 import numpy as np
 
 from pfaco_ros.core.astar import astar
-from pfaco_ros.core.errors import WorldError
 from pfaco_ros.core.graph import GridGraph
 from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
 import pytest
@@ -44,39 +43,4 @@ def test_map_conventions(benchmarks):
     assert world.cell_of([11, 23]) == (11, 23)         # coordinates are cell indices
 
 
-def test_unknown_map_character(tmp_path):
-    f = tmp_path / 'x.map'
-    f.write_text('type octile\nheight 2\nwidth 3\nmap\n...\n.?.\n')
-    with pytest.raises(WorldError, match=r"x.map:6: unknown map character '\?'"):
-        load_map(str(f))
-
-
-def test_malformed_map_header_and_rows(tmp_path):
-    f = tmp_path / 'h.map'
-    f.write_text('type octile\nheight two\nwidth 3\nmap\n...\n')
-    with pytest.raises(WorldError, match='integer'):
-        load_map(str(f))
-    f.write_text('type octile\nheight 2\nwidth 3\nmap\n...\n..\n')
-    with pytest.raises(WorldError, match='2 characters, expected 3'):
-        load_map(str(f))
-
-
-def test_malformed_scenarios(tmp_path):
-    f = tmp_path / 'a.map.scen'
-    f.write_text('version 1\n0\ta.map\t3\t2\t0\t0\tx\t1\t2.0\n')
-    with pytest.raises(WorldError, match='a.map.scen:2: cannot parse'):
-        load_scenarios(str(f))
-    g = tmp_path / 'b.3dmap.3dscen'
-    g.write_text('version 1\nb.3dmap\n1 2 3 4 5\n')
-    with pytest.raises(WorldError, match='expected 8 fields'):
-        load_scenarios(str(g))
-
-
-def test_malformed_3dmap(tmp_path):
-    f = tmp_path / 'c.3dmap'
-    f.write_text('voxel 2 2 2\n0 0 5\n')
-    with pytest.raises(WorldError, match='outside'):
-        load_any(str(f))
-    f.write_text('voxels 2 2\n')
-    with pytest.raises(WorldError, match='voxel X Y Z'):
-        load_any(str(f))
+# Malformed map, scenario and 3dmap files: test_bad_input.py (one table of cases).
