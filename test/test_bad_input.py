@@ -2,18 +2,15 @@
 
 Rows of docs/robustness.md that need no running node. Worlds built from messages must
 be plannable whatever they hold (none or all obstacles, boxes of any finite size); world
-files and benchmark files must fail with a domain error naming the problem. Known bugs
-of the core (owned elsewhere) are at the end as strict xfails: they pass once fixed.
+files and benchmark files must fail with a domain error naming the problem.
 """
 
 import math
-import os
 
 from hypothesis import given, settings, strategies as st
 from messages import cloud, cube, grid
 import numpy as np
 from pfaco_ros import conversions as conv
-from pfaco_ros.core.collision import CollisionChecker
 from pfaco_ros.core.errors import WorldError
 from pfaco_ros.core.movingai import load_any, load_map, load_scenarios
 from pfaco_ros.core.planner import Planner
@@ -225,33 +222,6 @@ def test_huge_box_blocks_the_world_in_the_core_too():
     world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0], resolution=1.0,
                              boxes=[([-1e19, -1e19], [1e19, 1e19])])
     assert world.occupied.all()
-
-
-# ---------------------------------------------- core bugs found here, now fixed
-def _rss_mb():
-    with open(f'/proc/{os.getpid()}/status', encoding='ascii') as f:
-        return next(int(line.split()[1]) for line in f if line.startswith('VmRSS')) / 1024.0
-
-
-def test_collision_queries_do_not_grow_memory():
-    # Was a core bug: every CollisionChecker query built a new fcl.CollisionObject, and
-    # python-fcl 0.7.0.11 frees those with free() instead of delete, leaking the
-    # shared_ptr control block (~31 B) each time: ~30 KB per smoothed plan, +20 % VmRSS
-    # over the 6,000-plan soak. The checker now moves and resizes one sphere and one
-    # capsule; 60,000 queries of each kind used to leak ~1.8 MB apiece.
-    world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0],
-                             resolution=0.5, boxes=[([1.0, 1.0, 0.0], [2.0, 2.0, 2.0])],
-                             robot_radius=0.3)
-    checker = CollisionChecker(world)
-    points = np.random.default_rng(0).uniform([0, 0, 0], [4, 4, 2], size=(1000, 3))
-    for k, p in enumerate(points):
-        checker.point_free(p)
-        checker.segment_free(p, points[k - 1], 1e-3)
-    before = _rss_mb()
-    for k in range(60_000):
-        checker.point_free(points[k % 1000])
-        checker.segment_free(points[k % 1000], points[(7 * k) % 1000], 1e-3)
-    assert _rss_mb() - before < 0.5
 
 
 @pytest.mark.parametrize('name, text, code', [

@@ -1,5 +1,8 @@
 """fcl collision checks: the robot's sphere swept along segments."""
 
+import ctypes
+import gc
+import sys
 import threading
 
 import numpy as np
@@ -109,18 +112,113 @@ def test_reused_query_objects_agree_with_an_independent_oracle(three_boxes):
 
 
 def test_checker_shared_by_threads_answers_each_query_as_alone(three_boxes):
+    # Points, segments and margins mixed: the sphere and the capsule are both shared. A
+    # short switch interval makes the interpreter change threads inside a query often.
     rng = np.random.default_rng(4)
     a = rng.uniform([0, 0, 0], [6, 6, 3], size=(400, 3))
     b = np.clip(a + rng.normal(0.0, 2.0, (400, 3)), 0.0, [6, 6, 3])
-    alone = [three_boxes.segment_free(p, q) for p, q in zip(a, b)]
+    b[::4] = a[::4]
+    margins = np.array([0.0, 1e-3, 0.25, 0.0])[np.arange(400) % 4]
+
+    def answers():
+        return [(three_boxes.segment_free(p, q, m), three_boxes.point_free(q))
+                for p, q, m in zip(a, b, margins)]
+
+    alone = answers()
     results = {}
 
     def worker(i):
-        results[i] = [three_boxes.segment_free(p, q) for p, q in zip(a, b)]
+        results[i] = answers()
 
-    threads = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)
+    try:
+        threads = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(old)
     assert all(results[i] == alone for i in range(4))
+
+
+# ------------------------------------------------------- memory (python-fcl leak)
+class _Mallinfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        'arena', 'ordblks', 'smblks', 'hblks', 'hblkhd', 'usmblks', 'fsmblks', 'uordblks',
+        'fordblks', 'keepcost')]
+
+
+def _heap_bytes():
+    """C heap in use (glibc mallinfo2): where python-fcl's C++ objects live."""
+    libc = ctypes.CDLL(None)
+    libc.mallinfo2.restype = _Mallinfo2
+    info = libc.mallinfo2()
+    return info.uordblks + info.hblkhd
+
+
+def _noisy_world(side=120, seed=0):
+    raw = np.random.default_rng(seed).random((side, side)) < 0.1
+    return World.from_voxels(raw, origin=[0.0, 0.0], resolution=0.1)
+
+
+def test_collision_queries_do_not_grow_the_heap():
+    # Was a core bug: every query built a new fcl.CollisionObject, and python-fcl
+    # 0.7.0.11 frees those with free() instead of delete, leaking the shared_ptr control
+    # block (32 B) each time: ~30 KB per smoothed plan, +20.9 % VmRSS over the soak.
+    # 60,000 queries of each kind would leak ~3.8 MB.
+    world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[4.0, 4.0, 2.0],
+                             resolution=0.5, boxes=[([1.0, 1.0, 0.0], [2.0, 2.0, 2.0])],
+                             robot_radius=0.3)
+    checker = CollisionChecker(world)
+    points = np.random.default_rng(0).uniform([0, 0, 0], [4, 4, 2], size=(1000, 3))
+    for k, p in enumerate(points):
+        checker.point_free(p)
+        checker.segment_free(p, points[k - 1], 1e-3)
+    gc.collect()
+    before = _heap_bytes()
+    for k in range(60_000):
+        checker.point_free(points[k % 1000])
+        checker.segment_free(points[k % 1000], points[(7 * k) % 1000], 1e-3)
+    gc.collect()
+    assert _heap_bytes() - before < 500_000
+
+
+def test_rebuilt_checkers_do_not_grow_the_heap():
+    # A node builds a new checker for every map; with new fcl objects each time the
+    # heap would grow by 32 B per box per rebuild (here 100 x ~1,300 boxes: ~4 MB).
+    world = _noisy_world()
+    for _ in range(3):
+        CollisionChecker(world)
+    gc.collect()
+    before = _heap_bytes()
+    for _ in range(100):
+        checker = CollisionChecker(world)
+        assert not checker.point_free(world.points_of(np.argwhere(world.occupied)[:1])[0])
+        del checker
+    gc.collect()
+    assert CollisionChecker(world).box_count > 1000
+    assert _heap_bytes() - before < 500_000
+
+
+def test_rebuilt_checkers_answer_like_the_first(three_boxes):
+    # Reused fcl boxes are resized and moved: a checker built after others were dropped
+    # must see exactly its own world, and a checker still alive keeps its own boxes.
+    rng = np.random.default_rng(5)
+    a = rng.uniform(0.0, 12.0, size=(300, 2))
+    b = np.clip(a + rng.normal(0.0, 1.0, (300, 2)), 0.0, 12.0)
+    a3 = rng.uniform([0, 0, 0], [6, 6, 3], size=(300, 3))
+    b3 = np.clip(a3 + rng.normal(0.0, 2.0, (300, 3)), 0.0, [6, 6, 3])
+    alive = [three_boxes.segment_free(p, q) for p, q in zip(a3, b3)]
+    noisy = _noisy_world(seed=1)
+    first = CollisionChecker(noisy)
+    expected = [first.segment_free(p, q) for p, q in zip(a, b)]
+    assert 50 < sum(expected) < 250                  # both answers occur
+    del first
+    for seed in (2, 3):
+        CollisionChecker(_noisy_world(seed=seed))
+    gc.collect()
+    again = CollisionChecker(noisy)
+    assert [again.segment_free(p, q) for p, q in zip(a, b)] == expected
+    assert [three_boxes.segment_free(p, q) for p, q in zip(a3, b3)] == alive

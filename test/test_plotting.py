@@ -1,11 +1,15 @@
 """The figures of pfaco_plan --plot and plan_client --plot: what each panel shows."""
 
+import os
+
 import matplotlib
 from matplotlib.figure import Figure
 import numpy as np
 from pfaco_ros.client import plot_received
+from pfaco_ros.core.movingai import load_map
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.result import IterationStats
+from pfaco_ros.core.settings import Settings
 from pfaco_ros.plotting import plot_plan
 import pytest
 
@@ -45,9 +49,12 @@ def test_client_figure_shows_the_plan_and_the_received_convergence(paper_city, t
     assert world.get_title() == 'demo'
     assert [t.get_text() for t in world.get_legend().get_texts()] == [f'plan {length:.2f} m']
     assert convergence.get_title() == 'convergence (from ~/convergence)'
-    best = convergence.get_lines()[0]
+    best, each = convergence.get_lines()[:2]
     assert list(best.get_xdata()) == [1, 2, 3, 4, 5]
     assert list(best.get_ydata()) == [39.0, 38.0, 37.0, 36.0, 35.0]
+    assert list(each.get_ydata()) == [40.0, 39.0, 38.0, 37.0, 36.0]
+    assert [t.get_text() for t in convergence.get_legend().get_texts()] == [
+        'colony best so far (grid path)', 'iteration best']
 
 
 def test_client_figure_without_samples_says_so(paper_city, tmp_path, saved):
@@ -66,3 +73,20 @@ def test_plan_figure_of_a_star_has_no_convergence(paper_city, tmp_path, saved):
     labels = [t.get_text() for t in world.get_legend().get_texts()]
     assert labels == [f'grid path {result.grid_length:.2f} m', f'smoothed {result.length:.2f} m']
     assert [t.get_text() for t in convergence.texts] == ['no iterations (A*)']
+
+
+def test_plan_figure_of_a_colony_on_a_2d_map(benchmarks, tmp_path, saved):
+    world = load_map(os.path.join(benchmarks, '2d', 'den201d.map'))
+    result = Planner(world).plan([11, 23], [8, 23], planner='pfaco', seed=0,
+                                 settings=Settings(ants=8, iterations=6))
+    plot_plan(world, result, str(tmp_path / 'colony.png'))
+    world_axes, convergence = _panels(saved[-1])
+    assert world_axes.name == 'rectilinear'                  # a 2D map is drawn flat
+    assert convergence.get_title() == (
+        f'convergence (iteration {result.convergence_iteration()})')
+    best, each = convergence.get_lines()[:2]
+    assert list(best.get_xdata()) == [h.iteration for h in result.history]
+    assert list(best.get_ydata()) == [h.best_length for h in result.history]
+    assert list(each.get_ydata()) == [h.iteration_best for h in result.history]
+    assert [t.get_text() for t in convergence.get_legend().get_texts()] == [
+        'best so far', 'iteration best']

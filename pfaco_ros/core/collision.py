@@ -8,6 +8,10 @@ obstacles extruded through it. Leaving the grid counts as a collision; the grid
 is the bounds, except that a partial last layer of cells (when the bounds are
 not a multiple of the resolution) reaches up to one cell past ``bounds.max``,
 as the discretisation rule makes those cells part of the grid.
+
+No fcl object is freed while the process runs: python-fcl 0.7.0.11 leaks 32 bytes for
+each one it frees. A checker moves and resizes one sphere and one capsule for all its
+queries, and its boxes and query objects go back to a pool for the next checker.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import math
 import threading
 from typing import Optional, Sequence
+import weakref
 
 import fcl
 import numpy as np
@@ -26,6 +31,64 @@ from .world import World
 _MIN_RADIUS = 1e-6
 
 
+class _Pool:
+    """fcl objects kept for reuse by the checkers built later.
+
+    python-fcl 0.7.0.11 frees a ``CollisionObject`` with ``free()`` instead of
+    ``delete``, which leaks its geometry's ``shared_ptr`` control block (32 bytes of
+    heap) every time. A node builds a new checker for every map update; with new
+    objects per box it would leak 32 bytes per box per update (2.7 MB per update of a
+    noisy 1000 x 1000 grid). Instead a checker's objects return here when it is
+    garbage, and the next checker resizes and moves them: a pool never holds more
+    items than were once in use at the same time.
+    """
+
+    def __init__(self, make) -> None:
+        self._make = make
+        self._free: list = []
+        self._lock = threading.Lock()
+        self.created = 0
+
+    def take(self, count: int) -> list:
+        """Return ``count`` items, reused where possible."""
+        with self._lock:
+            reuse = min(count, len(self._free))
+            taken = self._free[len(self._free) - reuse:]
+            del self._free[len(self._free) - reuse:]
+            self.created += count - reuse
+        taken.extend(self._make() for _ in range(count - reuse))
+        return taken
+
+    def give(self, items: list) -> None:
+        with self._lock:
+            self._free.extend(items)
+
+    def __len__(self) -> int:
+        return len(self._free)
+
+
+def _new_box():
+    geometry = fcl.Box(1.0, 1.0, 1.0)
+    return geometry, fcl.CollisionObject(geometry, fcl.Transform())
+
+
+def _new_probe():
+    """Return the query objects: (sphere, its object, capsule, its object)."""
+    sphere, capsule = fcl.Sphere(1.0), fcl.Capsule(1.0, 1.0)
+    return (sphere, fcl.CollisionObject(sphere, fcl.Transform()),
+            capsule, fcl.CollisionObject(capsule, fcl.Transform()))
+
+
+_BOXES = _Pool(_new_box)
+_PROBES = _Pool(_new_probe)
+
+
+def _release(manager, boxes, probes) -> None:
+    manager.clear()                         # the tree forgets the objects first
+    _BOXES.give(boxes)
+    _PROBES.give(probes)
+
+
 class CollisionChecker:
     """Answers whether the robot swept along segments touches any obstacle."""
 
@@ -34,33 +97,43 @@ class CollisionChecker:
         self.radius = max(world.robot_radius, _MIN_RADIUS)
         self.lower = world.origin
         self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
-        boxes = np.asarray(world.obstacle_boxes(), dtype=float).reshape(-1, 2, world.ndim)
+        boxes = np.asarray(world.obstacle_boxes(), dtype=float)
+        if boxes.size == 0:
+            boxes = np.empty((0, 2, world.ndim))
+        if boxes.shape[1:] != (2, world.ndim):
+            raise ValueError(f'obstacle boxes must have shape (B, 2, {world.ndim}), '
+                             f'got {boxes.shape}')
         self.box_count = len(boxes)
         lo, hi = boxes[:, 0], boxes[:, 1]
         if world.ndim == 2:              # extruded through the plane z = 0
             lo = np.column_stack([lo, np.full(len(lo), -1.0)])
             hi = np.column_stack([hi, np.full(len(hi), 1.0)])
-        # Sizes and centres for all boxes at once: the Python loop only builds the fcl
+        # Sizes and centres for all boxes at once: the Python loop only sets up the fcl
         # objects (a noisy 1000 x 1000 grid has ~84,000 boxes).
-        sizes = np.maximum(hi - lo, 1e-9).tolist()
-        centres = (0.5 * (lo + hi)).tolist()
-        Box, Obj, Tf = fcl.Box, fcl.CollisionObject, fcl.Transform
-        objects = [Obj(Box(*size), Tf(centre)) for size, centre in zip(sizes, centres)]
-        self._objects = objects
+        sizes = np.maximum(hi - lo, 1e-9)
+        centres = 0.5 * (lo + hi)
+        pairs = _BOXES.take(self.box_count)
+        for (geometry, obj), size, centre in zip(pairs, sizes.tolist(), centres):
+            geometry.side = size
+            geometry.computeLocalAABB()
+            obj.setTranslation(centre)           # also recomputes the object's AABB
         self._manager = fcl.DynamicAABBTreeCollisionManager()
-        if objects:
-            self._manager.registerObjects(objects)
+        if pairs:
+            self._manager.registerObjects([obj for _, obj in pairs])
         self._manager.setup()
-        # One sphere and one capsule, moved and resized for every query. python-fcl
-        # leaks the shared_ptr control block of each CollisionObject it frees (~31 B),
-        # so building an object per query grew a long-running node by ~30 KB per
-        # smoothed plan. The lock keeps a query's resize, move and collide together
-        # when several threads (service and topic plans) share the checker.
+        # One sphere and one capsule, moved and resized for every query (python-fcl
+        # leaks 32 bytes per object it frees, see _Pool: an object per query grew a
+        # long-running node by ~30 KB per smoothed plan). The lock keeps a query's
+        # resize, move and collide together when several threads (service and topic
+        # plans) share the checker.
         self._lock = threading.Lock()
-        self._sphere = fcl.Sphere(self.radius)
-        self._sphere_obj = fcl.CollisionObject(self._sphere, fcl.Transform())
-        self._capsule = fcl.Capsule(self.radius, 1.0)
-        self._capsule_obj = fcl.CollisionObject(self._capsule, fcl.Transform())
+        probes = _PROBES.take(1)
+        self._sphere, self._sphere_obj, self._capsule, self._capsule_obj = probes[0]
+        self._sphere.radius = self.radius
+        self._sphere.computeLocalAABB()
+        # The boxes and probes go back to their pools once this checker is garbage.
+        release = weakref.finalize(self, _release, self._manager, pairs, probes)
+        release.atexit = False
         self._tf = fcl.Transform()
         self._request = fcl.CollisionRequest()
 
