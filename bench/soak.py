@@ -111,7 +111,7 @@ class Client:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped
-        from nav_msgs.msg import Path
+        from nav_msgs.msg import OccupancyGrid, Path
         from nav_msgs.srv import GetPlan
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -121,10 +121,13 @@ class Client:
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.client = self.node.create_client(GetPlan, '/plan_path')
         self.goal_pub = self.node.create_publisher(PoseStamped, '/goal_pose', 100)
+        self.map_pub = self.node.create_publisher(OccupancyGrid, '/map', latched)
         self._cond = threading.Condition()
         self.plans: List[np.ndarray] = []
         self.errors: List[str] = []
         self.statuses = 0
+        #: (version, setup_time_s) of every ``<node>: world`` status, in order.
+        self.worlds: List[tuple] = []
         self.node.create_subscription(Path, '/plan', self._on_plan, latched)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                       DIAGNOSTICS_DEPTH)
@@ -151,6 +154,11 @@ class Client:
                 self.statuses += 1
                 if s.level == DiagnosticStatus.ERROR:
                     self.errors.append(f'{s.name}: {s.message}')
+                elif s.name.endswith(': world'):
+                    values = {kv.key: kv.value for kv in s.values}
+                    self.worlds.append((int(values.get('version', -1)),
+                                        float(values.get('setup_time_s', 'nan'))))
+            self._cond.notify_all()
 
     def wait(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
