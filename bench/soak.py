@@ -38,7 +38,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 from benchlib import command_line, fmt_time, machine_description, progress, Table
 import numpy as np
@@ -60,18 +60,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--ants', type=int, default=10, help='colony.ants of the node')
     p.add_argument('--iterations', type=int, default=10, help='colony.iterations of the node')
     p.add_argument('--no-smooth', action='store_true', help='smooth:=false on the node')
+    add_soak_arguments(p, seed_of='the start/goal pairs', domain_default='200 + pid %% 30')
+    p.add_argument('--json', metavar='FILE', help='also write the figures as JSON')
+    return p
+
+
+def add_soak_arguments(p: argparse.ArgumentParser, *, seed_of: str,
+                       domain_default: str) -> None:
+    """Add the options every soak has: limits, seed, DDS domain, the node to start."""
     p.add_argument('--timeout', type=float, default=30.0, help='per answer [s]')
     p.add_argument('--max-time', type=float, default=1800.0,
                    help='stop (incomplete) after this many seconds')
     p.add_argument('--max-growth', type=float, default=0.10,
                    help='largest accepted VmRSS growth, end vs after warm-up')
-    p.add_argument('--seed', type=int, default=0, help='seed of the start/goal pairs')
+    p.add_argument('--seed', type=int, default=0, help=f'seed of {seed_of}')
     p.add_argument('--domain', type=int, default=None,
-                   help='ROS_DOMAIN_ID (default: 200 + pid %% 30)')
+                   help=f'ROS_DOMAIN_ID (default: {domain_default})')
     p.add_argument('--executable', default=None,
                    help='planner_node to start (default: the installed one)')
-    p.add_argument('--json', metavar='FILE', help='also write the figures as JSON')
-    return p
 
 
 # ------------------------------------------------------------------ node process
@@ -101,6 +107,60 @@ def cpu_seconds(pid: int) -> float:
     with open(f'/proc/{pid}/stat', encoding='ascii') as f:
         fields = f.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+class NodeProcess:
+    """The installed planner_node as a child process, its stderr scanned for crashes."""
+
+    def __init__(self, exe: str, node_args: List[str]) -> None:
+        self._log = open(os.devnull, 'w')
+        self.proc = subprocess.Popen([exe] + node_args, stdout=self._log,
+                                     stderr=subprocess.PIPE, text=True)
+        self.pid = self.proc.pid
+        #: stderr lines of the node that show a traceback or a C++ terminate.
+        self.errors_tail: List[str] = []
+        self._drain = threading.Thread(target=self._scan, daemon=True)
+        self._drain.start()
+
+    def _scan(self) -> None:
+        for line in self.proc.stderr:
+            if 'Traceback' in line or 'terminate' in line:
+                self.errors_tail.append(line)
+
+    def stop(self) -> Tuple[Optional[int], float]:
+        """Stop the node with SIGINT (killed after 10 s); return exit code and seconds."""
+        exit_code, stop_s = self.proc.poll(), 0.0
+        if exit_code is None:
+            t_stop = time.monotonic()
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                exit_code = self.proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+            stop_s = time.monotonic() - t_stop
+        self._drain.join(2.0)
+        self._log.close()
+        return exit_code, stop_s
+
+
+def report(tables: List[Table], failures: List[str], node: NodeProcess, *, complete: bool,
+           growth: float, max_growth: float, exit_code: Optional[int]) -> bool:
+    """Print the tables, the failures and the verdict; return True if the soak passed."""
+    for table in tables:
+        print()
+        print(table.text())
+    for text in failures[:20]:
+        print('FAILURE', text)
+    for line in node.errors_tail[:5]:
+        print('NODE STDERR', line.rstrip())
+    ok = (complete and not failures and growth < max_growth and exit_code == 0
+          and not node.errors_tail)
+    print(f'\nresult: {"PASS" if ok else "FAIL"} ({"complete" if complete else "INCOMPLETE"},'
+          f' {len(failures)} failures, RSS growth {100 * growth:+.2f} %, exit code '
+          f'{exit_code})')
+    print(f'command: {command_line()}')
+    return ok
 
 
 # ------------------------------------------------------------------- the client
@@ -312,24 +372,18 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{args.warmup_rounds} warm-up rounds; node colony {args.ants} ants x '
           f'{args.iterations} iterations, smooth {not args.no_smooth}; ROS_DOMAIN_ID='
           f'{domain}, loopback only; max {args.max_time:.0f} s', flush=True)
-    log = open(os.devnull, 'w')
-    proc = subprocess.Popen([exe] + node_args, stdout=log, stderr=subprocess.PIPE, text=True)
-    errors_tail: List[str] = []
-    drain = threading.Thread(target=lambda: errors_tail.extend(
-        line for line in proc.stderr if 'Traceback' in line or 'terminate' in line),
-        daemon=True)
-    drain.start()
+    node = NodeProcess(exe, node_args)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     client = Client(ctx)
     t_start = time.monotonic()
     samples: List[Dict[str, float]] = []
-    exit_code = None
+    exit_code, stop_s = None, 0.0
     complete = False
     try:
         if not client.client.wait_for_service(timeout_sec=60.0):
             raise SystemExit('plan_path did not appear within 60 s')
-        soak = Soak(args, client, planner, proc.pid)
+        soak = Soak(args, client, planner, node.pid)
         per_calls = args.plans // args.rounds
         per_goals = (args.goals // args.rounds) // args.batch * args.batch
         bar = progress(total=args.warmup_rounds, desc='warm-up', unit='round')
@@ -367,19 +421,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     finally:
         client.close()
         rclpy.try_shutdown(context=ctx)
-        if proc.poll() is None:
-            t_stop = time.monotonic()
-            proc.send_signal(signal.SIGINT)
-            try:
-                exit_code = proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            stop_s = time.monotonic() - t_stop
-        else:
-            exit_code, stop_s = proc.returncode, 0.0
-        drain.join(2.0)
-        log.close()
+        exit_code, stop_s = node.stop()
 
     # ------------------------------------------------------------------ report
     growth = samples[-1]['rss_mb'] / samples[0]['rss_mb'] - 1.0
@@ -409,20 +451,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     mem.note(f'VmRSS growth, end vs after warm-up: {100 * growth:+.2f} % (limit '
              f'{100 * args.max_growth:.0f} %); stop by SIGINT: exit code {exit_code} in '
              f'{stop_s:.2f} s')
-    print()
-    print(work.text())
-    print()
-    print(mem.text())
-    for text in soak.failures[:20]:
-        print('FAILURE', text)
-    for line in errors_tail[:5]:
-        print('NODE STDERR', line.rstrip())
-    ok = (complete and not soak.failures and growth < args.max_growth and exit_code == 0
-          and not errors_tail)
-    print(f'\nresult: {"PASS" if ok else "FAIL"} ({"complete" if complete else "INCOMPLETE"},'
-          f' {len(soak.failures)} failures, RSS growth {100 * growth:+.2f} %, exit code '
-          f'{exit_code})')
-    print(f'command: {command_line()}')
+    ok = report([work, mem], soak.failures, node, complete=complete, growth=growth,
+                max_growth=args.max_growth, exit_code=exit_code)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:
             json.dump({'command': command_line(), 'machine': machine_description(),

@@ -28,16 +28,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
-import threading
 import time
 from typing import Dict, List, Optional
 
-from benchlib import command_line, fmt_time, progress, Table
+from benchlib import fmt_time, progress, Table
 import numpy as np
-from soak import Client, cpu_seconds, node_executable, proc_status
+from soak import (add_soak_arguments, Client, cpu_seconds, node_executable, NodeProcess,
+                  proc_status, report)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,16 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--resolution', type=float, default=0.05, help='cell size [m]')
     p.add_argument('--density', type=float, default=0.05,
                    help='fraction of cells that are obstacles')
-    p.add_argument('--timeout', type=float, default=30.0, help='per answer [s]')
-    p.add_argument('--max-time', type=float, default=1800.0,
-                   help='stop (incomplete) after this many seconds')
-    p.add_argument('--max-growth', type=float, default=0.10,
-                   help='largest accepted VmRSS growth, end vs after warm-up')
-    p.add_argument('--seed', type=int, default=0, help='seed of the maps')
-    p.add_argument('--domain', type=int, default=None,
-                   help='ROS_DOMAIN_ID (default: 230 + pid %% 3; Fast DDS allows up to 232)')
-    p.add_argument('--executable', default=None,
-                   help='planner_node to start (default: the installed one)')
+    add_soak_arguments(p, seed_of='the maps',
+                       domain_default='230 + pid %% 3; Fast DDS allows up to 232')
     return p
 
 
@@ -119,13 +109,7 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{args.size} cells of {args.resolution} m, {100 * args.density:.0f} % random '
           f'obstacle cells; node colony 10 ants x 10 iterations, point robot; '
           f'ROS_DOMAIN_ID={domain}, loopback only; max {args.max_time:.0f} s', flush=True)
-    log = open(os.devnull, 'w')
-    proc = subprocess.Popen([exe] + node_args, stdout=log, stderr=subprocess.PIPE, text=True)
-    errors_tail: List[str] = []
-    drain = threading.Thread(target=lambda: errors_tail.extend(
-        line for line in proc.stderr if 'Traceback' in line or 'terminate' in line),
-        daemon=True)
-    drain.start()
+    node = NodeProcess(exe, node_args)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     client = Client(ctx)
@@ -139,9 +123,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     t_start = time.monotonic()
 
     def memory(point: str) -> None:
-        st = proc_status(proc.pid)
+        st = proc_status(node.pid)
         samples.append({'point': point, 'maps': done, 'rss_mb': st['VmRSS'] / 1024.0,
-                        'threads': st['Threads'], 'cpu_s': cpu_seconds(proc.pid)})
+                        'threads': st['Threads'], 'cpu_s': cpu_seconds(node.pid)})
 
     def one_map(k: int) -> None:
         msg, planner, boxes = maps.next()
@@ -203,19 +187,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     finally:
         client.close()
         rclpy.try_shutdown(context=ctx)
-        if proc.poll() is None:
-            t_stop = time.monotonic()
-            proc.send_signal(signal.SIGINT)
-            try:
-                exit_code = proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-            stop_s = time.monotonic() - t_stop
-        else:
-            exit_code = proc.returncode
-        drain.join(2.0)
-        log.close()
+        exit_code, stop_s = node.stop()
 
     growth = samples[-1]['rss_mb'] / samples[0]['rss_mb'] - 1.0
     work = Table(['work', 'count', 'failures', 'median', 'p99', 'max'],
@@ -235,20 +207,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     mem.note(f'VmRSS growth, end vs after warm-up: {100 * growth:+.2f} % (limit '
              f'{100 * args.max_growth:.0f} %); stop by SIGINT: exit code {exit_code} in '
              f'{stop_s:.2f} s')
-    print()
-    print(work.text())
-    print()
-    print(mem.text())
-    for text in failures[:20]:
-        print('FAILURE', text)
-    for line in errors_tail[:5]:
-        print('NODE STDERR', line.rstrip())
-    ok = complete and not failures and growth < args.max_growth and exit_code == 0 \
-        and not errors_tail
-    print(f'\nresult: {"PASS" if ok else "FAIL"} ({"complete" if complete else "INCOMPLETE"},'
-          f' {len(failures)} failures, RSS growth {100 * growth:+.2f} %, exit code '
-          f'{exit_code})')
-    print(f'command: {command_line()}')
+    ok = report([work, mem], failures, node, complete=complete, growth=growth,
+                max_growth=args.max_growth, exit_code=exit_code)
     return 0 if ok else 1
 
 
