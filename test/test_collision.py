@@ -222,3 +222,62 @@ def test_rebuilt_checkers_answer_like_the_first(three_boxes):
     again = CollisionChecker(noisy)
     assert [again.segment_free(p, q) for p, q in zip(a, b)] == expected
     assert [three_boxes.segment_free(p, q) for p, q in zip(a3, b3)] == alive
+
+
+def test_pool_take_survives_a_finalizer_giving_back_inside_it():
+    # The garbage collector may run a dropped checker's finalizer (which gives its
+    # objects back) at any point of a take() on the same thread, e.g. between two pops;
+    # with a lock around take() that was a deadlock (seen on Python 3.13).
+    from pfaco_ros.core import collision
+
+    pool = collision._Pool(object)
+    pool.give([object() for _ in range(3)])
+    returned = [object() for _ in range(5)]
+
+    class Reentrant(type(pool._free)):
+        fired = False
+
+        def pop(self):
+            if not Reentrant.fired:
+                Reentrant.fired = True
+                pool.give(returned)           # what a finalizer would do here
+            return super().pop()
+
+    pool._free = Reentrant(pool._free)
+    got = {}
+    worker = threading.Thread(target=lambda: got.update(items=pool.take(6)), daemon=True)
+    worker.start()
+    worker.join(5.0)
+    assert not worker.is_alive(), 'take() blocked on a give() inside it'
+    assert len(got['items']) == 6 and len(pool) == 2 and pool.created == 0
+
+
+def test_a_checker_that_fails_to_build_returns_its_objects(monkeypatch):
+    from pfaco_ros.core import collision
+
+    world = _noisy_world(side=40, seed=7)
+    gc.collect()
+    CollisionChecker(world)
+    gc.collect()
+    boxes, made = len(collision._BOXES), collision._BOXES.created
+
+    class Boom(Exception):
+        pass
+
+    real = collision.fcl.DynamicAABBTreeCollisionManager
+
+    class FailingManager:
+        def __init__(self):
+            self._m = real()
+
+        def registerObjects(self, objects):
+            raise Boom()
+
+        def clear(self):
+            self._m.clear()
+
+    monkeypatch.setattr(collision.fcl, 'DynamicAABBTreeCollisionManager', FailingManager)
+    with pytest.raises(Boom):
+        CollisionChecker(world)
+    gc.collect()
+    assert len(collision._BOXES) == boxes and collision._BOXES.created == made

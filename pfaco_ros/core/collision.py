@@ -16,6 +16,7 @@ queries, and its boxes and query objects go back to a pool for the next checker.
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 from typing import Optional, Sequence
@@ -45,23 +46,34 @@ class _Pool:
 
     def __init__(self, make) -> None:
         self._make = make
-        self._free: list = []
-        self._lock = threading.Lock()
+        # No lock: give() runs in weakref finalizers, which the garbage collector may
+        # start on any thread at any point, also inside a take() of that same thread;
+        # a lock held by take() would then deadlock. deque append/pop are atomic.
+        self._free: collections.deque = collections.deque()
+        self._count_lock = threading.Lock()     # give() never takes it
         self.created = 0
 
     def take(self, count: int) -> list:
         """Return ``count`` items, reused where possible."""
-        with self._lock:
-            reuse = min(count, len(self._free))
-            taken = self._free[len(self._free) - reuse:]
-            del self._free[len(self._free) - reuse:]
-            self.created += count - reuse
-        taken.extend(self._make() for _ in range(count - reuse))
+        taken, made = [], 0
+        try:
+            pop = self._free.pop
+            while len(taken) < count:
+                try:
+                    taken.append(pop())
+                except IndexError:           # pool empty: make the rest
+                    taken.append(self._make())
+                    made += 1
+        except BaseException:                # e.g. KeyboardInterrupt: keep what we had
+            self.give(taken)
+            raise
+        finally:
+            with self._count_lock:
+                self.created += made
         return taken
 
-    def give(self, items: list) -> None:
-        with self._lock:
-            self._free.extend(items)
+    def give(self, items) -> None:
+        self._free.extend(items)
 
     def __len__(self) -> int:
         return len(self._free)
@@ -90,7 +102,11 @@ def _release(manager, boxes, probes) -> None:
 
 
 class CollisionChecker:
-    """Answers whether the robot swept along segments touches any obstacle."""
+    """Answers whether the robot swept along segments touches any obstacle.
+
+    Its fcl objects return to a pool when the checker is garbage: do not copy a
+    checker or keep its private members beyond its own lifetime.
+    """
 
     def __init__(self, world: World):
         self.world = world
@@ -112,28 +128,33 @@ class CollisionChecker:
         # objects (a noisy 1000 x 1000 grid has ~84,000 boxes).
         sizes = np.maximum(hi - lo, 1e-9)
         centres = 0.5 * (lo + hi)
-        pairs = _BOXES.take(self.box_count)
-        for (geometry, obj), size, centre in zip(pairs, sizes.tolist(), centres):
-            geometry.side = size
-            geometry.computeLocalAABB()
-            obj.setTranslation(centre)           # also recomputes the object's AABB
-        self._manager = fcl.DynamicAABBTreeCollisionManager()
-        if pairs:
-            self._manager.registerObjects([obj for _, obj in pairs])
-        self._manager.setup()
         # One sphere and one capsule, moved and resized for every query (python-fcl
         # leaks 32 bytes per object it frees, see _Pool: an object per query grew a
         # long-running node by ~30 KB per smoothed plan). The lock keeps a query's
         # resize, move and collide together when several threads (service and topic
         # plans) share the checker.
         self._lock = threading.Lock()
-        probes = _PROBES.take(1)
+        self._manager = fcl.DynamicAABBTreeCollisionManager()
+        pairs = _BOXES.take(self.box_count)
+        try:
+            probes = _PROBES.take(1)
+        except BaseException:
+            _BOXES.give(pairs)
+            raise
+        # From here on the boxes and probes go back to their pools once this checker
+        # is garbage, even if the rest of the constructor raises.
+        release = weakref.finalize(self, _release, self._manager, pairs, probes)
+        release.atexit = False
         self._sphere, self._sphere_obj, self._capsule, self._capsule_obj = probes[0]
         self._sphere.radius = self.radius
         self._sphere.computeLocalAABB()
-        # The boxes and probes go back to their pools once this checker is garbage.
-        release = weakref.finalize(self, _release, self._manager, pairs, probes)
-        release.atexit = False
+        for (geometry, obj), size, centre in zip(pairs, sizes.tolist(), centres):
+            geometry.side = size
+            geometry.computeLocalAABB()
+            obj.setTranslation(centre)           # also recomputes the object's AABB
+        if pairs:
+            self._manager.registerObjects([obj for _, obj in pairs])
+        self._manager.setup()
         self._tf = fcl.Transform()
         self._request = fcl.CollisionRequest()
 
