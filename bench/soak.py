@@ -103,6 +103,13 @@ def proc_status(pid: int) -> Dict[str, int]:
     return out
 
 
+def node_sample(pid: int) -> Dict[str, float]:
+    """Return VmRSS [MB], threads and CPU seconds of a process."""
+    st = proc_status(pid)
+    return {'rss_mb': st['VmRSS'] / 1024.0, 'threads': st['Threads'],
+            'cpu_s': cpu_seconds(pid)}
+
+
 def cpu_seconds(pid: int) -> float:
     with open(f'/proc/{pid}/stat', encoding='ascii') as f:
         fields = f.read().rsplit(')', 1)[1].split()
@@ -244,10 +251,12 @@ class Client:
             return None
         return conv.path_to_points(future.result().plan)
 
-    def publish_goal(self, goal) -> None:
+    def publish_goal(self, goal) -> str:
+        """Publish ``goal`` on goal_pose stamped now; return the stamp as the node logs it."""
         from pfaco_ros import conversions as conv
-        self.goal_pub.publish(conv.point_to_pose(goal, 'map',
-                                                 self.node.get_clock().now().to_msg()))
+        stamp = self.node.get_clock().now().to_msg()
+        self.goal_pub.publish(conv.point_to_pose(goal, 'map', stamp))
+        return conv.format_stamp(stamp)
 
     def close(self) -> None:
         self._halt.set()
@@ -340,9 +349,7 @@ class Soak:
                     self.fail(f'batch {self.batches}: a plan collides')
 
     def memory(self) -> Dict[str, float]:
-        st = proc_status(self.pid)
-        return {'calls': self.calls, 'goals': self.goals, 'rss_mb': st['VmRSS'] / 1024.0,
-                'threads': st['Threads'], 'cpu_s': cpu_seconds(self.pid)}
+        return {'calls': self.calls, 'goals': self.goals, **node_sample(self.pid)}
 
 
 def main(argv: Optional[List[str]] = None) -> int:

@@ -34,8 +34,7 @@ from typing import Dict, List, Optional
 
 from benchlib import fmt_time, progress, Table
 import numpy as np
-from soak import (add_soak_arguments, Client, cpu_seconds, node_executable, NodeProcess,
-                  proc_status, report)
+from soak import add_soak_arguments, Client, node_executable, node_sample, NodeProcess, report
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -123,9 +122,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     t_start = time.monotonic()
 
     def memory(point: str) -> None:
-        st = proc_status(node.pid)
-        samples.append({'point': point, 'maps': done, 'rss_mb': st['VmRSS'] / 1024.0,
-                        'threads': st['Threads'], 'cpu_s': cpu_seconds(node.pid)})
+        samples.append({'point': point, 'maps': done, **node_sample(node.pid)})
 
     def one_map(k: int) -> None:
         msg, planner, boxes = maps.next()

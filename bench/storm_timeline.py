@@ -60,7 +60,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     import rclpy
     from rclpy.context import Context
 
-    from pfaco_ros import conversions as conv
     from pfaco_ros.core.planner import Planner
     from pfaco_ros.core.world import load_world_file
     from pfaco_ros.resources import default_world_path
@@ -84,9 +83,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             t0 = time.perf_counter()
             stamps = []
             for j, goal in enumerate(goals):
-                stamp = client.node.get_clock().now().to_msg()
-                client.goal_pub.publish(conv.point_to_pose(goal, 'map', stamp))
-                stamps.append(conv.format_stamp(stamp))
+                stamps.append(client.publish_goal(goal))
                 time.sleep(max(0.0, t0 + (j + 1) / args.rate - time.perf_counter()))
             last = goals[-1]
             ok = client.wait(lambda: any(np.allclose(q[-1], last)

@@ -113,12 +113,7 @@ class CollisionChecker:
         self.radius = max(world.robot_radius, _MIN_RADIUS)
         self.lower = world.origin
         self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
-        boxes = np.asarray(world.obstacle_boxes(), dtype=float)
-        if boxes.size == 0:
-            boxes = np.empty((0, 2, world.ndim))
-        if boxes.shape[1:] != (2, world.ndim):
-            raise ValueError(f'obstacle boxes must have shape (B, 2, {world.ndim}), '
-                             f'got {boxes.shape}')
+        boxes = world.obstacle_boxes()                       # (B, 2, ndim)
         self.box_count = len(boxes)
         lo, hi = boxes[:, 0], boxes[:, 1]
         if world.ndim == 2:              # extruded through the plane z = 0
@@ -175,12 +170,13 @@ class CollisionChecker:
         millimetre, so that any piece of a segment it accepts also passes the exact
         check, whatever fcl's rounding when a segment grazes a corner).
         """
-        a3, b3 = _to3(np.asarray(a, float), 0.0), _to3(np.asarray(b, float), 0.0)
         if not (self._inside(a) and self._inside(b)):
             return False
         if not self.box_count:
             return True
-        return not self._capsule_collides(a3, b3, self.radius + margin)
+        return not self._capsule_collides(_to3(np.asarray(a, float), 0.0),
+                                          _to3(np.asarray(b, float), 0.0),
+                                          self.radius + margin)
 
     def first_collision(self, path: np.ndarray) -> Optional[int]:
         """Index of the first colliding segment of ``path`` (N, ndim), or None."""
@@ -205,9 +201,7 @@ class CollisionChecker:
             if self._sphere.radius != radius:
                 self._sphere.radius = radius
                 self._sphere.computeLocalAABB()
-            self._tf.setQuatRotation(_IDENTITY)
-            self._tf.setTranslation(centre)
-            self._sphere_obj.setTransform(self._tf)
+            self._sphere_obj.setTranslation(centre)    # a sphere is never rotated
             return self._collides(self._sphere_obj)
 
     def _capsule_collides(self, a: np.ndarray, b: np.ndarray, radius: float) -> bool:
@@ -231,9 +225,6 @@ class CollisionChecker:
         data = fcl.CollisionData(request=self._request)
         self._manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
-
-
-_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def capsule_rotation(ux: float, uy: float, uz: float) -> np.ndarray:

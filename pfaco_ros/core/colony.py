@@ -657,7 +657,6 @@ class Colony:
         run the same way. Returns 'cancel', 'timeout' or None (completed).
         """
         s = self.settings
-        self.scratch.fresh()
         t0 = time.perf_counter()
         with StopFlag(cancel, s.time_budget) as stop:
             for _ in range(s.iterations):

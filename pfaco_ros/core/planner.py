@@ -121,25 +121,21 @@ class Planner:
         if not self.connected(s_cell, g_cell):
             raise NoPathError('the goal is not reachable from the start: they lie in '
                               'different free regions of the map')
-        start = np.asarray(start, dtype=float)
-        goal = np.asarray(goal, dtype=float)
         g = self.graph
         s_flat, g_flat = g.flat(s_cell), g.flat(g_cell)
         history = []
         stopped = None
         first = float('nan')
         steps = 0
+        settings = settings or Settings()
+        budget = settings.time_budget if time_budget is None else float(time_budget)
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
-            budget = time_budget if time_budget is not None else \
-                (settings.time_budget if settings is not None else 0.0)
             nodes, _, _ = astar(g, s_flat, g_flat, cancel=cancel, time_budget=budget)
             first = time.perf_counter() - t0
         else:
-            settings = (settings or Settings()).replace(algorithm=planner)
-            if time_budget is not None:
-                settings = settings.replace(time_budget=float(time_budget))
+            settings = settings.replace(algorithm=planner, time_budget=budget)
             repulsion = self.repulsion(settings) if planner == 'pfaco' else None
             # The shared work arrays serve one run at a time; a concurrent run
             # (another thread planning on the same world) gets its own.

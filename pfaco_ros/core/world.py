@@ -182,10 +182,11 @@ class World:
         shape = grid_shape(lo, hi, res, max_cells)
         box_arr = _check_boxes(boxes, lo.size)
         occ = np.zeros(shape, dtype=bool)
+        top = np.asarray(shape) + 2.0
         for bmin, bmax in box_arr:
             # Clip in floats first: a huge coordinate would overflow the int cast.
-            lo_f = np.clip((bmin - radius - lo) / res, -2.0, np.asarray(shape) + 2.0)
-            hi_f = np.clip((bmax + radius - lo) / res, -2.0, np.asarray(shape) + 2.0)
+            lo_f = np.clip((bmin - radius - lo) / res, -2.0, top)
+            hi_f = np.clip((bmax + radius - lo) / res, -2.0, top)
             lo_i = np.ceil(lo_f - 0.5 - _EPS).astype(np.int64)
             hi_i = np.floor(hi_f - 0.5 + _EPS).astype(np.int64)
             # A grown box so thin that no cell centre lies inside it along an axis
