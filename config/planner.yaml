@@ -12,13 +12,14 @@ planner_node:
     path_orientation: yaw_pitch # yaw_pitch | yaw
     goal_tolerance: 0.0         # [m], for goal_pose (the service uses its request's)
     map_frame: map
-    robot_radius: 0.3           # [m], for worlds from map / obstacles / obstacle_markers
+    robot_radius: 0.3           # [m], for worlds from messages and map_server/OctoMap files
     bounds_min: [-2.0, -6.0, 0.0]   # [m], volume of obstacles / obstacle_markers worlds
     bounds_max: [10.0, 20.0, 6.0]
     resolution: 0.5             # [m]
     max_cells: 50000000
     occupied_threshold: 65      # OccupancyGrid value counted as an obstacle (1..100)
-    allow_unknown: true
+    allow_unknown: true         # unknown (-1) map cells are free
+    allow_unknown_3d: false     # unknown OctoMap voxels are obstacles (stay in the scan)
     colony:
       ants: 50
       iterations: 50

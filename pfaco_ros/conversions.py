@@ -41,8 +41,9 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
+from .core.occupancy import occupancy_to_world
 from .core.result import IterationStats, PlanResult
-from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
+from .core.world import DEFAULT_MAX_CELLS, grid_shape, too_large, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
@@ -149,36 +150,22 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     if width == 0 or height == 0:
         raise WorldError(f'the map has zero size ({width} x {height} cells)')
     if width * height > max_cells:
-        raise WorldTooLargeError(f'the map has {width} x {height} = {width * height} cells, '
-                                 f'more than max_cells={max_cells}')
+        raise too_large(f'the map has {width} x {height} = {width * height} cells', max_cells)
     data = np.frombuffer(msg.data, dtype=np.int8) if len(msg.data) else np.zeros(0, np.int8)
     if data.size != width * height:
         raise WorldError(f'the map data has {data.size} values but width x height is '
                          f'{width} x {height} = {width * height}')
-    if not 1 <= occupied_threshold <= 100:
-        raise WorldError(f'occupied_threshold must be in 1..100, got {occupied_threshold}')
-    bad = (data < -1) | (data > 100)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise WorldError(f'the map has {int(bad.sum())} values outside -1..100 '
-                         f'(first: {int(data[k])} at index {k})')
     origin = info.origin
     pos = _finite([origin.position.x, origin.position.y], 'the map origin')
     q = _quaternion(origin.orientation, 'the map origin', WorldError)
     if abs(abs(q[3]) - 1.0) > 1e-6:
         raise WorldError('the map origin is rotated; only maps aligned with their frame '
                          '(identity origin orientation) are supported')
-    with np.errstate(over='ignore'):
-        upper = pos + np.array([width, height], dtype=float) * res
-    if not np.all(np.isfinite(upper)) or np.any(upper <= pos):
-        raise WorldError(f'the map extent is not representable: origin {pos.tolist()} + '
-                         f'{width} x {height} cells of {res} m')
-    grid = data.reshape(height, width)
-    raw = grid >= occupied_threshold
-    if not allow_unknown:
-        raw |= grid == -1
-    return World.from_voxels(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
-                             frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
+    # The rule itself (thresholds, unknown cells, inflation) is shared with map files.
+    return occupancy_to_world(data.reshape(height, width), origin=pos, resolution=res,
+                              occupied_threshold=occupied_threshold,
+                              allow_unknown=allow_unknown, robot_radius=robot_radius,
+                              frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
 
 
 # ---------------------------------------------------------------- PointCloud2
@@ -305,8 +292,7 @@ def _grid_geometry(bounds_min, bounds_max, resolution, max_cells):
     try:
         shape = grid_shape(lo, hi, res, max_cells)
     except WorldTooLargeError as exc:
-        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc} '
-                                 f'(max_cells={max_cells})') from exc
+        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc}') from exc
     return lo, hi, res, shape
 
 

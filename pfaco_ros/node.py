@@ -252,10 +252,22 @@ class PlannerNode(Node):
                                    'obstacle_markers')
             return
         try:
-            world = load_world_file(cfg.world_file, max_cells=cfg.max_cells)
+            world = load_world_file(cfg.world_file, max_cells=cfg.max_cells,
+                                    robot_radius=cfg.robot_radius,
+                                    occupied_threshold=cfg.occupied_threshold,
+                                    allow_unknown=cfg.allow_unknown,
+                                    allow_unknown_3d=cfg.allow_unknown_3d,
+                                    resolution=cfg.resolution)
             conv.check_frame(world.frame_id, cfg.map_frame, f'world file {cfg.world_file}')
         except PlanningError as exc:
             self._input_error('world_file', exc)
+            return
+        except Exception as exc:  # noqa: B902 - whatever a file holds, the node starts
+            # The loaders turn every known failure into a WorldError; anything else
+            # (out of memory, a library's own exception) still gives one line and NO_MAP.
+            from .core.errors import WorldError
+            self._input_error('world_file', WorldError(
+                f'{cfg.world_file}: cannot load world file: {type(exc).__name__}: {exc}'))
             return
         self._set_world(world, 'world_file ' + os.path.basename(cfg.world_file))
 

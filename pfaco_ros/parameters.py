@@ -99,28 +99,33 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
                   'empty frame_id counts as this frame); the plan is published in it.',
                   read_only=True),
         ParamSpec('world_file', default_world,
-                  'World file (YAML) planned on until a map, obstacles or obstacle_markers '
-                  'message arrives; default: the installed paper_city.yaml. Empty: none.',
-                  read_only=True),
+                  'World file planned on until a map, obstacles or obstacle_markers message '
+                  'arrives: a YAML world, a map_server map (.yaml + image) or an OctoMap '
+                  '(.bt, .ot), see docs/world_format.md; default: the installed '
+                  'paper_city.yaml. Empty: none.', read_only=True),
         ParamSpec('robot_radius', 0.3,
                   'Clearance [m] kept from obstacles of worlds built from messages (map, '
-                  'obstacles, obstacle_markers). A world file sets its own.', low=0.0,
-                  high=100.0),
+                  'obstacles, obstacle_markers) and from map_server and OctoMap files. A '
+                  'YAML world file sets its own.', low=0.0, high=100.0),
         ParamSpec('bounds_min', b_min, 'Lower corner [x, y, z] of the planning volume for '
                   'obstacles and obstacle_markers [m].'),
         ParamSpec('bounds_max', b_max, 'Upper corner [x, y, z] of the planning volume for '
                   'obstacles and obstacle_markers [m].'),
-        ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m].',
-                  low=0.0, high=1000.0),
+        ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m]; '
+                  'for an OctoMap world_file, rounded down to a multiple of the tree '
+                  'resolution (at least the tree resolution).', low=0.0, high=1000.0),
         ParamSpec('max_cells', DEFAULT_MAX_CELLS,
                   'Refuse (before allocating) any world with more cells than this.',
                   low=1, high=_INT_MAX),
         ParamSpec('occupied_threshold', 65,
-                  'An OccupancyGrid cell is an obstacle when its value is at least this.',
-                  low=1, high=100),
+                  'An OccupancyGrid (or map_server map) cell is an obstacle when its value '
+                  'is at least this.', low=1, high=100),
         ParamSpec('allow_unknown', True,
-                  'Plan through unknown (-1) OccupancyGrid cells (true) or treat them as '
-                  'obstacles (false).'),
+                  'Plan through unknown (-1) OccupancyGrid (or map_server map) cells (true) '
+                  'or treat them as obstacles (false).'),
+        ParamSpec('allow_unknown_3d', False,
+                  'Plan through unknown voxels of an OctoMap world_file (true) or treat them '
+                  'as obstacles (false, the default: never leave the scanned space).'),
     ]
 
 
@@ -218,6 +223,7 @@ class NodeConfig:
     max_cells: int
     occupied_threshold: int
     allow_unknown: bool
+    allow_unknown_3d: bool
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
@@ -273,7 +279,8 @@ class NodeConfig:
                    bounds_max=tuple(float(x) for x in hi), resolution=float(v['resolution']),
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
-                   allow_unknown=bool(v['allow_unknown']))
+                   allow_unknown=bool(v['allow_unknown']),
+                   allow_unknown_3d=bool(v['allow_unknown_3d']))
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

@@ -4,6 +4,8 @@ Examples
 --------
 pfaco_plan                                   # PFACO on the embedded paper_city world
 pfaco_plan --world my.yaml --planner astar --json
+pfaco_plan --world depot.yaml --robot-radius 0.2 --start 2 2 --goal 28 13   # map_server map
+pfaco_plan --world geb079.bt --resolution 0.16 --start 0 0 1 --goal 20 0 1  # OctoMap file
 pfaco_plan --map den201d.map --start 11 23 --goal 8 23 --planner pfaco
 """
 
@@ -18,11 +20,11 @@ from typing import List, Optional
 
 import numpy as np
 
-from .core.errors import PlanningError
+from .core.errors import PlanningError, WorldError
 from .core.movingai import load_any
 from .core.planner import Planner, PLANNERS
 from .core.settings import PRESETS
-from .core.world import load_world_file
+from .core.world import DEFAULT_MAX_CELLS, load_world_file
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -32,8 +34,24 @@ def build_parser() -> argparse.ArgumentParser:
         description='Plan a path with A*, classic ACO or PFACO on a world file '
                     '(default: the embedded paper_city world) or a Moving AI map.')
     src = p.add_mutually_exclusive_group()
-    src.add_argument('--world', metavar='FILE.yaml', help='world file (shared/worlds format)')
+    src.add_argument('--world', metavar='FILE',
+                     help='world file: YAML world, map_server map (.yaml + image) or OctoMap '
+                          '(.bt, .ot); see docs/world_format.md')
     src.add_argument('--map', metavar='FILE', help='Moving AI .map or .3dmap (cell indices)')
+    p.add_argument('--max-cells', type=int, default=DEFAULT_MAX_CELLS, metavar='N',
+                   help=f'refuse a world of more than N cells (default {DEFAULT_MAX_CELLS})')
+    p.add_argument('--robot-radius', type=float, metavar='R',
+                   help='clearance [m] for map_server and OctoMap worlds, which carry none '
+                        '(default 0; a YAML world file sets its own)')
+    p.add_argument('--allow-unknown', action=argparse.BooleanOptionalAction,
+                   help='plan through unknown map cells / OctoMap voxels (default: yes for '
+                        'map_server maps, as the map topic; no for OctoMap files)')
+    p.add_argument('--occupied-threshold', type=int, default=65, metavar='T',
+                   help='map_server maps: a cell is an obstacle when its value is at least '
+                        'T, 1..100 (default 65)')
+    p.add_argument('--resolution', type=float, metavar='M',
+                   help='OctoMap files: voxel edge [m], a multiple of the tree resolution '
+                        '(default the tree resolution)')
     p.add_argument('--start', type=float, nargs='+', metavar='X', help='start X Y [Z]')
     p.add_argument('--goal', type=float, nargs='+', metavar='X', help='goal X Y [Z]')
     p.add_argument('--planner', choices=PLANNERS, default='pfaco')
@@ -81,14 +99,22 @@ def main(argv: Optional[List[str]] = None) -> int:
         settings = settings.replace(**changes)
         t0 = time.perf_counter()
         if args.map:
-            world = load_any(args.map)
+            world = load_any(args.map, max_cells=args.max_cells)
         else:
             if args.world:
                 path = args.world
             else:
                 from .resources import default_world_path
                 path = default_world_path()
-            world = load_world_file(path)
+            unknown = {} if args.allow_unknown is None else {
+                'allow_unknown': args.allow_unknown, 'allow_unknown_3d': args.allow_unknown}
+            world = load_world_file(path, max_cells=args.max_cells,
+                                    robot_radius=args.robot_radius or 0.0,
+                                    occupied_threshold=args.occupied_threshold,
+                                    resolution=args.resolution, **unknown)
+            if args.robot_radius is not None and world.boxes is not None:
+                raise WorldError(f'{path}: --robot-radius applies to map_server and OctoMap '
+                                 'worlds; this YAML world file sets its own robot_radius')
         start = args.start if args.start is not None else world.start
         goal = args.goal if args.goal is not None else world.goal
         if start is None or goal is None:

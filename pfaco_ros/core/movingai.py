@@ -1,4 +1,4 @@
-"""Moving AI benchmark maps and scenarios (``shared/benchmarks/README.md``).
+"""Moving AI benchmark maps and scenarios (``docs/world_format.md``, ``test/data/movingai``).
 
 Positions are cell indices and the resolution is 1: the worlds built here put
 cell ``i``'s centre at coordinate ``i``, so a path's points are cell indices and
@@ -15,7 +15,11 @@ from typing import List
 import numpy as np
 
 from .errors import WorldError
-from .world import World
+from .files import read_bytes
+from .world import DEFAULT_MAX_CELLS, too_large, World
+
+#: Largest Moving AI file read [bytes] (the 512 x 512 maps are 0.26 MB).
+MAX_MOVINGAI_BYTES = 2 ** 30
 
 _PASSABLE = set('.GS')
 _BLOCKED = set('@OTW')
@@ -41,7 +45,7 @@ class Scenario:
     optimal: float
 
 
-def load_map(path: str) -> World:
+def load_map(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Load a 2D ``.map`` file (octile) as a world; x is the column, y the row."""
     lines = _read_lines(path)
     header = {}
@@ -62,6 +66,9 @@ def load_map(path: str) -> World:
         raise WorldError(f'{path}: header needs integer "height" and "width"') from exc
     if height <= 0 or width <= 0:
         raise WorldError(f'{path}: height and width must be positive')
+    if width * height > max_cells:
+        raise too_large(f'{path}: the map has {width} x {height} = {width * height} cells',
+                        max_cells)
     grid_lines = lines[row + 1:]
     if len(grid_lines) < height:
         raise WorldError(f'{path}: header says {height} rows, file has {len(grid_lines)}')
@@ -81,10 +88,10 @@ def load_map(path: str) -> World:
                              f'column {x}')
         raw[:, y] = blocked
     return World.from_voxels(raw, origin=(-0.5, -0.5), resolution=1.0,
-                             name=os.path.basename(path))
+                             name=os.path.basename(path), max_cells=max_cells)
 
 
-def load_3dmap(path: str) -> World:
+def load_3dmap(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Load a ``.3dmap`` voxel file as a world; everything outside the box is blocked."""
     lines = _read_lines(path)
     if not lines:
@@ -98,6 +105,8 @@ def load_3dmap(path: str) -> World:
         raise WorldError(f'{path}:1: voxel dimensions must be integers') from exc
     if min(size) <= 0:
         raise WorldError(f'{path}:1: voxel dimensions must be positive')
+    if np.prod(size, dtype=float) > max_cells:
+        raise too_large(f'{path}: the map has {" x ".join(map(str, size))} voxels', max_cells)
     body = [ln for ln in lines[1:] if ln.strip()]
     try:
         idx = np.array([[int(v) for v in ln.split()] for ln in body], dtype=np.int64)
@@ -113,7 +122,7 @@ def load_3dmap(path: str) -> World:
             raise WorldError(f'{path}:{k + 2}: voxel {idx[k].tolist()} is outside {size}')
         raw[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     return World.from_voxels(raw, origin=(-0.5, -0.5, -0.5), resolution=1.0,
-                             name=os.path.basename(path))
+                             name=os.path.basename(path), max_cells=max_cells)
 
 
 def load_scenarios(path: str) -> List[Scenario]:
@@ -147,18 +156,16 @@ def load_scenarios(path: str) -> List[Scenario]:
     return out
 
 
-def load_any(path: str) -> World:
+def load_any(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Load a ``.map`` or ``.3dmap`` file by its extension."""
     if path.endswith('.3dmap'):
-        return load_3dmap(path)
+        return load_3dmap(path, max_cells=max_cells)
     if path.endswith('.map'):
-        return load_map(path)
+        return load_map(path, max_cells=max_cells)
     raise WorldError(f'{path}: expected a .map or .3dmap file')
 
 
 def _read_lines(path: str) -> List[str]:
-    try:
-        with open(path, 'r', encoding='latin-1', newline=None) as stream:
-            return stream.read().splitlines()
-    except OSError as exc:
-        raise WorldError(f'{path}: cannot read: {exc.strerror}') from exc
+    # Latin-1 decodes any byte, so a binary file fails on its contents, with the line.
+    data = read_bytes(path, limit=MAX_MOVINGAI_BYTES, what='Moving AI file')
+    return data.decode('latin-1').splitlines()

@@ -1,6 +1,6 @@
 """The world model: an n-dimensional (2D or 3D) occupancy grid with its geometry.
 
-The discretisation follows ``shared/worlds/README.md`` exactly:
+The discretisation follows ``docs/world_format.md`` exactly:
 
 * the grid has ``ceil((max - min) / resolution)`` cells per axis and cell ``i``
   has its centre at ``min + (i + 0.5) * resolution``;
@@ -29,6 +29,8 @@ from .errors import (GoalOutsideMapError, InvalidPoseError, StartOutsideMapError
 
 #: Default upper limit on the number of cells of a world [cells].
 DEFAULT_MAX_CELLS = 50_000_000
+#: How every WORLD_TOO_LARGE message says the limit can be raised.
+MAX_CELLS_HINT = 'raise it with the node parameter max_cells or pfaco_plan --max-cells'
 
 # Tolerance of the closed-interval tests, in cells: a centre that lies on a
 # grown box face up to rounding is inside it.
@@ -225,8 +227,7 @@ class World:
         if raw.size == 0:
             raise WorldError('a voxel world must have at least one cell')
         if raw.size > max_cells:
-            raise WorldTooLargeError(f'the voxel world has {raw.size} cells {raw.shape}, more '
-                                     f'than the limit of {max_cells}')
+            raise too_large(f'the voxel world has {raw.size} cells {raw.shape}', max_cells)
         raw = raw.astype(bool, copy=False)
         lo, _, res, radius = _check_geometry(origin, np.asarray(origin, float) + 1.0,
                                              resolution, robot_radius)
@@ -255,24 +256,60 @@ class World:
 
 
 # --------------------------------------------------------------------- files
-def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
-    """Load a world file (YAML, see ``shared/worlds/README.md``).
+#: File name endings read as OctoMap files (binary ``.bt``, full ``.ot``).
+OCTOMAP_SUFFIXES = ('.bt', '.ot')
+
+
+def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
+                    robot_radius: float = 0.0, occupied_threshold: int = 65,
+                    allow_unknown: bool = True, allow_unknown_3d: bool = False,
+                    resolution: Optional[float] = None) -> World:
+    """Load a world file: this project's YAML, a map_server map or an OctoMap file.
+
+    The format is told by the file (``docs/world_format.md``): ``.bt`` / ``.ot`` are
+    OctoMap files; a YAML mapping with an ``image`` key is a map_server map (YAML + image);
+    any other YAML is a world file with ``resolution``, ``bounds``, ``boxes``, ...
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    max_cells : int
+        Refuse (before allocating) a world with more cells than this.
+    robot_radius : float
+        Clearance [m] for files that carry none (map_server and OctoMap files); a YAML
+        world file keeps its own ``robot_radius``.
+    occupied_threshold : int
+        map_server maps: a cell is an obstacle when its value is at least this (1..100).
+    allow_unknown : bool
+        map_server maps: plan through unknown cells.
+    allow_unknown_3d : bool
+        OctoMap files: plan through unknown voxels (default False: never leave the
+        scanned space).
+    resolution : float, optional
+        OctoMap files: the voxel edge [m], a whole multiple of the tree's resolution
+        (rounded down to one); default the tree's resolution.
 
     Raises
     ------
     WorldError
         If the file cannot be read or parsed, or a key is missing or malformed;
-        the message names the file and the key.
+        the message names the file and the problem.
+    WorldTooLargeError
+        If the world would have more than ``max_cells`` cells.
     """
-    import yaml
+    from .files import load_yaml
 
-    try:
-        with open(path, 'r', encoding='utf-8') as stream:
-            doc = yaml.safe_load(stream)
-    except OSError as exc:
-        raise WorldError(f'{path}: cannot read world file: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise WorldError(f'{path}: not valid YAML: {exc}') from exc
+    if str(path).lower().endswith(OCTOMAP_SUFFIXES):
+        from .octomap_file import load_octomap
+        return load_octomap(path, resolution=resolution, allow_unknown=allow_unknown_3d,
+                            robot_radius=robot_radius, max_cells=max_cells)
+    doc = load_yaml(path)
+    if isinstance(doc, dict) and 'image' in doc:
+        from .map_server import load_map_server
+        return load_map_server(path, doc, occupied_threshold=occupied_threshold,
+                               allow_unknown=allow_unknown, robot_radius=robot_radius,
+                               max_cells=max_cells)
     try:
         return world_from_dict(doc, name=os.path.basename(path), max_cells=max_cells)
     except WorldTooLargeError as exc:
@@ -284,8 +321,8 @@ def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
 def world_from_dict(doc: Any, *, name: str = '', max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Build a world from the parsed contents of a world file."""
     if not isinstance(doc, dict):
-        raise WorldError('a world file must be a mapping of keys '
-                         '(resolution, bounds, robot_radius, boxes, ...)')
+        raise WorldError('a world file must be a mapping of keys (resolution, bounds, '
+                         'robot_radius, boxes, ...) or a map_server map (image, ...)')
     for key in ('resolution', 'bounds'):
         if key not in doc:
             raise WorldError(f"missing key '{key}'")
@@ -363,14 +400,24 @@ def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
     with np.errstate(over='ignore', invalid='ignore'):
         spans = [float((np.float64(b) - np.float64(a)) / np.float64(res)) for a, b in zip(lo, hi)]
     if not all(math.isfinite(s) and s < 1e15 for s in spans):
-        raise WorldTooLargeError(f'bounds {np.asarray(lo).tolist()}..{np.asarray(hi).tolist()} '
-                                 f'at resolution {res} give an unbounded number of cells')
+        raise too_large(f'bounds {np.asarray(lo).tolist()}..{np.asarray(hi).tolist()} at '
+                        f'resolution {res} give an unbounded number of cells', max_cells)
     shape = tuple(int(max(1, math.ceil(s - _EPS))) for s in spans)
     cells = math.prod(shape)
     if cells > max_cells:
-        raise WorldTooLargeError(f'the world would have {cells} cells {shape}, more than the '
-                                 f'limit of {max_cells}; use a coarser resolution')
+        raise too_large(f'the world would have {cells} cells {shape} (a coarser resolution '
+                        'needs fewer)', max_cells)
     return shape
+
+
+def too_large(what: str, max_cells: int) -> WorldTooLargeError:
+    """Return the error of a world of ``what`` cells above ``max_cells``, naming the limit.
+
+    Every loader refuses a large world with this message, so each names the limit and
+    how to raise it.
+    """
+    return WorldTooLargeError(f'{what}, more than the limit max_cells={max_cells} '
+                              f'({MAX_CELLS_HINT})')
 
 
 def _check_boxes(boxes: Sequence[Any], ndim: int) -> np.ndarray:
