@@ -1,0 +1,53 @@
+"""The node on the world files users already have, and on unreadable ones, over DDS."""
+
+import os
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import load_world_file
+from planner_harness import SMALL
+import pytest
+from test_robustness import Session
+from test_unreadable_files import _fifo, _link, _text, ALIAS_BOMB
+from test_world_files import DEPOT, GEB079, GEB_GOAL, GEB_START
+
+
+def plan_ok(h, start, goal):
+    """Return the path of one plan_path call, checking that it succeeded."""
+    t = Session(h, with_world=False)
+    h.peer.wait_for(lambda: h.node._prepared, 30, 'the world file')
+    pts, s = t.call(t.request(start, goal))
+    assert s['_level'] in (DiagnosticStatus.OK, DiagnosticStatus.WARN), s
+    assert len(pts) >= 2 and s['error_code'] == 'NONE', s
+    return pts
+
+
+def test_node_plans_on_a_map_server_world_file(harness):
+    h = harness({**SMALL, 'smooth': False, 'world_file': DEPOT, 'robot_radius': 0.2})
+    pts = plan_ok(h, [2.0, 2.0], [28.0, 13.0])
+    world = load_world_file(DEPOT, robot_radius=0.2)
+    assert Planner(world).checker.path_free(pts[:, :2])
+    assert pts[0, :2].tolist() == [2.0, 2.0] and pts[-1, :2].tolist() == [28.0, 13.0]
+
+
+def test_node_plans_on_an_octomap_world_file_inside_the_scan(harness):
+    h = harness({**SMALL, 'smooth': False, 'planner': 'astar', 'world_file': GEB079,
+                 'resolution': 0.2, 'robot_radius': 0.1})
+    pts = plan_ok(h, list(GEB_START), list(GEB_GOAL))
+    world = load_world_file(GEB079, resolution=0.2, robot_radius=0.1)
+    assert world.resolution == pytest.approx(0.16)
+    assert Planner(world).checker.path_free(pts)
+
+
+@pytest.mark.parametrize('make', [_fifo, _link('/dev/urandom'), _text(ALIAS_BOMB)],
+                         ids=['FIFO', '/dev/urandom', 'alias bomb'])
+def test_unreadable_world_file_starts_the_node_answering_no_map(harness, tmp_path, capfd,
+                                                                 make):
+    path = make(tmp_path / 'world.yaml')
+    h = harness({**SMALL, 'world_file': str(path)})
+    err = capfd.readouterr().err
+    assert f'world_file refused: INVALID_WORLD: {os.fspath(path)}' in err
+    assert 'Traceback' not in err
+    t = Session(h, with_world=False)
+    pts, s = t.call(t.request([1.0, -4.0, 1.0], [5.0, 17.0, 3.0]))
+    assert len(pts) == 0 and s['error_code'] == 'NO_MAP'
