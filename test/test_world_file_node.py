@@ -28,6 +28,12 @@ def test_node_plans_on_a_map_server_world_file(harness):
     world = load_world_file(DEPOT, robot_radius=0.2)
     assert Planner(world).checker.path_free(pts[:, :2])
     assert pts[0, :2].tolist() == [2.0, 2.0] and pts[-1, :2].tolist() == [28.0, 13.0]
+    # The node's robot_radius applies to the map (which carries none): free at 0 m, not here.
+    near_wall = [23.775, 5.675]
+    assert load_world_file(DEPOT).is_free(world.cell_of(near_wall))
+    t = Session(h, with_world=False)
+    pts, s = t.call(t.request(near_wall, [28.0, 13.0]))
+    assert len(pts) == 0 and s['error_code'] == 'START_OCCUPIED', s
 
 
 def test_node_plans_on_an_octomap_world_file_inside_the_scan(harness):
