@@ -112,8 +112,8 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('bounds_max', b_max, 'Upper corner [x, y, z] of the planning volume for '
                   'obstacles and obstacle_markers [m].'),
         ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m]; '
-                  'for an OctoMap world_file, rounded down to a multiple of the tree '
-                  'resolution (at least the tree resolution).', low=0.0, high=1000.0),
+                  'for an OctoMap world_file, rounded down to the tree resolution times a '
+                  'power of two (at least the tree resolution).', low=0.0, high=1000.0),
         ParamSpec('max_cells', DEFAULT_MAX_CELLS,
                   'Refuse (before allocating) any world with more cells than this.',
                   low=1, high=_INT_MAX),

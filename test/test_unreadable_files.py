@@ -62,7 +62,7 @@ def _missing(path):
 
 
 def _image(make_image):
-    """A map_server YAML whose image is made by ``make_image``."""
+    """Return a maker of a map_server YAML whose image ``make_image`` makes."""
     def make(path):
         image = make_image(path.parent / 'image.pgm')
         path.write_text(f'image: {image}\n' + MAP_KEYS)

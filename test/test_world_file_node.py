@@ -48,7 +48,7 @@ def test_node_plans_on_an_octomap_world_file_inside_the_scan(harness):
 @pytest.mark.parametrize('make', [_fifo, _link('/dev/urandom'), _text(ALIAS_BOMB)],
                          ids=['FIFO', '/dev/urandom', 'alias bomb'])
 def test_unreadable_world_file_starts_the_node_answering_no_map(harness, tmp_path, capfd,
-                                                                 make):
+                                                                make):
     path = make(tmp_path / 'world.yaml')
     h = harness({**SMALL, 'world_file': str(path)})
     err = capfd.readouterr().err

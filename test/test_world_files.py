@@ -163,7 +163,7 @@ def test_map_server_image_problems(tmp_path):
         load_world_file(str(path))
     (tmp_path / 'text.pgm').write_text('P5 this is not an image\n')
     path.write_text('image: text.pgm\n' + MAP_KEYS)
-    with pytest.raises(WorldError, match="text.pgm: not a map image Pillow can read"):
+    with pytest.raises(WorldError, match='text.pgm: not a map image Pillow can read'):
         load_world_file(str(path))
     path.write_text("image: ''\n" + MAP_KEYS)
     with pytest.raises(WorldError, match="'image' must be a file name"):

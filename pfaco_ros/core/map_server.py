@@ -133,7 +133,10 @@ def _shade(image: str, *, mode: str, max_cells: int):
             raise
         except Image.DecompressionBombError as exc:
             raise too_large(f'{image}: {exc}', max_cells) from None
-        except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        except UnidentifiedImageError:
+            raise WorldError(f'{image}: not a map image Pillow can read (unknown image '
+                             'format)') from None
+        except (OSError, SyntaxError, ValueError) as exc:
             raise WorldError(f'{image}: not a map image Pillow can read: {exc}') from None
     if kind.startswith('I;16'):
         quanta = pixels.astype(np.float64)[..., np.newaxis]

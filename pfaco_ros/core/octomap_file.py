@@ -66,8 +66,8 @@ def load_octomap(path: str, *, resolution: Optional[float] = None,
     corner, size, occupied = _leaves(tree, tree_res)
     if corner.shape[0] == 0:
         raise WorldError(f'{path}: the OctoMap has no known voxel (an empty tree)')
-    occ, known, lo_index = _voxels(corner, size, occupied, factor, path=path,
-                                   max_cells=max_cells)
+    occ, known, lo_index = _voxels(corner, size, occupied, factor, max_cells=max_cells,
+                                   what=f'{path}: the OctoMap at {tree_res * factor:g} m voxels')
     raw = occ if allow_unknown else occ | ~known
     voxel = tree_res * factor
     return World.from_voxels(raw, origin=lo_index * voxel, resolution=voxel,
@@ -150,16 +150,15 @@ def _leaves(tree, tree_res: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _voxels(corner: np.ndarray, size: np.ndarray, occupied: np.ndarray, factor: int, *,
-            path: str, max_cells: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+            what: str, max_cells: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (occupied, fully known) voxel grids and the grid's lower corner in voxels."""
     lo = np.floor_divide(corner.min(axis=0), factor)
     hi = -np.floor_divide(-(corner + size[:, np.newaxis]).max(axis=0), factor)
     shape = tuple(int(n) for n in hi - lo)
     cells = math.prod(shape)
     if cells > max_cells:
-        raise too_large(f'{path}: the OctoMap gives {cells} voxels {shape} at '
-                        f'{factor} tree cells per voxel (a coarser resolution needs fewer)',
-                        max_cells)
+        raise too_large(f'{what} has {cells} voxels {shape} (a coarser resolution needs '
+                        'fewer)', max_cells)
     occ = np.zeros(shape, dtype=bool)
     volume = np.zeros(cells, dtype=np.int64)  # tree cells of known leaves per voxel
     small = size <= factor
