@@ -24,10 +24,12 @@ setup(
     description='PFACO path planner for UAVs as a ROS 2 Jazzy node',
     license='Apache-2.0',
     tests_require=['pytest'],
+    # planner_node is a plain script, not an entry point: it takes signals from its first
+    # statement on (scripts/planner_node says why).
+    scripts=['scripts/planner_node'],
     entry_points={
         'console_scripts': [
             'pfaco_plan = pfaco_ros.plan:main',
-            'planner_node = pfaco_ros.node:main',
             'plan_client = pfaco_ros.client:main',
         ],
     },

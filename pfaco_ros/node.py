@@ -30,7 +30,6 @@ import functools
 import itertools
 import math
 import os
-import sys
 import threading
 import time
 from typing import Any, Callable, Deque, Dict, List, Optional
@@ -42,8 +41,6 @@ from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
@@ -649,42 +646,13 @@ class PlannerNode(Node):
             if self._worker.is_alive() and self.context.ok():
                 self.get_logger().warn(f'the planner thread did not stop within {timeout} s')
 
+    def planning_stopped(self) -> bool:
+        """Return True if no plan runs: the worker has ended, or it only warms up/prepares."""
+        # No lock: the forced exit asks this, and must not wait on a thread that is stuck.
+        return not self._worker.is_alive() or self._current is None
+
     def destroy_node(self) -> None:
         """Stop and join the worker, then destroy the node."""
         self.stop()
         super().destroy_node()
 
-
-def main(args: Optional[List[str]] = None) -> int:
-    """Run the planner node until SIGINT/SIGTERM; return the exit code."""
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
-    code = 0
-    try:
-        node = PlannerNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (SettingsError, ParameterException) as exc:
-        rclpy.logging.get_logger('planner_node').fatal(f'invalid parameters: {exc}')
-        code = 1
-    except Exception:
-        # SIGINT/SIGTERM while the node is being built: rclpy's handler shuts the
-        # context down and the constructor's next rcl call fails. That is a shutdown
-        # asked for by the user (exit 0), not an error.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.stop()
-        executor.shutdown(timeout_sec=5.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
-
-
-if __name__ == '__main__':
-    sys.exit(main())

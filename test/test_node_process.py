@@ -6,7 +6,9 @@ domain of its own) and stops it with a signal: in the middle of a plan, with mor
 waiting and goals streaming in, and while the node is still being constructed.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -194,21 +196,17 @@ def test_signal_with_waiting_calls_and_streaming_goals_exits_promptly_with_0(dds
 
 
 STARTUP_SCRIPT = textwrap.dedent("""
-    import os, signal, sys, time
-    import rclpy
-    from pfaco_ros import node
+    import os, signal, sys
+    from pfaco_ros import node, node_process
 
     built = node.PlannerNode.__init__
 
     def interrupted(self, *args, **kwargs):
         os.kill(os.getpid(), {sig})          # the user's Ctrl-C / systemd's stop
-        deadline = time.monotonic() + 5.0
-        while rclpy.ok() and time.monotonic() < deadline:
-            time.sleep(0.01)                 # rclpy shuts the context down
-        built(self, *args, **kwargs)
+        built(self, *args, **kwargs)         # the signal came while the node was built
 
     node.PlannerNode.__init__ = interrupted
-    sys.exit(node.main([]))
+    sys.exit(node_process.main([]))
 """)
 
 
@@ -220,6 +218,46 @@ def test_signal_while_the_node_is_constructed_exits_0_without_traceback(dds, sig
     assert proc.returncode == 0, proc.stderr
     _clean(proc.stderr)
     assert 'RCLError' not in proc.stderr
+
+
+#: A bash script's background job (so the node inherits SIGINT ignored); bash prints the
+#: node's pid and exits with the node's exit code (128 + N after death by signal N).
+BASH_JOB = '"$@" >/dev/null & echo "$!"; wait "$!"'
+
+
+def _signal_cycle(exe, env, via_bash, sig, delay):
+    """Start the node, signal it after ``delay`` seconds; return (exit code, stderr)."""
+    argv = [exe] + ARGS
+    if via_bash:
+        argv = ['bash', '-c', BASH_JOB, 'bash'] + argv
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE if via_bash else
+                            subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pid = int(proc.stdout.readline()) if via_bash else proc.pid
+    time.sleep(delay)                 # the random moment of the signal is the point here
+    os.kill(pid, sig)
+    try:
+        _, err = proc.communicate(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        os.kill(pid, signal.SIGKILL)
+        proc.communicate()
+        return 'hung', ''
+    return proc.returncode, err
+
+
+def test_one_signal_always_stops_the_node_at_any_moment(dds):
+    """30 cycles: start-up or idle, SIGINT or SIGTERM, a Python parent or a bash job."""
+    _, env, _ = dds
+    exe = executable('planner_node')
+    rng = random.Random(12)
+    # From 0.5 s on: before that, on a busy machine, the interpreter itself may still be
+    # starting, and no program's code can take a signal yet (docs/robustness.md, "Signals").
+    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2], rng.uniform(0.5, 3.0))
+              for k in range(30)]
+    with ThreadPoolExecutor(3) as pool:   # three nodes at a time keep the test short
+        results = list(pool.map(lambda c: _signal_cycle(exe, env, *c), cycles))
+    failed = [(c, code, err[-300:]) for c, (code, err) in zip(cycles, results)
+              if code != 0 or 'Traceback' in err]
+    assert not failed, failed
 
 
 def test_startup_without_an_ament_index_uses_no_default_world(dds):
