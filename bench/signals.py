@@ -123,7 +123,7 @@ def bash_background_ignores_sigint() -> bool:
 
 
 class Peer:
-    """This script's side of DDS: a plan_path client and the convergence samples."""
+    """The bench's side of DDS: a plan_path client and the convergence samples."""
 
     def __init__(self) -> None:
         import rclpy

@@ -39,10 +39,10 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_policy_name_from_kind, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
 from sensor_msgs.msg import PointCloud2
@@ -111,6 +111,12 @@ def _reliable(depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def _describe(qos: QoSProfile) -> str:
+    """Return a QoS as a user would set it: 'reliable, transient_local, depth 1'."""
+    return (f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}, '
+            f'depth {qos.depth}')
+
+
 def _overrides() -> QoSOverridingOptions:
     return QoSOverridingOptions(policy_kinds=(QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
                                               QoSPolicyKind.RELIABILITY,
@@ -174,20 +180,15 @@ class PlannerNode(Node):
 
         self._topics = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
-        sub = dict(callback_group=self._topics, qos_overriding_options=_overrides())
-        self._map_sub = self.create_subscription(OccupancyGrid, 'map', self._on_map,
-                                                 _latched(), **sub)
-        self._obstacles_sub = self.create_subscription(
-            PointCloud2, 'obstacles', self._on_obstacles, QoSProfile(
-                history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
-                reliability=qos_profile_sensor_data.reliability,
-                durability=qos_profile_sensor_data.durability), **sub)
-        self._markers_sub = self.create_subscription(
-            MarkerArray, 'obstacle_markers', self._on_obstacle_markers, _reliable(10), **sub)
-        self._start_sub = self.create_subscription(PoseStamped, 'start_pose', self._on_start,
-                                                   _reliable(10), **sub)
-        self._goal_sub = self.create_subscription(PoseStamped, 'goal_pose', self._on_goal,
-                                                  _reliable(10), **sub)
+        self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, _latched())
+        # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
+        # is repaired fragment by fragment instead of lost whole (README, QoS).
+        self._obstacles_sub = self._input(PointCloud2, 'obstacles', self._on_obstacles,
+                                          _reliable(1))
+        self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
+                                        self._on_obstacle_markers, _reliable(10))
+        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10))
+        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10))
         self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
                                                qos_overriding_options=_overrides())
         self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
@@ -208,6 +209,43 @@ class PlannerNode(Node):
         self.get_logger().info(
             f'planning with {self._config.planner} in frame {self._config.map_frame!r}; '
             f"service '{self._service.srv_name}', goals on '{self._goal_sub.topic_name}'")
+
+    # ------------------------------------------------------------------ QoS
+    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile):
+        """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
+        events = SubscriptionEventCallbacks(
+            incompatible_qos=lambda info: self._on_incompatible_qos(topic, qos, info),
+            message_lost=lambda info: self._on_message_lost(topic, qos, info))
+        kwargs = dict(callback_group=self._topics, qos_overriding_options=_overrides())
+        try:
+            return self.create_subscription(msg_type, topic, callback, qos,
+                                            event_callbacks=events, **kwargs)
+        except UnsupportedEventTypeError:  # an RMW without message_lost: keep the rest
+            events.message_lost = None
+            return self.create_subscription(msg_type, topic, callback, qos,
+                                            event_callbacks=events, **kwargs)
+
+    def _on_incompatible_qos(self, topic: str, qos: QoSProfile, info) -> None:
+        policy = qos_policy_name_from_kind(info.last_policy_kind)
+        self._input_warning(topic, f'a publisher offers QoS incompatible with this '
+                            f'subscription ({policy}): nothing it sends arrives; publish with '
+                            f'{_describe(qos)}, or override qos_overrides.'
+                            f'{self.resolve_topic_name(topic)}.subscription.*', policy=policy)
+
+    def _on_message_lost(self, topic: str, qos: QoSProfile, info) -> None:
+        self._input_warning(topic, f'{info.total_count_change} message(s) lost '
+                            f'({info.total_count} in all): publish with {_describe(qos)}',
+                            policy='message_lost')
+
+    def _input_warning(self, topic: str, text: str, **values: str) -> None:
+        """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
+        self.get_logger().warn(f'{topic}: {text}', throttle_duration_sec=1.0)
+        status = DiagnosticStatus(level=DiagnosticStatus.WARN,
+                                  name=f'{self.get_name()}: input',
+                                  message=f'{topic}: {text}', hardware_id='pfaco_ros')
+        status.values = [KeyValue(key='topic', value=self.resolve_topic_name(topic))] + [
+            KeyValue(key=k, value=v) for k, v in values.items()]
+        self._publish_status(status)
 
     # ------------------------------------------------------------ parameters
     def _parameter_values(self) -> Dict[str, Any]:
@@ -655,4 +693,3 @@ class PlannerNode(Node):
         """Stop and join the worker, then destroy the node."""
         self.stop()
         super().destroy_node()
-

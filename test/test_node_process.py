@@ -18,7 +18,9 @@ import threading
 import time
 
 from ament_index_python.packages import get_package_prefix
-from messages import pose
+from diagnostic_msgs.msg import DiagnosticStatus
+from messages import cloud, pose
+import numpy as np
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
@@ -27,6 +29,8 @@ from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, S
 import pytest
 import rclpy
 from rclpy.context import Context
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import PointCloud2
 
 ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
 LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
@@ -277,3 +281,43 @@ def test_startup_without_an_ament_index_uses_no_default_world(dds):
     assert proc.returncode == 0, proc.stderr
     assert "world_file=''" in proc.stdout
     assert os.environ.get('AMENT_PREFIX_PATH'), 'the test itself runs with an index'
+
+
+# ------------------------------------------------------------- QoS of the inputs
+def _world_versions(peer, source):
+    return [int(s['version']) for s in peer.statuses
+            if s['_name'].endswith(': world') and s.get('source') == source]
+
+
+def test_a_multi_mb_cloud_builds_the_world_on_its_first_publish(dds):
+    """A reliable publisher's 3 MB cloud arrives whole, every time, over DDS."""
+    peer, env, start = dds
+    node = start([executable('planner_node')] + ARGS)
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    peer.wait_for(lambda: peer.cloud_pub.get_subscription_count() > 0, 30.0, 'a match')
+    rng = np.random.default_rng(3)
+    for attempt in range(3):
+        points = rng.uniform([-2.0, -6.0, 0.0], [10.0, 20.0, 6.0], size=(250_000, 3))
+        msg = cloud(points)
+        assert len(msg.data) > 2_900_000
+        before = len(_world_versions(peer, 'obstacles'))
+        peer.cloud_pub.publish(msg)        # once: no retry hides a lost cloud
+        peer.wait_for(lambda: len(_world_versions(peer, 'obstacles')) > before, 60.0,
+                      f'the world of cloud {attempt}')
+    assert node.stop() == 0
+
+
+def test_a_publisher_the_node_cannot_hear_is_reported(dds):
+    """A best-effort cloud publisher: WARN log and /diagnostics, naming topic and QoS."""
+    peer, env, start = dds
+    node = start([executable('planner_node')] + ARGS)
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    lossy = peer.node.create_publisher(PointCloud2, '/obstacles', qos_profile_sensor_data)
+    warning = peer.wait_for(lambda: peer.status(': input', topic='/obstacles'), 30.0,
+                            'a warning about /obstacles')
+    assert warning['_level'] == DiagnosticStatus.WARN
+    assert 'RELIABILITY' in warning['_message'] and 'reliable' in warning['_message']
+    peer.node.destroy_publisher(lossy)
+    assert node.stop() == 0
+    _, err = node.output()
+    assert 'obstacles: a publisher offers QoS incompatible' in err, err
