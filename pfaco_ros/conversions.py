@@ -46,6 +46,8 @@ from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
+#: A unit quaternion whose vector part is longer than this is a rotation [-] (2e-9 rad).
+ROTATION_TOLERANCE = 1e-9
 #: At most this many voxels are drawn as obstacle markers (evenly subsampled above).
 MAX_MARKER_VOXELS = 200_000
 #: Layout of one ``~/convergence`` message (``std_msgs/Float64MultiArray``).
@@ -165,9 +167,14 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     origin = info.origin
     pos = _finite([origin.position.x, origin.position.y], 'the map origin')
     q = _quaternion(origin.orientation, 'the map origin', WorldError)
-    if abs(abs(q[3]) - 1.0) > 1e-6:
-        raise WorldError('the map origin is rotated; only maps aligned with their frame '
-                         '(identity origin orientation) are supported')
+    # Any rotation at all: the test on the vector part, not on w (w = cos(angle / 2)
+    # hides angles below ~0.16 degree, 0.28 m at the edge of a 100 m map).
+    axis = float(np.linalg.norm(q[:3]))
+    if axis > ROTATION_TOLERANCE:
+        angle = math.degrees(2.0 * math.atan2(axis, abs(float(q[3]))))
+        raise WorldError(f'the map origin is rotated by {angle:.3g} degrees; only maps '
+                         'aligned with their frame (identity origin orientation) are '
+                         'supported')
     with np.errstate(over='ignore'):
         upper = pos + np.array([width, height], dtype=float) * res
     if not np.all(np.isfinite(upper)) or np.any(upper <= pos):
@@ -193,6 +200,11 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
 
 def _cloud_columns(msg: PointCloud2) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return the x, y and z columns of a cloud, each shape (N,), float64."""
+    names = [f.name for f in msg.fields]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:   # which one is meant is ambiguous: refuse rather than pick one
+        raise WorldError(f'the cloud has duplicate fields {", ".join(twice)} '
+                         f'(fields: {names}); each field name must appear once')
     by_name = {f.name: f for f in msg.fields}
     missing = [n for n in 'xyz' if n not in by_name]
     if missing:

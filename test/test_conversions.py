@@ -437,3 +437,29 @@ def test_markers_random_parse_or_refuse(markers):
     except PlanningError:
         return
     assert world.shape == (4, 4, 2)
+
+
+def test_grid_any_origin_rotation_is_refused_with_its_angle():
+    # 0.1 degree about z: w = cos(0.05 deg) differs from 1 by 4e-7 only.
+    half = math.radians(0.1) / 2.0
+    msg = grid([0] * 4, 2, 2)
+    msg.info.origin.orientation.z, msg.info.origin.orientation.w = math.sin(half), math.cos(half)
+    with pytest.raises(WorldError, match='rotated by 0.1 degrees'):
+        conv.grid_to_world(msg)
+
+
+def test_cloud_with_a_duplicate_field_is_refused_with_the_reason():
+    msg = cloud([[1.0, 2.0, 3.0]])
+    msg.fields = list(msg.fields) + [PointField(name='z', offset=0, datatype=PointField.FLOAT32,
+                                                count=1)]
+    with pytest.raises(WorldError, match='duplicate fields z'):
+        conv.cloud_to_points(msg)
+
+
+def test_inflation_window_is_bounded_by_the_grid_not_by_radius_over_resolution():
+    # 24 x 52 cells of 1e-9 m with a 0.3 m robot: the radius spans 3e8 cells, the grid 52;
+    # the window is cut to the grid (it was 6e8 cells wide: minutes and gigabytes).
+    values = [0] * (24 * 52)
+    values[5] = 100
+    world = conv.grid_to_world(grid(values, 24, 52, resolution=1e-9), robot_radius=0.3)
+    assert world.shape == (24, 52) and world.occupied.all()

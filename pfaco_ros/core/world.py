@@ -234,9 +234,12 @@ class World:
             raise WorldError(f'origin has {lo.size} coordinates but the grid has '
                              f'{raw.ndim} axes')
         hi = lo + np.asarray(raw.shape, dtype=float) * res
-        reach = int(math.floor(0.5 + radius / res + _EPS))
+        reach = math.floor(0.5 + radius / res + _EPS)
         if reach > 0:
-            occ = ndimage.maximum_filter(raw, size=2 * reach + 1, mode='constant', cval=False)
+            # A window wider than the grid changes nothing more: bound it by the grid, so
+            # the work is the grid's, whatever radius / resolution (1e-9 m cells).
+            size = [2 * min(reach, n) + 1 for n in raw.shape]
+            occ = ndimage.maximum_filter(raw, size=size, mode='constant', cval=False)
         else:
             occ = raw.copy()
         return cls(occupied=occ, origin=lo, upper=hi, resolution=res, robot_radius=radius,
