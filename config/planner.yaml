@@ -20,6 +20,8 @@ planner_node:
     occupied_threshold: 65      # OccupancyGrid value counted as an obstacle (1..100)
     allow_unknown: true         # unknown (-1) map cells are free
     allow_unknown_3d: false     # unknown OctoMap voxels are obstacles (stay in the scan)
+    lifecycle: false            # true: a managed node (~/change_state), plans only when active
+    autostart: true             # with lifecycle: configure and activate at start
     colony:
       ants: 50
       iterations: 50

@@ -41,7 +41,6 @@ from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_policy_name_from_kind, QoSProfile,
                        ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
@@ -56,6 +55,7 @@ from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
 from .core.world import load_world_file, World
 from .goal_tolerance import resolve_goal
+from .lifecycle import ManagedPlanner
 from .parameters import all_specs, NodeConfig
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
@@ -142,6 +142,10 @@ def _guarded(what: str) -> Callable:
         @functools.wraps(method)
         def callback(self: 'PlannerNode', msg: Any) -> None:
             try:
+                refusal = self._refusal(what)
+                if refusal is not None:
+                    self._input_error(what, refusal)
+                    return
                 method(self, msg)
             except Exception as exc:  # the node must survive any message
                 self._callback_error(what, exc)
@@ -149,11 +153,11 @@ def _guarded(what: str) -> Callable:
     return decorate
 
 
-class PlannerNode(Node):
+class PlannerNode(ManagedPlanner):
     """PFACO path planner: maps and goals in, collision-free paths out."""
 
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+        self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -177,6 +181,7 @@ class PlannerNode(Node):
         self._config = NodeConfig.from_values(self._parameter_values())
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._init_lifecycle(managed=self._config.lifecycle)
 
         self._topics = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
@@ -203,7 +208,7 @@ class PlannerNode(Node):
                                             qos_profile=_reliable(100),
                                             callback_group=self._calls)
 
-        self._load_world_file()
+        self._start_lifecycle(autostart=self._config.autostart)
         self._worker = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -241,7 +246,7 @@ class PlannerNode(Node):
         """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
         self.get_logger().warn(f'{topic}: {text}', throttle_duration_sec=1.0)
         status = DiagnosticStatus(level=DiagnosticStatus.WARN,
-                                  name=f'{self.get_name()}: input',
+                                  name=f'{self._status_name}: input',
                                   message=f'{topic}: {text}', hardware_id='pfaco_ros')
         status.values = [KeyValue(key='topic', value=self.resolve_topic_name(topic))] + [
             KeyValue(key=k, value=v) for k, v in values.items()]
@@ -279,6 +284,11 @@ class PlannerNode(Node):
         """Return the validated parameters in use."""
         return self._config
 
+    @property
+    def worker_alive(self) -> bool:
+        """Return True while the planner thread runs (it ends with :meth:`stop`)."""
+        return self._worker.is_alive()
+
     # ---------------------------------------------------------------- worlds
     def _load_world_file(self) -> None:
         cfg = self._config
@@ -305,6 +315,13 @@ class PlannerNode(Node):
                 f'{cfg.world_file}: cannot load world file: {type(exc).__name__}: {exc}'))
             return
         self._set_world(world, 'world_file ' + os.path.basename(cfg.world_file))
+
+    def _drop_world(self) -> None:
+        """Forget the world, its planner, the start and the marker set (lifecycle cleanup)."""
+        with self._wake:
+            self._world = self._prepared = self._planner = self._start = None
+            self._world_markers = []
+            self._marker_obstacles = conv.MarkerObstacles()
 
     def _set_world(self, world: World, source: str, summary: str = '') -> None:
         with self._wake:
@@ -418,6 +435,12 @@ class PlannerNode(Node):
         response.plan = job.response or self._empty_path()
         return response
 
+    def _cancel_plans(self, reason: str) -> None:
+        """Cancel the running plan, if any (lifecycle deactivate)."""
+        with self._wake:
+            if self._current is not None:
+                self._cancel_locked(reason)
+
     def _cancel_locked(self, reason: str) -> None:
         """Cancel the running plan (caller holds the lock)."""
         if self._cancel_reason is None or reason == 'shutdown':
@@ -493,7 +516,7 @@ class PlannerNode(Node):
         world = state.world
         self._publish(self._markers_pub, conv.marker_array(markers, []))
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{self.get_name()}: world',
+            level=DiagnosticStatus.OK, name=f'{self._status_name}: world',
             message=f'{world.ndim}D world from {state.source}', hardware_id='pfaco_ros')
         status.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('source', state.source), ('version', state.version), ('frame_id', world.frame_id),
@@ -524,6 +547,8 @@ class PlannerNode(Node):
         error: Optional[PlanningError] = None
         goal_q = None
         try:
+            if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
+                raise refusal
             if planner is None or state is None:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
@@ -578,6 +603,9 @@ class PlannerNode(Node):
         elif reason == 'shutdown':
             error = PlanningCancelledError('the node is shutting down')
             result = None
+        elif reason == 'deactivate':
+            error = PlanningCancelledError('the node was deactivated (lifecycle)')
+            result = None
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
     def _job_values(self, job: _Job, cfg: Optional[NodeConfig] = None) -> Dict[str, object]:
@@ -625,7 +653,7 @@ class PlannerNode(Node):
         if job.source == 'service':
             job.response = path_msg
             job.done.set()
-        self._publish_status(conv.plan_status(name=f'{self.get_name()}: plan',
+        self._publish_status(conv.plan_status(name=f'{self._status_name}: plan',
                                               hardware_id='pfaco_ros', values=values,
                                               result=result, error=error))
 
@@ -637,6 +665,11 @@ class PlannerNode(Node):
                                     throttle_duration_sec=1.0)
 
     # --------------------------------------------------------------- helpers
+    @property
+    def _status_name(self) -> str:
+        """Return the node as /diagnostics names it: 'uav1/planner_node' in /uav1."""
+        return self.get_fully_qualified_name().lstrip('/')
+
     def _now(self):
         return self.get_clock().now().to_msg()
 
@@ -672,7 +705,7 @@ class PlannerNode(Node):
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
         self.get_logger().error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
         status = DiagnosticStatus(level=DiagnosticStatus.ERROR,
-                                  name=f'{self.get_name()}: input',
+                                  name=f'{self._status_name}: input',
                                   message=f'{topic} refused: {exc.code}: {exc}',
                                   hardware_id='pfaco_ros')
         status.values = [KeyValue(key='topic', value=topic),

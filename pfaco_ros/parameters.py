@@ -126,6 +126,14 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('allow_unknown_3d', False,
                   'Plan through unknown voxels of an OctoMap world_file (true) or treat them '
                   'as obstacles (false, the default: never leave the scanned space).'),
+        ParamSpec('lifecycle', False,
+                  'A managed (lifecycle) node, as Nav2 servers are: ~/change_state, '
+                  '~/get_state, ~/get_available_transitions; it plans only when active '
+                  '(docs/ros_interface.md, Lifecycle). False: always active, no lifecycle '
+                  'services.', read_only=True),
+        ParamSpec('autostart', True,
+                  'With lifecycle: configure and activate the node at start (false: it '
+                  'waits unconfigured for configure on ~/change_state).', read_only=True),
     ]
 
 
@@ -224,6 +232,8 @@ class NodeConfig:
     occupied_threshold: int
     allow_unknown: bool
     allow_unknown_3d: bool
+    lifecycle: bool
+    autostart: bool
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
@@ -280,7 +290,8 @@ class NodeConfig:
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
                    allow_unknown=bool(v['allow_unknown']),
-                   allow_unknown_3d=bool(v['allow_unknown_3d']))
+                   allow_unknown_3d=bool(v['allow_unknown_3d']),
+                   lifecycle=bool(v['lifecycle']), autostart=bool(v['autostart']))
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

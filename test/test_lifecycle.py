@@ -1,0 +1,192 @@
+"""planner_node as a managed (lifecycle) node: every transition over DDS, and what each state does.
+
+Transitions are driven with lifecycle_msgs' ChangeState, GetState and GetAvailableTransitions
+from the peer node, as ``ros2 lifecycle`` or Nav2's lifecycle manager would.
+"""
+
+import threading
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+from messages import pose, wall_grid
+from pfaco_ros import conversions as conv
+from pfaco_ros.core.world import load_world_file
+from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
+import pytest
+
+LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
+MANUAL = {'lifecycle': True, 'autostart': False}
+#: Start and goal on both sides of wall_grid()'s wall (2D, in the default world's bounds).
+MAP_START, MAP_GOAL = (1.0, -4.0), (1.0, 10.0)
+
+
+class Lifecycle:
+    """A client of the node's lifecycle services, as ``ros2 lifecycle`` is."""
+
+    def __init__(self, peer, node='/planner_node'):
+        n = peer.node
+        self.change_client = n.create_client(ChangeState, f'{node}/change_state')
+        self.state_client = n.create_client(GetState, f'{node}/get_state')
+        self.transitions_client = n.create_client(GetAvailableTransitions,
+                                                  f'{node}/get_available_transitions')
+        for client in (self.change_client, self.state_client, self.transitions_client):
+            assert client.wait_for_service(timeout_sec=10.0), client.srv_name
+
+    @staticmethod
+    def _call(client, request, timeout=30.0):
+        done = threading.Event()
+        future = client.call_async(request)
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f'{client.srv_name} gave no answer within {timeout} s'
+        return future.result()
+
+    def change(self, transition_id: int) -> bool:
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        return self._call(self.change_client, request).success
+
+    def state(self) -> str:
+        return self._call(self.state_client, GetState.Request()).current_state.label
+
+    def transitions(self) -> set:
+        answer = self._call(self.transitions_client, GetAvailableTransitions.Request())
+        return {t.transition.label for t in answer.available_transitions}
+
+
+def _refused_call(h, start, goal, state):
+    """Call plan_path; assert an empty path and a NOT_ACTIVE plan status naming ``state``."""
+    path_msg, stamp = h.peer.call(start, goal)
+    assert not path_msg.poses
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'NOT_ACTIVE')
+    assert s['_level'] == DiagnosticStatus.ERROR and s['error_code'] == 'NOT_ACTIVE', s
+    assert f'is {state}' in s['_message'] and 'change_state' in s['_message'], s
+    return s
+
+
+def _world_statuses(h):
+    return [s for s in h.peer.statuses if s['_name'].endswith(': world')]
+
+
+def _pose(h, point):
+    return pose(point, stamp=h.peer.node.get_clock().now().to_msg())
+
+
+def test_without_lifecycle_the_node_offers_no_lifecycle_interface(harness):
+    h = harness()
+    h.peer.client.wait_for_service(timeout_sec=10.0)
+    services = {name for name, _ in h.peer.node.get_service_names_and_types_by_node(
+        'planner_node', '/')}
+    topics = {name for name, _ in h.peer.node.get_publisher_names_and_types_by_node(
+        'planner_node', '/')}
+    assert '/plan_path' in services and '/plan' in topics
+    assert not {s for s in services if 'state' in s or 'transition' in s}, services
+    assert '/planner_node/transition_event' not in topics
+
+
+def test_every_transition_from_unconfigured_to_finalized(harness):
+    h = harness({**SMALL, **MANUAL})
+    life = Lifecycle(h.peer)
+    world = load_world_file(h.node.config.world_file)
+    answer = life._call(life.state_client, GetState.Request())
+    assert (answer.current_state.id, answer.current_state.label) == (
+        State.PRIMARY_STATE_UNCONFIGURED, 'unconfigured')
+    assert life.transitions() == {'configure', 'shutdown'}
+    assert not life.change(Transition.TRANSITION_ACTIVATE), 'activate needs configure first'
+    assert life.state() == 'unconfigured'
+    # Unconfigured: no world is loaded, plans are refused, world inputs too.
+    _refused_call(h, world.start, world.goal, 'unconfigured')
+    assert not _world_statuses(h)
+    h.peer.map_pub.publish(wall_grid())
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic='map'), 10, 'map refused')
+    assert s['error_code'] == 'NOT_ACTIVE' and 'unconfigured' in s['_message']
+
+    # configure loads world_file; an inactive node still plans nothing.
+    assert life.change(Transition.TRANSITION_CONFIGURE)
+    assert life.state() == 'inactive'
+    assert life.transitions() == {'activate', 'cleanup', 'shutdown'}
+    first = h.peer.wait_for(lambda: _world_statuses(h), 30, 'the world_file world')[-1]
+    assert first['source'] == 'world_file paper_city.yaml'
+    _refused_call(h, world.start, world.goal, 'inactive')
+    h.peer.goal_pub.publish(_pose(h, world.goal))
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 10, 'topic goal')
+    assert s['error_code'] == 'NOT_ACTIVE' and 'is inactive' in s['_message']
+
+    # activate: plans as an unmanaged node does.
+    assert life.change(Transition.TRANSITION_ACTIVATE)
+    assert life.state() == 'active'
+    assert life.transitions() == {'deactivate', 'shutdown'}
+    path_msg, _ = h.peer.call(world.start, world.goal, timeout=FIRST_PLAN_TIMEOUT)
+    assert conv.path_to_points(path_msg)[-1] == pytest.approx(world.goal)
+
+    # deactivate, cleanup (the world is dropped), configure again: world_file read again.
+    assert life.change(Transition.TRANSITION_DEACTIVATE)
+    assert life.state() == 'inactive'
+    _refused_call(h, world.start, world.goal, 'inactive')
+    assert life.change(Transition.TRANSITION_CLEANUP)
+    assert life.state() == 'unconfigured'
+    assert life.change(Transition.TRANSITION_CONFIGURE)
+    again = h.peer.wait_for(lambda: [s for s in _world_statuses(h)
+                                     if s['version'] != first['version']], 30,
+                            'world_file loaded again')[-1]
+    assert again['source'] == 'world_file paper_city.yaml'
+
+    # shutdown from inactive: finalized, the planner thread ends, calls get an empty path.
+    assert life.change(Transition.TRANSITION_INACTIVE_SHUTDOWN)
+    assert life.state() == 'finalized'
+    assert life.transitions() == set()
+    h.peer.wait_for(lambda: not h.node.worker_alive, 10, 'the planner thread to end')
+    path_msg, _ = h.peer.call(world.start, world.goal, timeout=10.0)
+    assert not path_msg.poses
+
+
+def test_cleanup_drops_the_world_and_shutdown_from_unconfigured(harness):
+    # No world_file: the only world is the map, so after cleanup there is none.
+    h = harness({**SMALL, 'lifecycle': True, 'world_file': ''})
+    life = Lifecycle(h.peer)
+    assert life.state() == 'active', 'autostart configures and activates'
+    h.peer.map_pub.publish(wall_grid())
+    h.peer.wait_for(lambda: h.peer.status(': world', source='map'), 30, 'the map world')
+    path_msg, _ = h.peer.call(MAP_START, MAP_GOAL, timeout=FIRST_PLAN_TIMEOUT)
+    assert conv.path_to_points(path_msg)[-1][:2] == pytest.approx(MAP_GOAL)
+    assert life.change(Transition.TRANSITION_DEACTIVATE)
+    assert life.change(Transition.TRANSITION_CLEANUP)
+    h.peer.start_pub.publish(_pose(h, MAP_START))
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic='start_pose'), 10,
+                        'start_pose refused while unconfigured')
+    assert s['error_code'] == 'NOT_ACTIVE'
+    assert life.change(Transition.TRANSITION_CONFIGURE)
+    assert life.change(Transition.TRANSITION_ACTIVATE)
+    path_msg, stamp = h.peer.call(MAP_START, MAP_GOAL)
+    assert not path_msg.poses
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'NO_MAP')
+    assert s['error_code'] == 'NO_MAP', 'cleanup must have dropped the map'
+    assert life.change(Transition.TRANSITION_DEACTIVATE)
+    assert life.change(Transition.TRANSITION_CLEANUP)
+    assert life.change(Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
+    assert life.state() == 'finalized'
+    h.peer.wait_for(lambda: not h.node.worker_alive, 10, 'the planner thread to end')
+
+
+def test_deactivate_and_shutdown_cancel_the_running_plan(harness):
+    h = harness({**LONG, 'lifecycle': True})
+    life = Lifecycle(h.peer)
+    world = load_world_file(h.node.config.world_file)
+    assert life.state() == 'active'
+
+    def cancelled_by(transition_id, why):
+        count = len(h.peer.samples)
+        h.peer.goal_pub.publish(_pose(h, world.goal))
+        plan_id = h.peer.wait_for(lambda: h.peer.samples[count:], FIRST_PLAN_TIMEOUT,
+                                  'the long plan to run')[0][0]
+        assert life.change(transition_id)
+        s = h.peer.wait_for(lambda: h.peer.status(': plan', plan_id=str(plan_id)), 10,
+                            'the cancelled plan')
+        assert s['error_code'] == 'CANCELLED' and why in s['_message'], s
+
+    cancelled_by(Transition.TRANSITION_DEACTIVATE, 'deactivated')
+    assert life.state() == 'inactive'
+    assert life.change(Transition.TRANSITION_ACTIVATE)
+    cancelled_by(Transition.TRANSITION_ACTIVE_SHUTDOWN, 'shutting down')
+    assert life.state() == 'finalized'
+    assert not h.peer.plans, 'a cancelled plan is never published'
