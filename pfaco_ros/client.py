@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--service', default='plan_path', help='service name (default plan_path)')
     p.add_argument('--node', default='planner_node',
                    help="the planner's node name, for its ~/convergence (default "
-                        'planner_node)')
+                        'planner_node, in the namespace of the client: run both with '
+                        '--ros-args -r __ns:=/uav1 for a vehicle in /uav1)')
     p.add_argument('--plot', metavar='FILE.png',
                    help='write a figure of the path and the convergence curve')
     p.add_argument('--world', metavar='FILE.yaml',
@@ -64,7 +65,9 @@ class _Listener:
     def __init__(self, node: Node, planner_node: str) -> None:
         self.statuses: List[Dict[str, str]] = []
         self.samples: List[tuple] = []
-        self.topic = f'/{planner_node.strip("/")}/convergence'
+        # Relative unless --node is absolute: with --ros-args -r __ns:=/uav1 the client
+        # listens to /uav1/planner_node/convergence, as it calls /uav1/plan_path.
+        self.topic = f'{planner_node.rstrip("/")}/convergence'
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                  QoSProfile(depth=50))
         node.create_subscription(Float64MultiArray, self.topic, self._on_sample,

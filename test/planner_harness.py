@@ -47,28 +47,32 @@ def latched() -> QoSProfile:
 
 
 class Peer:
-    """A node that talks to the planner over DDS and records what it hears."""
+    """A node that talks to the planner over DDS and records what it hears.
+
+    Its names are relative, so a peer in ``namespace`` talks to the planner node started
+    in that namespace (``--ros-args -r __ns:=/uav1``); /diagnostics is shared by all.
+    """
 
     def __init__(self, context: Context, namespace: str = '/', node_name='planner_node'):
-        self.node = rclpy.create_node('test_peer', context=context)
+        self.node = rclpy.create_node('test_peer', namespace=namespace, context=context)
         self._cond = threading.Condition()
         self.plans: List[Path] = []
         self.samples: List[tuple] = []
         self.statuses: List[dict] = []
         self.markers: List[MarkerArray] = []
         n = self.node
-        self.map_pub = n.create_publisher(OccupancyGrid, '/map', latched())
-        self.cloud_pub = n.create_publisher(PointCloud2, '/obstacles', 5)
-        self.markers_pub = n.create_publisher(MarkerArray, '/obstacle_markers', 10)
-        self.start_pub = n.create_publisher(PoseStamped, '/start_pose', 10)
-        self.goal_pub = n.create_publisher(PoseStamped, '/goal_pose', 10)
-        n.create_subscription(Path, '/plan', self._record(self.plans), latched())
-        n.create_subscription(Float64MultiArray, f'/{node_name}/convergence',
+        self.map_pub = n.create_publisher(OccupancyGrid, 'map', latched())
+        self.cloud_pub = n.create_publisher(PointCloud2, 'obstacles', 5)
+        self.markers_pub = n.create_publisher(MarkerArray, 'obstacle_markers', 10)
+        self.start_pub = n.create_publisher(PoseStamped, 'start_pose', 10)
+        self.goal_pub = n.create_publisher(PoseStamped, 'goal_pose', 10)
+        n.create_subscription(Path, 'plan', self._record(self.plans), latched())
+        n.create_subscription(Float64MultiArray, f'{node_name}/convergence',
                               self._on_sample, 1000)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
-        n.create_subscription(MarkerArray, f'/{node_name}/markers',
+        n.create_subscription(MarkerArray, f'{node_name}/markers',
                               self._record(self.markers), latched())
-        self.client = n.create_client(GetPlan, '/plan_path')
+        self.client = n.create_client(GetPlan, 'plan_path')
 
     def _record(self, store):
         def callback(msg):
