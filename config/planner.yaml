@@ -3,7 +3,9 @@
 # Every field of pfaco_ros.core.settings.Settings is also a parameter `colony.<field>`
 # (see docs/ros_interface.md); fields left out here keep the tuned defaults of the core.
 # world_file is not set here: its default is the installed config/worlds/paper_city.yaml.
-planner_node:
+# Keyed for a planner_node in any namespace (--ros-args -r __ns:=/uav1): a plain
+# 'planner_node:' key only matches /planner_node.
+/**/planner_node:
   ros__parameters:
     planner: pfaco              # pfaco | aco | astar
     seed: 0                     # -1: a fresh seed for every plan

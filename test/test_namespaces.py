@@ -5,18 +5,22 @@ Each is started as a user would (``--ros-args -r __ns:=/uavN``), gets its own ma
 while the other plans on the other map; /diagnostics names each node with its namespace.
 """
 
+import os
 import subprocess
 
 from messages import grid
 import numpy as np
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.node import PlannerNode
+from pfaco_ros.resources import default_params_path
 from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, Spinner
 import pytest
 import rclpy
 from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray
 from test_node_process import executable, Process
+import yaml
 
 VEHICLES = ('uav1', 'uav2')
 #: 20 x 20 cells of 1 m; a wall across y = 10 with a 4 m gap: uav1's on the right, uav2's on
@@ -92,3 +96,27 @@ def test_two_namespaced_nodes_plan_at_the_same_time_on_their_own_maps(fleet):
                              '__ns:=/uav2'], capture_output=True, text=True, timeout=120)
     assert client.returncode == 0 and 'convergence iteration' in client.stdout, (
         client.stdout + client.stderr)
+
+
+def test_the_installed_params_file_applies_in_a_namespace(tmp_path):
+    # The shipped file with one value changed, so that it differs from the default.
+    with open(default_params_path(), encoding='utf-8') as f:
+        tree = yaml.safe_load(f)
+    (key, section), = tree.items()
+    section['ros__parameters']['colony']['ants'] = 7
+    path = os.path.join(tmp_path, 'planner.yaml')
+    with open(path, 'w', encoding='utf-8') as f:
+        yaml.safe_dump({key: section}, f)
+    isolate_dds(dds_domain(offset=71))
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=dds_domain(offset=71))
+    try:
+        node = PlannerNode(context=ctx, cli_args=['--ros-args', '-r', '__ns:=/uav1',
+                                                  '--params-file', path])
+        try:
+            assert node.get_fully_qualified_name() == '/uav1/planner_node'
+            assert node.config.settings.ants == 7, f'{key!r} does not match /uav1/planner_node'
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

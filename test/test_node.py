@@ -331,7 +331,7 @@ def test_parameters_from_config_yaml(make):
     path = default_params_path()
     h = make({}, args=['--ros-args', '--params-file', path])
     with open(path, encoding='utf-8') as f:
-        expected = dict(_flatten(yaml.safe_load(f)['planner_node']['ros__parameters']))
+        expected = dict(_flatten(yaml.safe_load(f)['/**/planner_node']['ros__parameters']))
     assert expected, 'config/planner.yaml sets no parameter'
     for name, value in expected.items():
         got = h.node.get_parameter(name).value
