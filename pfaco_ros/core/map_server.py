@@ -35,6 +35,8 @@ from .world import _number, DEFAULT_MAX_CELLS, too_large, World
 MODES = ('trinary', 'scale', 'raw')
 #: Image modes read as they are; any other is converted to RGB(A) first (palette, CMYK, ...).
 _DIRECT = ('L', 'LA', 'RGB', 'RGBA', 'I;16', 'I;16B', 'I;16L')
+#: Pixels converted at a time (bounds the float arrays of a large image) [pixels].
+_BAND_PIXELS = 2 ** 20
 
 
 def load_map_server(path: str, doc: Mapping[str, Any], *,
@@ -91,27 +93,40 @@ def map_values(image: str, *, mode: str = 'trinary', negate: bool = False,
     ndarray of int8, shape (height, width)
         -1 (unknown) or 0..100; row 0 is the image's bottom row (the map's lowest y).
     """
-    shade, opaque = _shade(image, mode=mode, max_cells=max_cells)
+    pixels, kind = _read_pixels(image, max_cells=max_cells)
+    out = np.empty(pixels.shape[:2], dtype=np.int8)
+    # A band of rows at a time: the float work stays small whatever the image's size.
+    rows = max(1, _BAND_PIXELS // pixels.shape[1])
+    for top in range(0, out.shape[0], rows):
+        shade, opaque = _shade(pixels[top:top + rows], kind, mode)
+        out[top:top + rows] = _cell_values(shade, opaque, mode=mode, negate=negate,
+                                           occupied_thresh=occupied_thresh,
+                                           free_thresh=free_thresh)
+    return np.flipud(out)
+
+
+def _cell_values(shade: np.ndarray, opaque: np.ndarray, *, mode: str, negate: bool,
+                 occupied_thresh: float, free_thresh: float) -> np.ndarray:
+    """Return map_io's cell value of each pixel of brightness ``shade`` (0..1)."""
     occ = shade if negate else 1.0 - shade
     if mode == 'raw':
         level = np.round(shade * 255.0)
-        values = np.where((level >= 0) & (level <= 100), level, UNKNOWN)
-    else:
-        values = np.full(shade.shape, UNKNOWN, dtype=np.float64)
-        if mode == 'scale':
-            between = np.rint((occ - free_thresh) / (occupied_thresh - free_thresh) * 100.0)
-            values = np.where(opaque, between, UNKNOWN)
-        known = opaque if mode == 'scale' else np.ones(shade.shape, dtype=bool)
-        values[known & (occ > occupied_thresh)] = 100
-        values[known & (occ < free_thresh)] = 0
-    return np.flipud(values.astype(np.int8))
+        return np.where((level >= 0) & (level <= 100), level, UNKNOWN).astype(np.int8)
+    values = np.full(shade.shape, UNKNOWN, dtype=np.int8)
+    if mode == 'scale':
+        between = np.rint((occ - free_thresh) / (occupied_thresh - free_thresh) * 100.0)
+        # Clipped before the cast: pixels outside the band are overwritten just below.
+        values = np.where(opaque, np.clip(between, 0, 100), UNKNOWN).astype(np.int8)
+    known = opaque if mode == 'scale' else True
+    values[known & (occ > occupied_thresh)] = 100
+    values[known & (occ < free_thresh)] = 0
+    return values
 
 
-def _shade(image: str, *, mode: str, max_cells: int):
-    """Return per-pixel brightness on 0..1, shape (height, width), and where it is opaque.
+def _read_pixels(image: str, *, max_cells: int):
+    """Return the pixels of ``image``, shape (height, width[, channels]), and their mode.
 
-    The brightness is map_server's: the mean of R, G, B (plus alpha in trinary mode when
-    the image has an alpha channel), on GraphicsMagick's 16-bit quantum scale.
+    The size is checked against ``max_cells`` from the header, before decoding.
     """
     from PIL import Image, UnidentifiedImageError
 
@@ -127,8 +142,7 @@ def _shade(image: str, *, mode: str, max_cells: int):
                     has_alpha = img.mode in ('PA', 'RGBa', 'La') or 'transparency' in img.info
                     img = img.convert('RGBA' if has_alpha else 'RGB')
                 img.load()
-                pixels = np.asarray(img)
-                kind = img.mode
+                return np.asarray(img).reshape(height, width, -1), img.mode
         except WorldError:
             raise
         except Image.DecompressionBombError as exc:
@@ -138,15 +152,22 @@ def _shade(image: str, *, mode: str, max_cells: int):
                              'format)') from None
         except (OSError, SyntaxError, ValueError) as exc:
             raise WorldError(f'{image}: not a map image Pillow can read: {exc}') from None
+
+
+def _shade(pixels: np.ndarray, kind: str, mode: str):
+    """Return per-pixel brightness on 0..1, shape (rows, width), and where it is opaque.
+
+    The brightness is map_server's: the mean of R, G, B (plus alpha in trinary mode when
+    the image has an alpha channel), on GraphicsMagick's 16-bit quantum scale.
+    """
+    alpha = None
     if kind.startswith('I;16'):
-        quanta = pixels.astype(np.float64)[..., np.newaxis]
-        alpha = None
+        quanta = pixels.astype(np.float64)
     else:
         # 8-bit channels on the 16-bit quantum scale map_server's GraphicsMagick uses.
-        quanta = pixels.astype(np.float64).reshape(height, width, -1) * 257.0
-        alpha = quanta[..., -1] if kind in ('LA', 'RGBA') else None
-        if alpha is not None:
-            quanta = quanta[..., :-1]
+        quanta = pixels.astype(np.float64) * 257.0
+        if kind in ('LA', 'RGBA'):
+            quanta, alpha = quanta[..., :-1], quanta[..., -1]
     # map_server sums the R, G, B quanta (a grey pixel has three equal ones), and the
     # alpha quantum too in trinary mode, then divides by their count: the same here.
     total = quanta.sum(axis=2) * (3.0 if quanta.shape[2] == 1 else 1.0)
@@ -154,7 +175,7 @@ def _shade(image: str, *, mode: str, max_cells: int):
     if alpha is not None and mode == 'trinary':
         total, count = total + alpha, 4.0
     shade = total / count / 65535.0
-    opaque = alpha == 65535.0 if alpha is not None else np.ones((height, width), dtype=bool)
+    opaque = alpha == 65535.0 if alpha is not None else np.ones(shade.shape, dtype=bool)
     return shade, opaque
 
 

@@ -17,6 +17,7 @@ The tree's leaves are of three kinds, kept apart: occupied (``isNodeOccupied``),
 
 from __future__ import annotations
 
+from array import array
 import math
 import os
 from typing import Optional, Tuple
@@ -63,11 +64,16 @@ def load_octomap(path: str, *, resolution: Optional[float] = None,
     tree = read_tree(path)
     tree_res = float(tree.getResolution())
     factor = voxel_factor(tree_res, resolution)
-    corner, size, occupied = _leaves(tree, tree_res)
-    if corner.shape[0] == 0:
+    what = f'{path}: the OctoMap at {tree_res * factor:g} m voxels'
+    if tree.getNumLeafNodes() == 0:
         raise WorldError(f'{path}: the OctoMap has no known voxel (an empty tree)')
+    # The tree's bounding box first: a grid too large is refused before the leaf walk.
+    box = [np.rint(np.asarray(v, dtype=float) / tree_res).astype(np.int64)
+           for v in (tree.getMetricMin(), tree.getMetricMax())]
+    _grid(box[0], box[1], factor, what=what, max_cells=max_cells)
+    corner, size, occupied = _leaves(tree, tree_res)
     occ, known, lo_index = _voxels(corner, size, occupied, factor, max_cells=max_cells,
-                                   what=f'{path}: the OctoMap at {tree_res * factor:g} m voxels')
+                                   what=what)
     raw = occ if allow_unknown else occ | ~known
     voxel = tree_res * factor
     return World.from_voxels(raw, origin=lo_index * voxel, resolution=voxel,
@@ -135,30 +141,38 @@ def _header_value(head: bytes, key: bytes) -> Optional[bytes]:
 
 def _leaves(tree, tree_res: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return every leaf's lower corner in tree cells (N, 3), its edge in cells (N,) and kind."""
-    centres, sizes, kinds = [], [], []
+    # Typed arrays, not lists of lists: 8 bytes per number for trees of millions of leaves.
+    centres, sizes, kinds = array('d'), array('d'), array('b')
     for leaf in tree.begin_leafs():
-        centres.append(leaf.getCoordinate())
+        centres.extend(leaf.getCoordinate())
         sizes.append(leaf.getSize())
-        kinds.append(tree.isNodeOccupied(leaf))
-    if not centres:
-        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0, bool)
-    size = np.rint(np.asarray(sizes, dtype=float) / tree_res).astype(np.int64)
+        kinds.append(bool(tree.isNodeOccupied(leaf)))
+    size = np.rint(np.frombuffer(sizes, dtype=float) / tree_res).astype(np.int64)
     # Leaf corners are whole tree cells: rounding removes the float32 noise of the centres.
-    corner = np.rint(np.asarray(centres, dtype=float) / tree_res
+    corner = np.rint(np.frombuffer(centres, dtype=float).reshape(-1, 3) / tree_res
                      - size[:, np.newaxis] / 2.0).astype(np.int64)
-    return corner, size, np.asarray(kinds, dtype=bool)
+    return corner, size, np.frombuffer(kinds, dtype=np.int8).astype(bool)
+
+
+def _grid(lo_cell: np.ndarray, hi_cell: np.ndarray, factor: int, *, what: str,
+          max_cells: int) -> Tuple[np.ndarray, tuple]:
+    """Return the voxel grid's lower corner [voxels] and shape for tree cells lo..hi."""
+    lo = np.floor_divide(lo_cell, factor)
+    hi = -np.floor_divide(-hi_cell, factor)
+    shape = tuple(int(n) for n in np.maximum(hi - lo, 1))
+    cells = math.prod(shape)
+    if cells > max_cells:
+        raise too_large(f'{what} has {cells} voxels {shape} (a coarser resolution needs '
+                        'fewer)', max_cells)
+    return lo, shape
 
 
 def _voxels(corner: np.ndarray, size: np.ndarray, occupied: np.ndarray, factor: int, *,
             what: str, max_cells: int) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (occupied, fully known) voxel grids and the grid's lower corner in voxels."""
-    lo = np.floor_divide(corner.min(axis=0), factor)
-    hi = -np.floor_divide(-(corner + size[:, np.newaxis]).max(axis=0), factor)
-    shape = tuple(int(n) for n in hi - lo)
+    lo, shape = _grid(corner.min(axis=0), (corner + size[:, np.newaxis]).max(axis=0), factor,
+                      what=what, max_cells=max_cells)
     cells = math.prod(shape)
-    if cells > max_cells:
-        raise too_large(f'{what} has {cells} voxels {shape} (a coarser resolution needs '
-                        'fewer)', max_cells)
     occ = np.zeros(shape, dtype=bool)
     volume = np.zeros(cells, dtype=np.int64)  # tree cells of known leaves per voxel
     small = size <= factor
