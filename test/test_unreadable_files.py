@@ -84,19 +84,20 @@ YAML_CASES = [
     ('alias bomb', _text(ALIAS_BOMB), r'uses a YAML alias \(\*l0\)'),
     ('FIFO', _fifo, r'it is a FIFO \(named pipe\), not a file'),
     ('directory', _directory, 'it is a directory, not a file'),
-    ('huge', _sparse(MAX_YAML_BYTES + 1), f'more than the {MAX_YAML_BYTES} bytes'),
+    ('huge', _sparse(MAX_YAML_BYTES + 1), f'more than the limit of {MAX_YAML_BYTES} bytes'),
     ('missing', _missing, 'cannot read world file: No such file or directory'),
     ('image /dev/urandom', _image(lambda p: '/dev/urandom'), 'map image: it is a character'),
     ('image FIFO', _image(_fifo), 'map image: it is a FIFO'),
     ('image directory', _image(_directory), 'map image: it is a directory'),
-    ('image huge', _image(_sparse(MAX_IMAGE_BYTES + 1)), f'more than the {MAX_IMAGE_BYTES}'),
+    ('image huge', _image(_sparse(MAX_IMAGE_BYTES + 1)),
+     f'more than the limit of {MAX_IMAGE_BYTES}'),
     ('image binary junk', _image(_bytes(os.urandom(4096))), 'not a map image Pillow can read'),
 ]
 OCTOMAP_CASES = [
     ('FIFO', _fifo, 'it is a FIFO'),
     ('link to /dev/urandom', _link('/dev/urandom'), 'it is a character device'),
     ('directory', _directory, 'it is a directory'),
-    ('huge', _sparse(MAX_OCTOMAP_BYTES + 1), f'more than the {MAX_OCTOMAP_BYTES} bytes'),
+    ('huge', _sparse(MAX_OCTOMAP_BYTES + 1), f'more than the limit of {MAX_OCTOMAP_BYTES} bytes'),
     ('missing', _missing, 'No such file or directory'),
 ]
 MOVINGAI_CASES = [

@@ -70,8 +70,8 @@ def open_regular(path: str, *, limit: int, what: str = 'world file') -> int:
         if not stat.S_ISREG(st.st_mode):
             raise WorldError(f'{path}: cannot read {what}: not a regular file')
         if st.st_size > limit:
-            raise WorldError(f'{path}: {what} is {st.st_size} bytes, more than the '
-                             f'{limit} bytes a {what} may have')
+            raise WorldError(f'{path}: {what} is {st.st_size} bytes, more than the limit of '
+                             f'{limit} bytes')
         os.set_blocking(fd, True)
     except BaseException:
         os.close(fd)
@@ -88,7 +88,7 @@ def read_bytes(path: str, *, limit: int, what: str = 'world file') -> bytes:
         except OSError as exc:
             raise WorldError(f'{path}: cannot read {what}: {exc.strerror}') from exc
     if len(data) > limit:  # it grew since fstat
-        raise WorldError(f'{path}: {what} is more than the {limit} bytes a {what} may have')
+        raise WorldError(f'{path}: {what} is more than the limit of {limit} bytes')
     return data
 
 
