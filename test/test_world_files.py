@@ -212,6 +212,18 @@ def test_geb079_voxels_match_the_tree():
     assert int((~closed.raw).sum()) == 243351 + 36154 * 8 + 4678 * 64 + 232 * 512
 
 
+def test_ot_files_read_like_bt_files(tmp_path):
+    import pyoctomap
+    tree = pyoctomap.OcTree(0.1)
+    assert tree.readBinary(GEB079)
+    path = tmp_path / 'geb079.ot'
+    assert tree.write(str(path))
+    bt = load_world_file(GEB079, resolution=0.32)
+    ot = load_world_file(str(path), resolution=0.32)
+    assert ot.shape == bt.shape
+    np.testing.assert_array_equal(ot.raw, bt.raw)
+
+
 def test_coarser_octomap_voxels_are_conservative():
     fine = load_world_file(GEB079, allow_unknown_3d=True)
     coarse = load_world_file(GEB079, resolution=0.2, allow_unknown_3d=True)  # -> 0.16 m
