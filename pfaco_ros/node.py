@@ -257,7 +257,7 @@ class PlannerNode(Node):
                                     occupied_threshold=cfg.occupied_threshold,
                                     allow_unknown=cfg.allow_unknown,
                                     allow_unknown_3d=cfg.allow_unknown_3d,
-                                    resolution=cfg.resolution)
+                                    resolution=cfg.resolution, frame_id=cfg.map_frame)
             conv.check_frame(world.frame_id, cfg.map_frame, f'world file {cfg.world_file}')
         except PlanningError as exc:
             self._input_error('world_file', exc)

@@ -36,6 +36,17 @@ def test_node_plans_on_a_map_server_world_file(harness):
     assert len(pts) == 0 and s['error_code'] == 'START_OCCUPIED', s
 
 
+def test_a_map_server_world_file_is_in_the_nodes_map_frame(harness):
+    # A map_server map names no frame: it is in map_frame, whatever that is.
+    h = harness({**SMALL, 'smooth': False, 'world_file': DEPOT, 'map_frame': 'world',
+                 'planner': 'astar'})
+    t = Session(h, with_world=False)
+    h.peer.wait_for(lambda: h.node._prepared, 30, 'the world file')
+    frame = {'frame': 'world'}
+    pts, s = t.call(t.request([2.0, 2.0], [28.0, 13.0], start_kw=frame, goal_kw=frame))
+    assert len(pts) >= 2 and s['error_code'] == 'NONE', s
+
+
 def test_node_plans_on_an_octomap_world_file_inside_the_scan(harness):
     h = harness({**SMALL, 'smooth': False, 'planner': 'astar', 'world_file': GEB079,
                  'resolution': 0.2, 'robot_radius': 0.1})

@@ -121,6 +121,19 @@ def test_negate_scale_raw_and_alpha(tmp_path):
     assert map_values(str(path), mode='trinary')[0].tolist() == [0, -1]
 
 
+def test_sixteen_bit_images(tmp_path):
+    # 16-bit grey (PNG: Pillow mode I;16; PGM: mode I) on map_server's 16-bit scale.
+    grey = np.array([[0, 16383, 32768, 65535]], dtype=np.uint16)
+    occ = 1.0 - grey / 65535.0
+    expected = np.where(occ > 0.65, 100, np.where(occ < 0.25, 0, -1))[0]
+    png = tmp_path / 'g16.png'
+    Image.fromarray(grey).save(png)
+    pgm = tmp_path / 'g16.pgm'
+    pgm.write_bytes(b'P5\n4 1\n65535\n' + grey.astype('>u2').tobytes())
+    for path in (png, pgm):
+        np.testing.assert_array_equal(map_values(str(path))[0], expected, err_msg=str(path))
+
+
 def _png(tmp_path, pixels):
     path = tmp_path / 'g.png'
     Image.fromarray(pixels).save(path)

@@ -42,7 +42,7 @@ _BAND_PIXELS = 2 ** 20
 def load_map_server(path: str, doc: Mapping[str, Any], *,
                     occupied_threshold: int = DEFAULT_OCCUPIED_THRESHOLD,
                     allow_unknown: bool = True, robot_radius: float = 0.0,
-                    max_cells: int = DEFAULT_MAX_CELLS) -> World:
+                    frame_id: str = 'map', max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Return the world of a map_server map whose YAML file ``path`` parsed to ``doc``.
 
     Parameters
@@ -53,6 +53,9 @@ def load_map_server(path: str, doc: Mapping[str, Any], *,
         Its parsed contents.
     occupied_threshold, allow_unknown, robot_radius, max_cells
         As for the ``map`` topic (:func:`occupancy_to_world`); ``robot_radius`` [m].
+    frame_id : str
+        The world's frame (a map_server map names none; map_server publishes it in its
+        ``frame_id`` parameter's frame).
 
     Raises
     ------
@@ -78,7 +81,8 @@ def load_map_server(path: str, doc: Mapping[str, Any], *,
                                   resolution=params['resolution'],
                                   occupied_threshold=occupied_threshold,
                                   allow_unknown=allow_unknown, robot_radius=robot_radius,
-                                  name=os.path.basename(path), max_cells=max_cells)
+                                  frame_id=frame_id, name=os.path.basename(path),
+                                  max_cells=max_cells)
     except WorldError as exc:
         raise type(exc)(f'{path}: {exc}') from None
 
@@ -138,6 +142,13 @@ def _read_pixels(image: str, *, max_cells: int):
                 if width * height > max_cells:
                     raise too_large(f'{image}: the map image has {width} x {height} = '
                                     f'{width * height} pixels', max_cells)
+                if img.mode == 'I':
+                    # Pillow opens 16-bit PGMs as 32-bit integers: read them as 16-bit grey.
+                    pixels = np.asarray(img)
+                    if pixels.size and (pixels.min() < 0 or pixels.max() > 65535):
+                        raise WorldError(f'{image}: 32-bit pixel values outside 0..65535 '
+                                         'are not supported')
+                    return pixels.reshape(height, width, 1), 'I;16'
                 if img.mode not in _DIRECT:
                     has_alpha = img.mode in ('PA', 'RGBa', 'La') or 'transparency' in img.info
                     img = img.convert('RGBA' if has_alpha else 'RGB')

@@ -36,7 +36,7 @@ _HEADER_BYTES = 4096
 
 def load_octomap(path: str, *, resolution: Optional[float] = None,
                  allow_unknown: bool = False, robot_radius: float = 0.0,
-                 max_cells: int = DEFAULT_MAX_CELLS) -> World:
+                 frame_id: str = 'map', max_cells: int = DEFAULT_MAX_CELLS) -> World:
     """Return the 3D world of the OctoMap file ``path``.
 
     Parameters
@@ -50,6 +50,8 @@ def load_octomap(path: str, *, resolution: Optional[float] = None,
         Plan through unknown voxels (True) or treat them as obstacles (False).
     robot_radius : float
         Clearance kept from obstacles [m].
+    frame_id : str
+        The world's frame (an OctoMap file names none).
     max_cells : int
         Refuse (before allocating the grid) a world with more voxels than this.
 
@@ -77,8 +79,8 @@ def load_octomap(path: str, *, resolution: Optional[float] = None,
     raw = occ if allow_unknown else occ | ~known
     voxel = tree_res * factor
     return World.from_voxels(raw, origin=lo_index * voxel, resolution=voxel,
-                             robot_radius=robot_radius, name=os.path.basename(path),
-                             max_cells=max_cells)
+                             robot_radius=robot_radius, frame_id=frame_id,
+                             name=os.path.basename(path), max_cells=max_cells)
 
 
 def read_tree(path: str):

@@ -263,7 +263,7 @@ OCTOMAP_SUFFIXES = ('.bt', '.ot')
 def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
                     robot_radius: float = 0.0, occupied_threshold: int = 65,
                     allow_unknown: bool = True, allow_unknown_3d: bool = False,
-                    resolution: Optional[float] = None) -> World:
+                    resolution: Optional[float] = None, frame_id: str = 'map') -> World:
     """Load a world file: this project's YAML, a map_server map or an OctoMap file.
 
     The format is told by the file (``docs/world_format.md``): ``.bt`` / ``.ot`` are
@@ -287,8 +287,11 @@ def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
         OctoMap files: plan through unknown voxels (default False: never leave the
         scanned space).
     resolution : float, optional
-        OctoMap files: the voxel edge [m], a whole multiple of the tree's resolution
-        (rounded down to one); default the tree's resolution.
+        OctoMap files: the voxel edge [m], rounded down to the tree's resolution times a
+        power of two; default the tree's resolution.
+    frame_id : str
+        Frame of map_server and OctoMap worlds, which name none (a YAML world file has its
+        own ``frame_id``, default ``map``).
 
     Raises
     ------
@@ -303,13 +306,14 @@ def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
     if str(path).lower().endswith(OCTOMAP_SUFFIXES):
         from .octomap_file import load_octomap
         return load_octomap(path, resolution=resolution, allow_unknown=allow_unknown_3d,
-                            robot_radius=robot_radius, max_cells=max_cells)
+                            robot_radius=robot_radius, frame_id=frame_id,
+                            max_cells=max_cells)
     doc = load_yaml(path)
     if isinstance(doc, dict) and 'image' in doc:
         from .map_server import load_map_server
         return load_map_server(path, doc, occupied_threshold=occupied_threshold,
                                allow_unknown=allow_unknown, robot_radius=robot_radius,
-                               max_cells=max_cells)
+                               frame_id=frame_id, max_cells=max_cells)
     try:
         return world_from_dict(doc, name=os.path.basename(path), max_cells=max_cells)
     except WorldTooLargeError as exc:
