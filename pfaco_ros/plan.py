@@ -4,8 +4,9 @@ Examples
 --------
 pfaco_plan                                   # PFACO on the embedded paper_city world
 pfaco_plan --world my.yaml --planner astar --json
-pfaco_plan --world depot.yaml --robot-radius 0.2 --start 2 2 --goal 28 13   # map_server map
-pfaco_plan --world geb079.bt --resolution 0.16 --start 0 0 1 --goal 20 0 1  # OctoMap file
+pfaco_plan --world test/data/nav2/depot.yaml --robot-radius 0.2 --start 2 2 --goal 28 13
+pfaco_plan --world test/data/octomap/geb079.bt --resolution 0.16 --robot-radius 0.1 \
+    --start -6.16 -0.72 1.84 --goal 27.6 -1.04 0.72 --planner astar
 pfaco_plan --map den201d.map --start 11 23 --goal 8 23 --planner pfaco
 """
 
