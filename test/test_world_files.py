@@ -203,6 +203,23 @@ def test_cli_plans_on_the_depot_map(capsys):
     assert rc == 1 and 'sets its own robot_radius' in capsys.readouterr().out
 
 
+def test_cli_allow_unknown_flags(capsys):
+    from pfaco_ros.plan import main as cli_main
+    unknown, free = ['-9.975', '-9.975'], ['-0.025', '1.525']   # tb3_sandbox cells -1 and 0
+    base = ['--world', SANDBOX, '--planner', 'astar', '--json', '--start', *unknown]
+    # Default for a map_server map: unknown cells are free, as on the map topic.
+    assert cli_main(base + ['--goal', *unknown]) == 0
+    capsys.readouterr()
+    assert cli_main(base + ['--goal', *free, '--no-allow-unknown']) == 1
+    assert '"START_OCCUPIED"' in capsys.readouterr().out
+    # For an OctoMap the default is the other way round; --allow-unknown opens it.
+    outside = ['10.0', '7.0', '2.6']
+    base = ['--world', GEB079, '--resolution', '0.32', '--planner', 'astar', '--json',
+            '--start', *outside, '--goal', *outside]
+    assert cli_main(base) == 1 and '"START_OCCUPIED"' in capsys.readouterr().out
+    assert cli_main(base + ['--allow-unknown']) == 0
+
+
 def test_cli_max_cells_names_the_limit(capsys):
     from pfaco_ros.plan import main as cli_main
     rc = cli_main(['--world', DEPOT, '--max-cells', '1000', '--start', '2', '2', '--goal',
