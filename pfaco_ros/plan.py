@@ -51,8 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help='map_server maps: a cell is an obstacle when its value is at least '
                         'T, 1..100 (default 65)')
     p.add_argument('--resolution', type=float, metavar='M',
-                   help='OctoMap files: voxel edge [m], a multiple of the tree resolution '
-                        '(default the tree resolution)')
+                   help='OctoMap files: voxel edge [m], rounded down to the tree resolution '
+                        'x 2^k (default the tree resolution)')
     p.add_argument('--start', type=float, nargs='+', metavar='X', help='start X Y [Z]')
     p.add_argument('--goal', type=float, nargs='+', metavar='X', help='goal X Y [Z]')
     p.add_argument('--planner', choices=PLANNERS, default='pfaco')
