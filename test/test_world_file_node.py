@@ -1,12 +1,15 @@
 """The node on the world files users already have, and on unreadable ones, over DDS."""
 
+import json
 import os
+import subprocess
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL
 import pytest
+from test_node_process import executable
 from test_robustness import Session
 from test_unreadable_files import _fifo, _link, _text, ALIAS_BOMB
 from test_world_files import DEPOT, GEB079, GEB_GOAL, GEB_START
@@ -68,3 +71,27 @@ def test_unreadable_world_file_starts_the_node_answering_no_map(harness, tmp_pat
     t = Session(h, with_world=False)
     pts, s = t.call(t.request([1.0, -4.0, 1.0], [5.0, 17.0, 3.0]))
     assert len(pts) == 0 and s['error_code'] == 'NO_MAP'
+
+
+@pytest.mark.parametrize('world, extra', [
+    (DEPOT, ['--robot-radius', '0.2', '--start', '2', '2', '--goal', '28', '13']),
+    (GEB079, ['--resolution', '0.16', '--robot-radius', '0.1',
+              '--start', *map(str, GEB_START), '--goal', *map(str, GEB_GOAL)]),
+], ids=['depot.yaml', 'geb079.bt'])
+def test_installed_pfaco_plan_on_the_shipped_maps(world, extra):
+    # The executable colcon installs, as a user runs it on the files in test/data.
+    run = subprocess.run([executable('pfaco_plan'), '--world', world, '--planner', 'astar',
+                          '--json', *extra], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    out = json.loads(run.stdout)
+    assert out['success'] and len(out['path']) >= 2
+
+
+def test_installed_pfaco_plan_on_an_unreadable_file(tmp_path):
+    path = _fifo(tmp_path / 'world.yaml')
+    run = subprocess.run([executable('pfaco_plan'), '--world', str(path)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 1 and 'Traceback' not in run.stderr, run.stderr
+    assert run.stdout.strip().splitlines() == [
+        f'pfaco: FAILED INVALID_WORLD: {path}: cannot read world file: it is a FIFO '
+        '(named pipe), not a file']
