@@ -1,6 +1,7 @@
 """The world files users already have: map_server maps and OctoMap files (core, no ROS)."""
 
 import os
+import sys
 
 import numpy as np
 from pfaco_ros.core.errors import WorldError, WorldTooLargeError
@@ -338,3 +339,13 @@ def test_corrupt_octomap_files(tmp_path, make, message):
 def test_octomap_over_max_cells_names_the_limit():
     with pytest.raises(WorldTooLargeError, match=r'max_cells=1000 .*--max-cells'):
         load_world_file(GEB079, max_cells=1000)
+
+
+def test_a_missing_reader_library_is_a_world_error(monkeypatch):
+    # A native ROS install may lack pyoctomap (PyPI only): one line, not a traceback.
+    monkeypatch.setitem(sys.modules, 'pyoctomap', None)
+    monkeypatch.setitem(sys.modules, 'PIL', None)
+    with pytest.raises(WorldError, match='reading OctoMap files needs pyoctomap'):
+        load_world_file(GEB079)
+    with pytest.raises(WorldError, match='reading map images needs Pillow'):
+        load_world_file(DEPOT)

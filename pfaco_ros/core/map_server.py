@@ -132,7 +132,11 @@ def _read_pixels(image: str, *, max_cells: int):
 
     The size is checked against ``max_cells`` from the header, before decoding.
     """
-    from PIL import Image, UnidentifiedImageError
+    try:
+        from PIL import Image, UnidentifiedImageError
+    except ImportError as exc:
+        raise WorldError(f'{image}: reading map images needs Pillow (python3-pil, or pip '
+                         f'install Pillow): {exc}') from None
 
     fd = open_regular(image, limit=MAX_IMAGE_BYTES, what='map image')
     with os.fdopen(fd, 'rb') as stream:

@@ -102,7 +102,11 @@ def read_tree(path: str):
     if tree_id is not None and tree_id != b'OcTree':
         raise WorldError(f'{path}: the OctoMap holds a {tree_id.decode("latin-1")!r}; only '
                          'OcTree files are supported')
-    import pyoctomap
+    try:
+        import pyoctomap
+    except ImportError as exc:
+        raise WorldError(f'{path}: reading OctoMap files needs pyoctomap (pip install '
+                         f'pyoctomap, see requirements.txt): {exc}') from None
 
     if suffix == '.bt':
         tree = pyoctomap.OcTree(0.1)
