@@ -106,6 +106,15 @@ class ManagedPlanner(LifecycleNode):
         if autostart and self.trigger_configure() == TransitionCallbackReturn.SUCCESS:
             self.trigger_activate()
 
+    def destroy_node(self) -> None:
+        """Destroy the node, then its lifecycle state machine."""
+        super().destroy_node()
+        if self._managed:
+            # rclpy's LifecycleNode leaves the state machine to the garbage collector,
+            # which may finalise it after its node (seen: segfaults in processes forked
+            # later by the same interpreter, e.g. flake8's workers in the test run).
+            self._state_machine.destroy_when_not_in_use()
+
     # ---------------------------------------------------------------- state
     @property
     def lifecycle_state(self) -> str:
