@@ -42,7 +42,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
 from .core.result import IterationStats, PlanResult
-from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
+from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
@@ -303,22 +303,12 @@ def cloud_to_world(msg: PointCloud2, *, map_frame: str = 'map', bounds_min: Sequ
 
 
 def _grid_geometry(bounds_min, bounds_max, resolution, max_cells):
-    lo = _finite(bounds_min, 'bounds_min')
-    hi = _finite(bounds_max, 'bounds_max')
-    if lo.shape != (3,) or hi.shape != (3,):
-        raise WorldError(f'bounds_min and bounds_max must have 3 coordinates, got '
-                         f'{lo.size} and {hi.size}')
-    if np.any(hi <= lo):
-        raise WorldError(f'bounds_max {hi.tolist()} must exceed bounds_min {lo.tolist()} '
-                         'on every axis')
-    res = float(resolution)
-    if not math.isfinite(res) or res <= 0.0:
-        raise WorldError(f'resolution must be positive, got {res}')
+    lo, hi, res = check_bounds(bounds_min, bounds_max, resolution,
+                               names=('bounds_min', 'bounds_max'), ndim=3)
     try:
         shape = grid_shape(lo, hi, res, max_cells)
     except WorldTooLargeError as exc:
-        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc} '
-                                 f'(max_cells={max_cells})') from exc
+        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc}') from exc
     return lo, hi, res, shape
 
 

@@ -1,28 +1,25 @@
 """The node's parameters: declarations with descriptors, and their validation.
 
 The colony settings are not listed here: they are declared from the fields of
-:class:`pfaco_ros.core.settings.Settings` (name ``colony.<field>``, type from the default,
-description from the field's docstring), so a field added to the core becomes a
-parameter. Ranges are derived by asking ``Settings`` itself which of the usual bounds
-(0 and 1, for integers and reals) it accepts; every other rule (``tau_min < tau_max``,
-``rho_min <= rho``, ...) is checked by constructing ``Settings``, whose message becomes
-the rejection reason.
+:class:`pfaco_ros.core.settings.Settings` (name ``colony.<field>``, type from the default),
+each with the description, unit, equation and range of its field's
+:class:`~pfaco_ros.core.settings.Spec`, so a field added to the core becomes a parameter.
+Every rule between fields (``tau_min < tau_max``, ``rho_min <= rho``, ...) is checked by
+constructing ``Settings``, whose message becomes the rejection reason.
 """
 
 from __future__ import annotations
 
-import ast
 from dataclasses import dataclass, fields
-import inspect
 import math
-from typing import Any, Dict, List, Mapping, Optional, Tuple
+from typing import Any, List, Mapping, Optional, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from .core.errors import SettingsError
+from .core.errors import SettingsError, WorldError
 from .core.planner import PLANNERS
-from .core.settings import Settings
-from .core.world import DEFAULT_MAX_CELLS
+from .core.settings import Settings, spec_of
+from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape
 
 #: Prefix of the parameters generated from :class:`Settings`.
 SETTINGS_PREFIX = 'colony.'
@@ -45,6 +42,8 @@ class ParamSpec:
     low: Optional[float] = None
     high: Optional[float] = None
     additional_constraints: str = ''
+    #: The exact interval, e.g. '(0, 1]', where it is not closed ('' = low .. high).
+    interval: str = ''
 
     def descriptor(self) -> ParameterDescriptor:
         """Return the ParameterDescriptor of this parameter (ranges with step 0)."""
@@ -125,77 +124,26 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
 
 
 def settings_specs() -> List[ParamSpec]:
-    """Return one parameter per :class:`Settings` field (but those set elsewhere)."""
-    docs = _field_docs(Settings)
+    """Return one parameter per :class:`Settings` field (but those set elsewhere).
+
+    ROS ranges are closed: an open bound (``(0, 1)``) is declared as its closed
+    neighbour and the endpoint itself is refused by ``Settings`` with the interval.
+    """
     out = []
     for f in fields(Settings):
         if f.name in SETTINGS_SET_ELSEWHERE:
             continue
-        default = getattr(Settings(), f.name)
-        if not isinstance(default, (bool, int, float, str)):
-            continue
-        low, high = _probe_range(f.name, default)
-        out.append(ParamSpec(SETTINGS_PREFIX + f.name, default,
-                             docs.get(f.name, f.name), low=low, high=high))
+        spec = spec_of(f)
+        out.append(ParamSpec(SETTINGS_PREFIX + f.name, f.default, spec.text(), low=spec.low,
+                             high=spec.high, interval=spec.interval(),
+                             additional_constraints=(
+                                 'one of ' + ', '.join(spec.choices) if spec.choices else '')))
     return out
 
 
 def all_specs(default_world: str = '') -> List[ParamSpec]:
     """Return every parameter the node declares."""
     return node_specs(default_world) + settings_specs()
-
-
-def _field_docs(cls: type) -> Dict[str, str]:
-    """Return the docstring literal that follows each field of a dataclass."""
-    try:
-        tree = ast.parse(inspect.getsource(cls))
-    except (OSError, TypeError, SyntaxError):
-        return {}
-    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)
-                and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = ' '.join(nxt.value.value.split())
-    return docs
-
-
-def _accepts(name: str, value: Any) -> bool:
-    try:
-        Settings().replace(**{name: value})
-    except (SettingsError, TypeError, ValueError):
-        return False
-    return True
-
-
-def _probe_range(name: str, default: Any) -> Tuple[Optional[float], Optional[float]]:
-    """Find which of the bounds 0 and 1 ``Settings`` enforces on a numeric field.
-
-    Only the generic bounds are probed (against the default values of the other
-    fields): a lower bound of 0 or 1, an upper bound of 1. Anything finer is left to
-    the validation by ``Settings``. A bound is only taken when the value just beyond it
-    is refused and the bound (or just inside it) is accepted, so a bound that comes from
-    another field's default (``tau_max > tau_min``) is not mistaken for a range.
-    """
-    if isinstance(default, bool) or not isinstance(default, (int, float)):
-        return None, None
-    if isinstance(default, int):
-        if _accepts(name, -1):
-            return None, None
-        for low in (0, 1):
-            if _accepts(name, low):
-                return low, None
-        return None, None
-    tiny = 1e-9
-    low = high = None
-    if not _accepts(name, -tiny) and (_accepts(name, 0.0) or _accepts(name, tiny)):
-        low = 0.0
-    elif _accepts(name, 1.0) and not _accepts(name, 1.0 - 1e-6):
-        low = 1.0
-    if not _accepts(name, 1.0 + 1e-6) and (_accepts(name, 1.0) or _accepts(name, 1.0 - 1e-6)):
-        high = 1.0
-    return low, high
 
 
 @dataclass(frozen=True)
@@ -230,32 +178,24 @@ class NodeConfig:
         if v['path_orientation'] not in PATH_ORIENTATIONS:
             raise SettingsError(f"path_orientation must be one of {', '.join(PATH_ORIENTATIONS)}"
                                 f", got {v['path_orientation']!r}")
-        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance', 'resolution'):
+        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance'):
             x = v[name]
             if not math.isfinite(x) or x < 0.0:
                 raise SettingsError(f'{name} must be a finite number >= 0, got {x}')
-        if v['resolution'] <= 0.0:
-            raise SettingsError(f"resolution must be positive, got {v['resolution']}")
         if not v['map_frame']:
             raise SettingsError('map_frame must not be empty')
-        lo, hi = list(v['bounds_min']), list(v['bounds_max'])
-        if len(lo) != 3 or len(hi) != 3:
-            raise SettingsError(f'bounds_min and bounds_max need 3 values [x, y, z], got '
-                                f'{len(lo)} and {len(hi)}')
-        if not all(math.isfinite(x) for x in lo + hi):
-            raise SettingsError('bounds_min and bounds_max must be finite')
-        if any(b <= a for a, b in zip(lo, hi)):
-            raise SettingsError(f'bounds_max {hi} must exceed bounds_min {lo} on every axis')
-        cells = math.prod(max(1, math.ceil((b - a) / v['resolution'] - 1e-9))
-                          for a, b in zip(lo, hi))
-        if cells > v['max_cells']:
-            raise SettingsError(f"bounds_min..bounds_max at resolution {v['resolution']} m "
-                                f"give {cells} cells, more than max_cells={v['max_cells']}")
+        if v['max_cells'] < 1:
+            raise SettingsError(f"max_cells must be at least 1, got {v['max_cells']}")
+        try:
+            lo, hi, _ = check_bounds(v['bounds_min'], v['bounds_max'], v['resolution'],
+                                     names=('bounds_min', 'bounds_max'), ndim=3)
+            grid_shape(lo, hi, v['resolution'], v['max_cells'])
+        except WorldError as exc:   # the same rule as for worlds, in the node's words
+            raise SettingsError(f"bounds_min..bounds_max at resolution {v['resolution']} m: "
+                                f'{exc}') from exc
         if not 1 <= v['occupied_threshold'] <= 100:
             raise SettingsError('occupied_threshold must be in 1..100, got '
                                 f"{v['occupied_threshold']}")
-        if v['max_cells'] < 1:
-            raise SettingsError(f"max_cells must be at least 1, got {v['max_cells']}")
         if v['seed'] < -1:
             raise SettingsError(f"seed must be >= -1, got {v['seed']}")
         changes = {name[len(SETTINGS_PREFIX):]: value for name, value in v.items()
@@ -283,7 +223,9 @@ def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml')
         kind = {bool: 'bool', int: 'int', float: 'double', str: 'string',
                 list: 'double[]'}[type(spec.default)]
         d = spec.descriptor()
-        if d.integer_range:
+        if spec.interval:
+            rng = spec.interval
+        elif d.integer_range:
             r = d.integer_range[0]
             rng = f'{r.from_value} .. ' + ('' if r.to_value == _INT_MAX else f'{r.to_value}')
         elif d.floating_point_range:

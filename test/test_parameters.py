@@ -1,4 +1,4 @@
-"""Node parameters: generated from Settings, ranges derived, rules enforced with a reason."""
+"""Node parameters: generated from Settings' field metadata, rules enforced with a reason."""
 
 from dataclasses import fields
 import math
@@ -26,26 +26,29 @@ def test_every_settings_field_is_a_parameter():
         assert spec.default == getattr(Settings(), spec.name[len(SETTINGS_PREFIX):])
 
 
-def test_derived_ranges():
+def test_ranges_come_from_the_field_metadata_and_settings_enforces_them():
     specs = {s.name: s for s in settings_specs()}
     ants = specs['colony.ants'].descriptor()
     assert ants.integer_range[0].from_value == 1 and ants.integer_range[0].step == 0
     q0 = specs['colony.q0'].descriptor()
     assert (q0.floating_point_range[0].from_value, q0.floating_point_range[0].to_value) == (
         0.0, 1.0)
-    alpha = specs['colony.alpha'].descriptor()
-    assert alpha.floating_point_range[0].from_value == 0.0
-    assert math.isinf(alpha.floating_point_range[0].to_value)
-    # tau_max's lower limit comes from tau_min, not from a fixed bound: no range.
-    assert not specs['colony.tau_max'].descriptor().floating_point_range
-    # Every derived range is one Settings really enforces.
+    # Bounded above, so that the colony stays finite (tau_max = 1e308 stalled the ants).
+    for name in ('alpha', 'tau_max', 'xi_att', 'eta_rep', 'K'):
+        r = specs['colony.' + name].descriptor().floating_point_range[0]
+        assert math.isfinite(r.to_value) and r.to_value <= 1e6, name
+    assert specs['colony.rho'].interval == '(0, 1]'
+    assert 'eq. (5)' in specs['colony.xi_att'].description
+    assert '[1/m]' in specs['colony.xi_att'].description
+    # Every declared range is one Settings really enforces, on both sides.
     for spec in specs.values():
         d = spec.descriptor()
         for r in list(d.integer_range) + list(d.floating_point_range):
             field = spec.name[len(SETTINGS_PREFIX):]
-            below = r.from_value - (1 if d.integer_range else 1e-3)
-            with pytest.raises(SettingsError):
-                Settings().replace(**{field: type(spec.default)(below)})
+            step = 1 if d.integer_range else 1e-3 * max(1.0, abs(r.to_value))
+            for outside in (r.from_value - (1 if d.integer_range else 1e-3), r.to_value + step):
+                with pytest.raises(SettingsError):
+                    Settings().replace(**{field: type(spec.default)(outside)})
 
 
 def test_default_config_is_valid():

@@ -519,7 +519,7 @@ RULES = [
     ('colony.rho_decay', 0.0, 'rho_decay must be in (0, 1)'),
     ('colony.step_limit_factor', 0.5, 'step_limit_factor must be 0'),
     ('colony.aco_heuristic', 'nearest', 'aco_heuristic must be one of'),
-    ('colony.K', INF, 'K must be finite'),
+    ('colony.K', INF, 'out of range'),
     ('colony.Q', -1.0, 'out of range'),
 ]
 

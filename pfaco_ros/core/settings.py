@@ -1,13 +1,15 @@
 """Planner settings: one frozen dataclass, with the paper's presets.
 
-Every field carries its unit and its equation. ``validate()`` runs on
-construction, so an invalid value can never reach the colony.
+Every field is described once, next to it: its :class:`Spec` (the field's metadata)
+carries the description, unit, equation and range. ``validate()`` runs on construction,
+so an invalid value can never reach the colony.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, Field, field, fields, replace
 import math
+from typing import Any, Optional, Tuple
 
 from .errors import SettingsError
 
@@ -19,85 +21,161 @@ ACO_HEURISTICS = ('goal', 'step')
 
 
 @dataclass(frozen=True)
+class Spec:
+    """What one setting means and which values it takes: the metadata of its field.
+
+    The node's parameter descriptors (description, range) and the README's table are
+    derived from it, and :meth:`Settings.validate` checks the range it gives; rules that
+    tie two fields together are checked there by name. The ranges keep the colony
+    finite: pheromone, gains and exponents are bounded so that τ^α·η^β and the potential
+    field stay far from overflow (float32 for the field), which would stall the ants.
+    """
+
+    description: str
+    unit: str = '-'
+    #: Where the paper defines it ('' if it is not the paper's).
+    equation: str = ''
+    low: Optional[float] = None
+    high: Optional[float] = None
+    #: The bound itself is excluded: (low, high) rather than [low, high].
+    low_open: bool = False
+    high_open: bool = False
+    #: The accepted values of a text setting.
+    choices: Tuple[str, ...] = ()
+
+    def text(self) -> str:
+        """Return the one-line description with unit and equation, as the node shows it."""
+        unit = f' [{self.unit}]' if self.unit else ''
+        return self.description + unit + (f'; {self.equation}' if self.equation else '') + '.'
+
+    def interval(self) -> str:
+        """Return the range as an interval, e.g. '(0, 1]', or '' without bounds."""
+        if self.low is None and self.high is None:
+            return ''
+        lo = '-inf' if self.low is None else f'{self.low:g}'
+        hi = 'inf' if self.high is None else f'{self.high:g}'
+        return ('(' if self.low_open else '[') + f'{lo}, {hi}' + (')' if self.high_open else ']')
+
+    def check(self, name: str, value: Any) -> None:
+        """Raise :class:`SettingsError` unless ``value`` is in the choices or the range."""
+        if self.choices and value not in self.choices:
+            raise SettingsError(f'{name} must be one of {self.choices}, got {value!r}')
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return
+        below = self.low is not None and (value <= self.low if self.low_open else
+                                          value < self.low)
+        above = self.high is not None and (value >= self.high if self.high_open else
+                                           value > self.high)
+        if below or above:
+            raise SettingsError(f'{name} must be in {self.interval()}, got {value}')
+
+
+def setting(default: Any, description: str, **spec: Any) -> Any:
+    """Return a dataclass field with ``default`` and its :class:`Spec` as metadata."""
+    return field(default=default, metadata={'spec': Spec(description, **spec)})
+
+
+def spec_of(f: Field) -> Spec:
+    """Return the :class:`Spec` of a field of :class:`Settings`."""
+    return f.metadata['spec']
+
+
+#: Largest pheromone value, gain or weight [-]: far below float32's 3e38 even raised to
+#: MAX_EXPONENT or divided by a small clearance cubed (eq. (6)).
+MAX_MAGNITUDE = 1e6
+#: Largest exponent α, β [-].
+MAX_EXPONENT = 10.0
+#: Smallest pheromone bound τ_min [-]: τ_min^α stays a normal float.
+MIN_PHEROMONE = 1e-6
+#: Longest distance a setting can be [m].
+MAX_DISTANCE = 1e3
+
+
+@dataclass(frozen=True)
 class Settings:
     """Settings of one colony run (ACO or PFACO).
 
     The defaults are the documented, tuned PFACO; :data:`PAPER_PFACO` and
     :data:`PAPER_ACO` hold the paper's values. See docs/algorithm.md for every
-    interpretation.
+    interpretation. Each field's :class:`Spec` (``fields(Settings)[i].metadata['spec']``)
+    gives its description, unit, equation and range.
     """
 
-    algorithm: str = 'pfaco'
-    """'pfaco' (sections V-VI) or 'aco' (section III, the baseline)."""
-    ants: int = 50
-    """Ants per iteration, M [-]."""
-    iterations: int = 50
-    """Iterations, N_c,max [-]."""
-    alpha: float = 0.5
-    """Pheromone exponent α, eqs. (1)-(2) [-]."""
-    beta: float = 0.5
-    """Heuristic exponent β, eqs. (1)-(2) [-]."""
-    q0: float = 0.9
-    """Probability of the greedy choice in eq. (1) [-], in [0, 1]."""
-    Q: float = 0.0
-    """Pheromone intensity Q of eq. (4) [m]; 0 = auto: Q_auto_factor × start-goal distance."""
-    Q_auto_factor: float = 25.0
-    """Q for Q = 0, per metre of start-goal distance (paper_city: 25 × 21.5 m ≈ 540) [-]."""
-    tau_min: float = 0.01
-    """Lower pheromone bound τ_min, section V-C [-]."""
-    tau_max: float = 15.0
-    """Upper pheromone bound τ_max, section V-C [-]."""
-    tau_reset_factor: float = 0.4
-    """τ below τ_min is reset to factor·(τ_min + τ_max), section V-C [-]."""
-    tau_shrink: float = 0.6
-    """τ above τ_max is multiplied by this, section V-C ("set as 0.6") [-]."""
-    aco_heuristic: str = 'goal'
-    """ACO's η = 1/d: d from the candidate to the goal ('goal') or the step length ('step')."""
+    algorithm: str = setting('pfaco', "'pfaco' (sections V-VI) or 'aco' (section III, the "
+                             'baseline)', unit='', choices=ALGORITHMS)
+    ants: int = setting(50, 'Ants per iteration, M', low=1, high=MAX_ANTS)
+    iterations: int = setting(50, 'Iterations, N_c,max', low=1, high=MAX_ITERATIONS)
+    alpha: float = setting(0.5, 'Pheromone exponent α', equation='eqs. (1)-(2)', low=0.0,
+                           high=MAX_EXPONENT)
+    beta: float = setting(0.5, 'Heuristic exponent β', equation='eqs. (1)-(2)', low=0.0,
+                          high=MAX_EXPONENT)
+    q0: float = setting(0.9, 'Probability of the greedy choice', equation='eq. (1)', low=0.0,
+                        high=1.0)
+    Q: float = setting(0.0, 'Pheromone intensity Q (0: auto, Q_auto_factor × start-goal '
+                       'distance)', unit='m', equation='eq. (4)', low=0.0, high=1e9)
+    Q_auto_factor: float = setting(25.0, 'Q for Q = 0, per metre of start-goal distance '
+                                   '(paper_city: 25 × 21.5 m ≈ 540)', low=0.0,
+                                   high=MAX_MAGNITUDE)
+    tau_min: float = setting(0.01, 'Lower pheromone bound τ_min', equation='section V-C',
+                             low=MIN_PHEROMONE, high=MAX_MAGNITUDE)
+    tau_max: float = setting(15.0, 'Upper pheromone bound τ_max (above tau_min)',
+                             equation='section V-C', low=MIN_PHEROMONE, high=MAX_MAGNITUDE)
+    tau_reset_factor: float = setting(0.4, 'τ below τ_min is reset to factor·(τ_min + τ_max)',
+                                      equation='section V-C', low=0.0, high=1.0)
+    tau_shrink: float = setting(0.6, 'τ above τ_max is multiplied by this ("set as 0.6")',
+                                equation='section V-C', low=0.0, high=1.0, low_open=True,
+                                high_open=True)
+    aco_heuristic: str = setting('goal', "ACO's η = 1/d: d from the candidate to the goal "
+                                 "('goal') or the step length ('step')", unit='',
+                                 choices=ACO_HEURISTICS)
     # --- PFACO: potential field, eqs. (5)-(9)
-    K: float = 100.0
-    """Weight of the potential-field term, q = K·exp(cos θ), eq. (8) [-]."""
-    xi_att: float = 1.0
-    """Attraction gain ξ of eq. (5) [1/m]."""
-    eta_rep: float = 1.0
-    """Repulsion gain η of eq. (6) [m]."""
-    repulsion_range: float = 0.8
-    """Influence range ρ0 of the obstacles in eq. (6) [m]."""
-    decay: float = 4.0
-    """Heuristic decay ξ > 1: the field's contrast falls to 1/ξ at the last iteration [-]."""
+    K: float = setting(100.0, 'Weight of the potential-field term, q = K·exp(cos θ)',
+                       equation='eq. (8)', low=0.0, high=MAX_MAGNITUDE)
+    xi_att: float = setting(1.0, 'Attraction gain ξ', unit='1/m', equation='eq. (5)',
+                            low=0.0, high=MAX_MAGNITUDE)
+    eta_rep: float = setting(1.0, 'Repulsion gain η', unit='m', equation='eq. (6)', low=0.0,
+                             high=MAX_MAGNITUDE)
+    repulsion_range: float = setting(0.8, 'Influence range ρ0 of the obstacles', unit='m',
+                                     equation='eq. (6)', low=0.0, high=MAX_DISTANCE,
+                                     low_open=True)
+    decay: float = setting(4.0, "Heuristic decay ξ > 1: the field's contrast falls to 1/ξ at "
+                           'the last iteration', low=1.0, high=MAX_MAGNITUDE)
     # --- PFACO: initial pheromone, eq. (8) (second of that number)
-    corridor_pheromone: float = 3.0
-    """Initial pheromone C > 1 in the start-goal corridor A [-]."""
-    corridor_margin: float = 0.0
-    """The corridor slab A is grown by this on both sides [m]."""
-    initial_jitter: float = 0.1
-    """Step 2 "randomly": initial τ times U(1 - jitter, 1 + jitter) [-]."""
+    corridor_pheromone: float = setting(3.0, 'Initial pheromone C > 1 in the start-goal '
+                                        'corridor A', equation='eq. (8), the second',
+                                        low=1.0, high=MAX_MAGNITUDE)
+    corridor_margin: float = setting(0.0, 'The corridor slab A is grown by this on both sides',
+                                     unit='m', low=0.0, high=MAX_DISTANCE)
+    initial_jitter: float = setting(0.1, 'Step 2 "randomly": initial τ times U(1 - jitter, '
+                                    '1 + jitter)', low=0.0, high=1.0)
     # --- PFACO: updates, eqs. (10)-(11)
-    local_rate: float = 0.02
-    """Local update rate λ of eq. (10) [-], in (0, 1)."""
-    tau0: float = 0.01
-    """τ0 of eq. (10), "a constant nearly 0" [-]."""
-    worst_penalty: float = 0.05
-    """ε of eq. (11): the worst path loses ε·L_worst/L_best [-]."""
-    rho: float = 0.3
-    """Initial (and ACO's constant) evaporation ρ of eq. (3) [-], in (0, 1]."""
-    rho_decay: float = 0.95
-    """γ < 1 of the adaptive evaporation, eq. (11b) [-]."""
-    rho_min: float = 0.05
-    """Floor of the adaptive evaporation [-]."""
-    rho_reset_iteration: int = 25
-    """R of eq. (11b): at iteration R, ρ returns to its initial value [-]."""
+    local_rate: float = setting(0.02, 'Local update rate λ', equation='eq. (10)', low=0.0,
+                                high=1.0, low_open=True, high_open=True)
+    tau0: float = setting(0.01, 'τ0, "a constant nearly 0" (at most tau_max)',
+                          equation='eq. (10)', low=0.0, high=MAX_MAGNITUDE)
+    worst_penalty: float = setting(0.05, 'ε: the worst path loses ε·L_worst/L_best',
+                                   equation='eq. (11)', low=0.0, high=MAX_MAGNITUDE)
+    rho: float = setting(0.3, "Initial (and ACO's constant) evaporation ρ", equation='eq. (3)',
+                         low=0.0, high=1.0, low_open=True)
+    rho_decay: float = setting(0.95, 'γ < 1 of the adaptive evaporation', equation='eq. (11b)',
+                               low=0.0, high=1.0, low_open=True, high_open=True)
+    rho_min: float = setting(0.05, 'Floor of the adaptive evaporation (at most rho)', low=0.0,
+                             high=1.0, low_open=True)
+    rho_reset_iteration: int = setting(25, 'R: at iteration R, ρ returns to its initial value',
+                                       equation='eq. (11b)', low=0, high=MAX_ITERATIONS)
     # --- ants that get stuck, and engineering
-    step_limit_factor: float = 1.5
-    """Once a path is known, abandon an ant after factor × (best path moves) steps;
-    0 = never (classic ACO: every ant walks until it arrives) [-]."""
-    local_search: bool = True
-    """Straighten the best ants' paths on the grid each iteration (not in the paper)."""
-    local_search_ants: int = 1
-    """How many of the shortest ants of an iteration get the local search [-]."""
-    elitist: bool = True
-    """Deposit on the best-so-far path (True) or the iteration best (False)."""
-    time_budget: float = 0.0
-    """Stop after this wall time with the best path so far; 0 = no limit [s]."""
+    step_limit_factor: float = setting(1.5, 'Once a path is known, abandon an ant after '
+                                       'factor × (best path moves) steps (0: never, classic '
+                                       'ACO: every ant walks until it arrives; else >= 1)',
+                                       low=0.0, high=MAX_MAGNITUDE)
+    local_search: bool = setting(True, "Straighten the best ants' paths on the grid each "
+                                 'iteration (not in the paper)', unit='')
+    local_search_ants: int = setting(1, 'How many of the shortest ants of an iteration get the '
+                                     'local search', low=1, high=MAX_ANTS)
+    elitist: bool = setting(True, 'Deposit on the best-so-far path (True) or the iteration '
+                            'best (False)', unit='')
+    time_budget: float = setting(0.0, 'Stop after this wall time with the best path so far (0: '
+                                 'no limit)', unit='s', low=0.0, high=MAX_MAGNITUDE)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -112,46 +190,20 @@ class Settings:
                     raise SettingsError(f'{f.name} must be a number, got {value!r}')
                 if not math.isfinite(value):
                     raise SettingsError(f'{f.name} must be finite, got {value}')
-            elif kind in (bool, str) and not isinstance(value, kind):
+            elif kind is int:
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise SettingsError(f'{f.name} must be an integer, got {value!r}')
+            elif not isinstance(value, kind):
                 raise SettingsError(f'{f.name} must be a {kind.__name__}, got {value!r}')
-        if self.algorithm not in ALGORITHMS:
-            raise SettingsError(f'algorithm must be one of {ALGORITHMS}, '
-                                f'got {self.algorithm!r}')
-        if self.aco_heuristic not in ACO_HEURISTICS:
-            raise SettingsError(f'aco_heuristic must be one of {ACO_HEURISTICS}, '
-                                f'got {self.aco_heuristic!r}')
-        _at_least(self, 'ants', 1)
-        _at_least(self, 'iterations', 1)
-        if self.ants > MAX_ANTS or self.iterations > MAX_ITERATIONS:
-            raise SettingsError(f'at most {MAX_ANTS} ants and {MAX_ITERATIONS} iterations, got '
-                                f'{self.ants} and {self.iterations}')
-        _at_least(self, 'rho_reset_iteration', 0)
-        _at_least(self, 'local_search_ants', 1)
-        for name in ('alpha', 'beta', 'Q', 'Q_auto_factor', 'K', 'xi_att', 'eta_rep',
-                     'repulsion_range',
-                     'corridor_margin', 'tau0', 'worst_penalty', 'time_budget'):
-            if getattr(self, name) < 0:
-                raise SettingsError(f'{name} must not be negative, got {getattr(self, name)}')
-        for name in ('q0', 'initial_jitter', 'tau_reset_factor'):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise SettingsError(f'{name} must be in [0, 1], got {getattr(self, name)}')
-        for name in ('local_rate', 'tau_shrink', 'rho_decay'):
-            if not 0.0 < getattr(self, name) < 1.0:
-                raise SettingsError(f'{name} must be in (0, 1), got {getattr(self, name)}')
-        if not 0.0 < self.rho <= 1.0:
-            raise SettingsError(f'rho must be in (0, 1], got {self.rho}')
-        if not 0.0 < self.rho_min <= self.rho:
+            spec_of(f).check(f.name, value)
+        # Rules between fields (each field's own range is in its Spec).
+        if not self.rho_min <= self.rho:
             raise SettingsError(f'rho_min must be in (0, rho={self.rho}], got {self.rho_min}')
-        if not 0.0 < self.tau_min < self.tau_max:
+        if not self.tau_min < self.tau_max:
             raise SettingsError(f'need 0 < tau_min < tau_max, got tau_min={self.tau_min}, '
                                 f'tau_max={self.tau_max}')
         if self.tau0 > self.tau_max:
             raise SettingsError(f'tau0 must not exceed tau_max={self.tau_max}, got {self.tau0}')
-        if self.corridor_pheromone < 1.0:
-            raise SettingsError('corridor_pheromone C must be at least 1 (the paper: C > 1), '
-                                f'got {self.corridor_pheromone}')
-        if self.decay < 1.0:
-            raise SettingsError(f'decay must be at least 1 (the paper: ξ > 1), got {self.decay}')
         if self.step_limit_factor != 0.0 and self.step_limit_factor < 1.0:
             raise SettingsError('step_limit_factor must be 0 (no limit) or at least 1, got '
                                 f'{self.step_limit_factor}')
@@ -162,12 +214,6 @@ class Settings:
         if unknown:
             raise SettingsError(f'unknown settings: {sorted(unknown)}')
         return replace(self, **changes)
-
-
-def _at_least(s: Settings, name: str, low: int) -> None:
-    value = getattr(s, name)
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise SettingsError(f'{name} must be an integer >= {low}, got {value!r}')
 
 
 #: The tuned default: PFACO plus a grid local search of the iteration best.

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 import os
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy import ndimage
@@ -338,20 +338,56 @@ def _opt_point(value: Any, ndim: int, key: str) -> Optional[np.ndarray]:
 
 
 def _check_geometry(bounds_min, bounds_max, resolution, robot_radius):
-    lo = _vector(bounds_min, 'bounds.min')
-    hi = _vector(bounds_max, 'bounds.max')
-    if lo.size != hi.size:
-        raise WorldError(f'bounds.min has {lo.size} coordinates but bounds.max has {hi.size}')
-    if np.any(hi <= lo):
-        raise WorldError(f'bounds.max {hi.tolist()} must exceed bounds.min {lo.tolist()} '
-                         'on every axis')
-    res = _number(resolution, 'resolution')
-    if res <= 0:
-        raise WorldError(f"'resolution' must be positive, got {res}")
+    lo, hi, res = check_bounds(_vector(bounds_min, 'bounds.min'),
+                               _vector(bounds_max, 'bounds.max'),
+                               _number(resolution, 'resolution'))
     radius = _number(robot_radius, 'robot_radius')
     if radius < 0:
         raise WorldError(f"'robot_radius' must not be negative, got {radius}")
     return lo, hi, res, radius
+
+
+def check_bounds(bounds_min: Sequence[float], bounds_max: Sequence[float], resolution: float,
+                 *, names: Tuple[str, str] = ('bounds.min', 'bounds.max'),
+                 ndim: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray, float]:
+    """Return the corners and resolution of a grid's volume, or say what is wrong.
+
+    The one rule for every grid volume (world files, clouds, markers, the node's
+    ``bounds_min``/``bounds_max``/``resolution`` parameters); with :func:`grid_shape`
+    for its cell count.
+
+    Parameters
+    ----------
+    bounds_min, bounds_max : array_like, shape (ndim,)
+        Corners of the volume [m].
+    resolution : float
+        Cell edge [m].
+    names : tuple of str
+        How the caller calls the two corners, for the messages.
+    ndim : int, optional
+        The number of coordinates both corners must have.
+
+    Raises
+    ------
+    WorldError
+        Wrong number of coordinates, a NaN or infinite corner, a corner not below the
+        other on every axis, or a resolution that is not a positive number.
+    """
+    a, b = names
+    lo, hi = np.asarray(bounds_min, dtype=float), np.asarray(bounds_max, dtype=float)
+    if ndim is not None and (lo.size != ndim or hi.size != ndim):
+        raise WorldError(f'{a} and {b} need {ndim} values [x, y, z], got {lo.size} and '
+                         f'{hi.size}')
+    if lo.size != hi.size:
+        raise WorldError(f'{a} has {lo.size} coordinates but {b} has {hi.size}')
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise WorldError(f'{a} and {b} must be finite, got {lo.tolist()} and {hi.tolist()}')
+    if np.any(hi <= lo):
+        raise WorldError(f'{b} {hi.tolist()} must exceed {a} {lo.tolist()} on every axis')
+    res = float(resolution)
+    if not math.isfinite(res) or res <= 0:
+        raise WorldError(f'resolution must be positive, got {res}')
+    return lo, hi, res
 
 
 def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
@@ -371,8 +407,8 @@ def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
     shape = tuple(int(max(1, math.ceil(s - _EPS))) for s in spans)
     cells = math.prod(shape)
     if cells > max_cells:
-        raise WorldTooLargeError(f'the world would have {cells} cells {shape}, more than the '
-                                 f'limit of {max_cells}; use a coarser resolution')
+        raise WorldTooLargeError(f'the world would have {cells} cells {shape}, more than '
+                                 f'the limit max_cells={max_cells}; use a coarser resolution')
     return shape
 
 
