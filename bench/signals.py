@@ -107,6 +107,14 @@ class Node:
         self._exited.wait(10.0)
         return None
 
+    def reap(self) -> bool:
+        """Make sure the node is gone (SIGKILL); return True if it was still running."""
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            return False
+        return True
+
     def output(self) -> str:
         self.log.seek(0)
         text = self.log.read()
@@ -222,6 +230,8 @@ def main(argv: Optional[List[str]] = None) -> int:
             sig = signal.SIGINT if kind.startswith('SIGINT') else signal.SIGTERM
             took = node.stop(sig, args.hang)
             out = node.output()
+            if node.reap():     # a stray node would answer the next cycle's calls
+                missed += ', still running after its exit code (killed)'
             row = rows[kind][phase]
             row.append((took, node.code, 'Traceback' in out))
             if took is None or node.code != 0 or took > 2.0 or 'Traceback' in out or missed:
