@@ -9,10 +9,19 @@ batch slower than ``--slow`` seconds the table shows when the node first showed 
 had received a later goal of the batch (the plan of an earlier goal cancelled, or a plan
 of a later goal answered) and how long the newest goal's planning itself took.
 
+With ``--map-rate`` the world (paper_city's boxes as ``obstacle_markers``) is republished
+at that rate beside the goals, as a mapper would. Every plan status carries the goal's
+stamp, when the node's callback took it (``goal_received``) and when its plan started
+(``plan_started``), so the summary gives, over every goal whose plan started, the delay
+from publication to callback and from publication to the plan's start (median, p90, p99,
+max), and the bursts whose newest goal got no plan.
+
 Usage (after ``make build``; loopback DDS only)::
 
     source .venv/bin/activate && source install/setup.bash
-    python3 bench/storm_timeline.py                # 300 batches of 10 at 200 Hz
+    python3 bench/storm_timeline.py                  # 100 bursts of 10 at 200 Hz (~1 min)
+    python3 bench/storm_timeline.py --map-rate 5     # ... with the map republished at 5 Hz
+    python3 bench/storm_timeline.py --minutes 5 --map-rate 5    # the 5-minute run
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
 import time
 from typing import List, Optional
 
@@ -33,7 +43,13 @@ class TimelineClient(Client):
 
     def __init__(self, context) -> None:
         self.timeline: List[tuple] = []
+        #: The key-values of every plan status (goal_stamp, goal_received, plan_started).
+        self.delays: List[dict] = []
         super().__init__(context)
+        from geometry_msgs.msg import PoseStamped
+        from visualization_msgs.msg import MarkerArray
+        self.markers_pub = self.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
+        self.start_pub = self.node.create_publisher(PoseStamped, '/start_pose', 10)
 
     def _on_diagnostics(self, msg) -> None:
         now = time.perf_counter()
@@ -42,12 +58,54 @@ class TimelineClient(Client):
                 v = {kv.key: kv.value for kv in s.values}
                 self.timeline.append((now, v.get('goal_stamp'), v.get('error_code'),
                                       float(v.get('planning_time_s', 'nan'))))
+                self.delays.append(v)
         super()._on_diagnostics(msg)
+
+
+def city_markers(world):
+    """Return the boxes of ``world`` as an ``obstacle_markers`` MarkerArray of cubes."""
+    from visualization_msgs.msg import Marker, MarkerArray
+    out = MarkerArray()
+    for k, (lo, hi) in enumerate(world.boxes):
+        m = Marker(ns='city', id=k, type=Marker.CUBE, action=Marker.ADD)
+        m.header.frame_id = 'map'
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = ((lo + hi) / 2.0).tolist()
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = (hi - lo).tolist()
+        out.markers.append(m)
+    return out
+
+
+def seconds(stamp: str) -> float:
+    """Return a ``sec.nanosec`` stamp as seconds."""
+    sec, _, nsec = stamp.partition('.')
+    return int(sec) + int(nsec) * 1e-9
+
+
+def delay_table(delays: List[dict], stamps: set) -> Table:
+    """Return the publication-to-callback and -to-plan-start delays of our goals."""
+    got = {}
+    for v in delays:   # a rerun on a new world repeats a goal: keep its first start
+        g = v.get('goal_stamp')
+        if g in stamps and v.get('plan_started') and g not in got:
+            got[g] = v
+    table = Table(['from publication to', 'goals', 'median', 'p90', 'p99', 'max'],
+                  title='Delays of goals whose plan started')
+    for key, what in (('goal_received', 'the callback'), ('plan_started', 'the plan start')):
+        d = np.array([seconds(v[key]) - seconds(g) for g, v in got.items() if v.get(key)])
+        if d.size:
+            table.add(what, d.size, *(f'{1000 * x:.0f} ms' for x in (
+                np.median(d), np.percentile(d, 90), np.percentile(d, 99), d.max())))
+    return table
 
 
 def main(argv: Optional[List[str]] = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    p.add_argument('--batches', type=int, default=300)
+    p.add_argument('--batches', type=int, default=100)
+    p.add_argument('--minutes', type=float, default=0.0,
+                   help='run this long instead of --batches bursts')
+    p.add_argument('--map-rate', type=float, default=0.0,
+                   help='republish the world as obstacle_markers at this rate [Hz]')
     p.add_argument('--batch', type=int, default=10, help='goals per batch')
     p.add_argument('--rate', type=float, default=200.0, help='goals per second in a batch')
     p.add_argument('--slow', type=float, default=1.0, help='report batches slower than [s]')
@@ -60,11 +118,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     import rclpy
     from rclpy.context import Context
 
+    from pfaco_ros import conversions as conv
     from pfaco_ros.core.planner import Planner
     from pfaco_ros.core.world import load_world_file
     from pfaco_ros.resources import default_world_path
 
-    planner = Planner(load_world_file(default_world_path()))
+    world = load_world_file(default_world_path())
+    planner = Planner(world)
     node = NodeProcess(node_executable(None), [
         '--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10',
         '-p', 'max_planning_time:=10.0'])
@@ -76,8 +136,24 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         if not client.client.wait_for_service(timeout_sec=60.0):
             raise SystemExit('plan_path did not appear within 60 s')
-        bar = progress(total=args.batches, desc='batches', unit='batch')
-        for _ in range(args.batches):
+        halt = threading.Event()
+        mapper = None
+        if args.map_rate > 0:
+            markers = city_markers(world)
+            # Worlds from messages have no default start: give the node one.
+            start = conv.point_to_pose(world.start, 'map', client.node.get_clock().now().to_msg())
+            client.start_pub.publish(start)
+
+            def stream_map():
+                while not halt.wait(1.0 / args.map_rate):
+                    client.markers_pub.publish(markers)
+
+            mapper = threading.Thread(target=stream_map, daemon=True)
+            mapper.start()
+        end = time.perf_counter() + 60.0 * args.minutes
+        total = None if args.minutes else args.batches
+        bar = progress(total=total, desc='batches', unit='batch')
+        while (time.perf_counter() < end) if args.minutes else (len(batches) < args.batches):
             goals = reachable_points(planner, args.batch, rng)
             seen = len(client.plans)
             t0 = time.perf_counter()
@@ -91,6 +167,9 @@ def main(argv: Optional[List[str]] = None) -> int:
             batches.append((t0, time.perf_counter() - t0, stamps, ok))
             bar.update()
         bar.close()
+        halt.set()
+        if mapper is not None:
+            mapper.join(2.0)
     finally:
         client.close()
         rclpy.try_shutdown(context=ctx)
@@ -116,6 +195,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                f'the newest goal; node exit code {exit_code}')
     print()
     print(table.text())
+    print()
+    print(delay_table(client.delays, {s for b in batches for s in b[2]}).text())
+    setup = np.array([t for _, t in client.worlds])
+    if setup.size:
+        print(f'worlds prepared by the node: {setup.size}, Planner(world) median '
+              f'{1000 * np.median(setup):.0f} ms, max {1000 * setup.max():.0f} ms')
+    print(f'bursts without a plan for their newest goal: {sum(not b[3] for b in batches)} of '
+          f'{len(batches)}; measured while the machine was shared')
     print(f'command: {command_line()}')
     return 0
 

@@ -55,6 +55,8 @@ MAX_MARKER_VOXELS = 200_000
 CONVERGENCE_FIELDS = ('plan_id', 'iteration', 'best_length', 'iteration_best', 'mean_length',
                       'worst_length', 'arrived', 'rho', 'elapsed')
 
+#: Points of a cloud converted at a time.
+CLOUD_CHUNK = 1 << 20
 _EPS = 1e-9
 _FLOAT_TYPES = {PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8'}
 
@@ -182,11 +184,11 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
     Fields x, y and z must be FLOAT32 or FLOAT64 (any offsets, any ``point_step``,
     either byte order); ``point_step``, ``row_step`` and the data length must agree.
     """
-    return np.stack(_cloud_columns(msg), axis=1)
+    return np.stack([c.astype(np.float64) for c in _cloud_columns(msg)], axis=1)
 
 
 def _cloud_columns(msg: PointCloud2) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the x, y and z columns of a cloud, each shape (N,), float64."""
+    """Return the x, y and z columns of a cloud, each shape (N,): strided views, no copy."""
     names = [f.name for f in msg.fields]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:   # which one is meant is ambiguous: refuse rather than pick one
@@ -234,7 +236,7 @@ def _cloud_columns(msg: PointCloud2) -> Tuple[np.ndarray, np.ndarray, np.ndarray
         # A strided view of one field over every point: no per-point work in Python.
         view = np.ndarray((count,), dtype=np.dtype(fmt), buffer=buf, offset=off,
                           strides=(step,))
-        cols.append(view.astype(np.float64))
+        cols.append(view)
     return cols[0], cols[1], cols[2]
 
 
@@ -270,20 +272,28 @@ def cloud_to_world(msg: PointCloud2, *, map_frame: str = 'map', bounds_min: Sequ
     lo, hi, res, shape = _grid_geometry(bounds_min, bounds_max, resolution, max_cells)
     cols = _cloud_columns(msg)
     count = len(cols[0])
-    finite = np.isfinite(cols[0]) & np.isfinite(cols[1]) & np.isfinite(cols[2])
-    inside = finite.copy()
-    for c, a, b in zip(cols, lo, hi):
-        inside &= (c >= a - _EPS) & (c <= b + _EPS)
-    flat = np.zeros(int(inside.sum()), dtype=np.int64)
-    for c, a, n, stride in zip(cols, lo, shape, np.cumprod((1,) + shape[:0:-1])[::-1]):
-        i = np.floor((c[inside] - a) / res + _EPS).astype(np.int64)
-        np.clip(i, 0, n - 1, out=i)
-        flat += i * int(stride)
     raw = np.zeros(shape, dtype=bool)
-    raw.reshape(-1)[flat] = True
-    n_finite = int(finite.sum())
-    summary = CloudSummary(points=count, used=len(flat), non_finite=count - n_finite,
-                           outside=n_finite - len(flat))
+    flat_raw = raw.reshape(-1)
+    strides = np.cumprod((1,) + shape[:0:-1])[::-1]
+    n_finite = used = 0
+    # In chunks: the work and the extra memory stay proportional to a chunk, not to the
+    # cloud (10^7 points: 3 float64 columns alone would be 240 MB).
+    for first in range(0, count, CLOUD_CHUNK):
+        chunk = [c[first:first + CLOUD_CHUNK].astype(np.float64) for c in cols]
+        finite = np.isfinite(chunk[0]) & np.isfinite(chunk[1]) & np.isfinite(chunk[2])
+        inside = finite.copy()
+        for c, a, b in zip(chunk, lo, hi):
+            inside &= (c >= a - _EPS) & (c <= b + _EPS)
+        flat = np.zeros(int(inside.sum()), dtype=np.int64)
+        for c, a, n, stride in zip(chunk, lo, shape, strides):
+            i = np.floor((c[inside] - a) / res + _EPS).astype(np.int64)
+            np.clip(i, 0, n - 1, out=i)
+            flat += i * int(stride)
+        flat_raw[flat] = True
+        n_finite += int(finite.sum())
+        used += len(flat)
+    summary = CloudSummary(points=count, used=used, non_finite=count - n_finite,
+                           outside=n_finite - used)
     world = World.from_voxels(raw, origin=lo, resolution=res, robot_radius=robot_radius,
                               frame_id=map_frame, name='PointCloud2', max_cells=max_cells)
     return world, summary

@@ -87,6 +87,8 @@ class _Job:
     done: threading.Event = field(default_factory=threading.Event)
     response: Optional[Path] = None
     reruns: int = 0
+    #: When the node's callback took the request (``sec.nanosec``, the node's clock).
+    received: str = ''
 
 
 @dataclass(frozen=True)
@@ -179,6 +181,9 @@ class PlannerNode(Node):
         self.add_post_set_parameters_callback(self._apply_parameters)
 
         self._topics = MutuallyExclusiveCallbackGroup()
+        # Poses apart from worlds: a goal is taken while a map or cloud is converted
+        # (tens of ms to seconds), in order with the start poses.
+        self._poses = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
         self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, _latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
@@ -187,8 +192,10 @@ class PlannerNode(Node):
                                           _reliable(1))
         self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
                                         self._on_obstacle_markers, _reliable(10))
-        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10))
-        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10))
+        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10),
+                                      self._poses)
+        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10),
+                                     self._poses)
         self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
                                                qos_overriding_options=_overrides())
         self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
@@ -211,12 +218,13 @@ class PlannerNode(Node):
             f"service '{self._service.srv_name}', goals on '{self._goal_sub.topic_name}'")
 
     # ------------------------------------------------------------------ QoS
-    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile):
+    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile,
+               group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         events = SubscriptionEventCallbacks(
             incompatible_qos=lambda info: self._on_incompatible_qos(topic, qos, info),
             message_lost=lambda info: self._on_message_lost(topic, qos, info))
-        kwargs = dict(callback_group=self._topics, qos_overriding_options=_overrides())
+        kwargs = dict(callback_group=group or self._topics, qos_overriding_options=_overrides())
         try:
             return self.create_subscription(msg_type, topic, callback, qos,
                                             event_callbacks=events, **kwargs)
@@ -385,7 +393,8 @@ class PlannerNode(Node):
         with self._wake:
             if self._stop.is_set():
                 return
-            job = _Job(next(self._ids), 'topic', msg, self._start, cfg.goal_tolerance)
+            job = _Job(next(self._ids), 'topic', msg, self._start, cfg.goal_tolerance,
+                       received=conv.format_stamp(self._now()))
             self._topic_job = job
             if self._current is not None and self._current.source == 'topic':
                 self._cancel_locked('goal')
@@ -520,6 +529,8 @@ class PlannerNode(Node):
              planner: Optional[Planner]) -> None:
         cfg = self._config
         values = self._job_values(job, cfg)
+        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
+        values['plan_started'] = conv.format_stamp(self._now())
         result: Optional[PlanResult] = None
         error: Optional[PlanningError] = None
         goal_q = None
@@ -585,6 +596,7 @@ class PlannerNode(Node):
         cfg = cfg or self._config
         return {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
                 'goal_stamp': conv.format_stamp(job.goal.header.stamp),
+                'goal_received': job.received,
                 'world_reruns': job.reruns}
 
     def _finish(self, job: _Job, state: Optional[_WorldState], *,

@@ -31,6 +31,13 @@ from typing import Callable, List, Optional
 
 #: Longest single wait of the spin loop [s]: a stop request is seen within this time.
 SPIN_PERIOD = 0.1
+#: How long a thread may hold the interpreter before another one waiting for it gets it
+#: [s] (Python's default is 5 ms). The executor's threads wait for the interpreter while
+#: the planner thread or a map conversion runs Python; with 5 ms slices a goal waited
+#: p99 206-218 ms, at most 0.45-0.68 s between its publication and its callback (200 Hz
+#: bursts beside a map at 5 Hz, bench/storm_timeline.py); with 0.5 ms, p99 63-75 ms, at
+#: most 129-146 ms (docs/robustness.md, "Goal latency").
+GIL_SWITCH_INTERVAL = 0.0005
 #: Seconds after the first signal at which the process exits by force if the clean stop
 #: has not finished (a last resort: the clean path takes well under a second).
 FORCED_EXIT_AFTER = 1.5
@@ -101,6 +108,7 @@ def main(args: Optional[List[str]] = None) -> int:
     if stop.event.is_set():              # stopped while importing: nothing to clean up
         return 0
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     node = None
     executor = MultiThreadedExecutor(num_threads=planner.EXECUTOR_THREADS)
     code = 0

@@ -9,6 +9,7 @@ from numpy.testing import assert_allclose
 from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
                                    StartOutsideMapError)
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import MAX_ITERATIONS, Settings
 from pfaco_ros.core.world import World
 from pfaco_ros.plan import main as cli_main
 import pytest
@@ -122,3 +123,20 @@ def test_smoothed_paths_stay_free_where_they_graze_corners(city, paper_city):
         planned += 1
         assert city.checker.path_free(r.path), (a, b)
         assert city.checker.path_free(r.path[-2:]) and city.checker.path_free(r.path[:2])
+
+
+@pytest.mark.parametrize('extreme', [
+    # Every gain, bound and exponent at the top of its range at once ...
+    dict(tau_max=1e6, tau_min=1e-6, alpha=10.0, beta=10.0, K=1e6, xi_att=1e6, eta_rep=1e6,
+         Q=1e9, corridor_pheromone=1e6, tau0=1e6, decay=1e6),
+    # ... and a flat field with sharp pheromone contrast (the ants walk almost at random).
+    dict(tau_max=1e6, tau_min=1e-6, alpha=10.0, beta=10.0, K=0.0, xi_att=0.0, eta_rep=1e6),
+], ids=['all at the top', 'flat field'])
+def test_values_at_the_ends_of_their_ranges_keep_the_colony_finite_and_stoppable(
+        city, paper_city, extreme):
+    """colony.tau_max = 1e308 stalled the ants for good; the ranges now keep them going."""
+    settings = Settings(ants=10, iterations=MAX_ITERATIONS).replace(**extreme)
+    result = city.plan(paper_city.start, paper_city.goal, settings=settings, seed=0,
+                       time_budget=0.3, smooth=False)
+    assert result.stopped_by == 'timeout' and np.isfinite(result.length)
+    assert city.checker.path_free(result.path)
