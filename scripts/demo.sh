@@ -23,6 +23,8 @@ node=$!
 stop_node() {
   if kill -0 "$node" 2>/dev/null; then
     kill -INT "$node" 2>/dev/null || true
+    sleep 3
+    kill -KILL "$node" 2>/dev/null || true
     wait "$node" 2>/dev/null || true
   fi
 }
@@ -34,7 +36,16 @@ client_rc=0
 "$bin/plan_client" --start 1 -4 1 --goal 5 17 3 --timeout "$timeout_s" --plot "$out" \
   || client_rc=$?
 
+# One SIGINT must be enough; never wait forever if it is not (then SIGKILL, exit 1).
 kill -INT "$node"
+for _ in $(seq 100); do
+  kill -0 "$node" 2>/dev/null || break
+  sleep 0.1
+done
+if kill -0 "$node" 2>/dev/null; then
+  echo "demo: planner_node still running 10 s after SIGINT; killing it" >&2
+  kill -KILL "$node" 2>/dev/null || true
+fi
 node_rc=0
 wait "$node" || node_rc=$?
 trap - EXIT
