@@ -285,14 +285,10 @@ def threat_exposure(path: np.ndarray, boxes: np.ndarray, *, eta: float, rho0: fl
     return float(np.sum(0.5 * (u[:-1] + u[1:]) * seg))
 
 
-def path_length(path: np.ndarray) -> float:
-    """Length [m] of a polyline (N, d)."""
-    path = np.asarray(path, dtype=float)
-    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()) if len(path) > 1 else 0.0
-
-
 def path_cost(path: np.ndarray, boxes: np.ndarray, *, eta: float, rho0: float) -> float:
     """Cost = length + threat exposure (see :func:`threat_exposure`)."""
+    from pfaco_ros.core.polyline import path_length
+
     return path_length(path) + threat_exposure(path, boxes, eta=eta, rho0=rho0)
 
 
@@ -414,6 +410,8 @@ def _ompl_solve_here(checker, lower, upper, start, goal, planner: str, time_limi
     from ompl import geometric as og
     from ompl import util as ou
 
+    from pfaco_ros.core.polyline import path_length as polyline_length
+
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)
     ou.RNG.setSeed(int(seed))
     ndim = len(start)
@@ -481,7 +479,7 @@ def _ompl_solve_here(checker, lower, upper, start, goal, planner: str, time_limi
     path = ss.getSolutionPath()
     pts = np.array([[st[i] for i in range(ndim)] for st in path.getStates()], dtype=float)
     out['path'] = pts
-    out['length'] = path_length(pts)
+    out['length'] = polyline_length(pts)
     out['valid'] = bool(checker.path_free(pts))
     return out
 
@@ -541,14 +539,16 @@ def select_scenarios(scenarios: list, n: int) -> list:
 
 
 # -------------------------------------------------------------------- misc
-def warm_up(planner_obj, start, goal) -> None:
-    """Compile the numba kernels (A*, ACO, PFACO, smoothing) before anything is timed."""
-    from pfaco_ros.core.settings import Settings
+def warm_up(planner_obj) -> None:
+    """Compile the kernels (core's warm-up) and compute this world's default field.
 
-    tiny = Settings(ants=2, iterations=2)
-    planner_obj.plan(start, goal, planner='astar', smooth=True, seed=0)
-    for algo in ('aco', 'pfaco'):
-        planner_obj.plan(start, goal, planner=algo, settings=tiny, seed=0, smooth=True)
+    So neither numba's compile nor the first field of the world is in a timed plan.
+    """
+    from pfaco_ros.core.settings import Settings
+    from pfaco_ros.core.warmup import warm_up as compile_kernels
+
+    compile_kernels()
+    planner_obj.repulsion(Settings())
 
 
 def colony_time(result) -> float:

@@ -38,6 +38,7 @@ from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.movingai import load_any, load_scenarios
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PRESETS
+from pfaco_ros.core.warmup import warm_up
 
 PLANNER_NAMES = {'pfaco': 'PFACO', 'aco': 'ACO', 'astar': 'A*'}
 
@@ -220,11 +221,8 @@ def main(argv=None) -> int:
     if not maps:
         raise SystemExit(f'no Moving AI maps found under {args.data_dir}')
     total = sum(args.n2d if d == 2 else args.n3d for _, _, d in maps)
-    # Compile the kernels on a small map first, so the first timed scenario is fair.
-    small = min(maps, key=lambda m: m[0].stat().st_size)
-    wmin = load_any(str(small[0]))
-    first = bl.select_scenarios(load_scenarios(str(small[1])), 1)[0]
-    bl.warm_up(Planner(wmin), np.asarray(first.start, float), np.asarray(first.goal, float))
+    # Compile the kernels first, so the first timed scenario is fair.
+    warm_up()
     print(f'{len(maps)} maps, {total} scenarios; planners A* + {", ".join(planners)}; '
           + '; '.join(f'{PLANNER_NAMES[p]}: {bl.settings_diff(colony_settings(args, p))}'
                       for p in planners)

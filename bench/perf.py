@@ -602,7 +602,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     world = load_world_file(args.world)
     P = Planner(world)
-    bl.warm_up(P, world.start, world.goal)
+    bl.warm_up(P)
     print(f'sections: {", ".join(args.sections)}; PFACO settings: '
           f'{bl.settings_diff(paper_settings(args))}')
     shared: dict = {}

@@ -437,7 +437,7 @@ def main(argv=None) -> int:
     print(f'world {world.name}: {world.shape} cells of {world.resolution} m, '
           f'{world.free_count} free, robot_radius {world.robot_radius} m, '
           f'start {start.tolist()} goal {goal.tolist()}; prepared in {P.setup_time:.3f} s')
-    bl.warm_up(P, start, goal)
+    bl.warm_up(P)
     runs = variants([v for v in args.variants.split(',') if v], args.ants, args.iterations)
     colonies = run_colonies(P, start, goal, runs, args)
     astar = run_astar(P, start, goal, args)

@@ -27,6 +27,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray
 
 from . import conversions as conv
+from .core.polyline import path_length
 from .core.result import IterationStats
 
 EXIT_OK, EXIT_NO_PATH, EXIT_NO_ANSWER = 0, 1, 2
@@ -110,7 +111,7 @@ def plot_received(world, path: np.ndarray, history: Sequence[IterationStats],
     from .plotting import write_figure
 
     pts = path[:, :world.ndim]
-    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    length = path_length(pts)
     write_figure(world, [pts], [f'plan {length:.2f} m'], title or 'plan from planner_node',
                  history, filename, best_label='colony best so far (grid path)',
                  convergence_title='convergence (from ~/convergence)',
@@ -169,7 +170,7 @@ def _call(node: Node, args) -> int:
         print(f"plan_client: no path: {status.get('_message', 'see the planner log')}")
         return EXIT_NO_PATH
     path = conv.path_to_points(path_msg)
-    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    length = path_length(path)
     line = f'plan: length {length:.3f} m, {len(path)} poses'
     if status:
         line += (f", {status.get('iterations', '?')} iterations, convergence iteration "

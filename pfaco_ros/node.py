@@ -57,6 +57,7 @@ from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningErro
                           SettingsError)
 from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
+from .core.warmup import warm_up
 from .core.world import load_world_file, World
 from .goal_tolerance import resolve_goal
 from .parameters import all_specs, NodeConfig
@@ -460,11 +461,8 @@ class PlannerNode(Node):
         cfg = self._config
         t0 = time.perf_counter()
         try:
-            world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[3.0, 3.0, 3.0],
-                                     resolution=1.0)
-            Planner(world).plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=cfg.planner,
-                                settings=cfg.settings.replace(ants=2, iterations=2), seed=0,
-                                smooth=cfg.smooth, cancel=self._stop.is_set)
+            warm_up((cfg.planner,), settings=cfg.settings, smooth=cfg.smooth,
+                    cancel=self._stop.is_set)
         except (PlanningError, TypeError, ValueError) as exc:
             self.get_logger().debug(f'warm-up plan failed: {exc}')
         self.get_logger().debug(f'warm-up took {time.perf_counter() - t0:.2f} s')

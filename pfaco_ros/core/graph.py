@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .polyline import path_length
 from .world import World
 
 
@@ -83,10 +84,7 @@ class GridGraph:
 
     def path_length(self, flat: np.ndarray) -> float:
         """Return the length [m] of a path of padded flat indices."""
-        pts = self.points(flat)
-        if len(pts) < 2:
-            return 0.0
-        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        return path_length(self.points(flat))
 
     def is_valid_path(self, flat: np.ndarray) -> bool:
         """Return True if consecutive nodes of ``flat`` are joined by allowed moves."""

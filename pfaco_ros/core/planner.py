@@ -20,9 +20,10 @@ from .colony import Colony, padded_repulsion, Scratch
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
+from .polyline import drop_zero_segments, path_length
 from .result import IterationStats, PlanResult
 from .settings import Settings
-from .smoothing import path_length, smooth_path
+from .smoothing import smooth_path
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -214,8 +215,5 @@ def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) ->
     """
     if len(centres) == 1:                 # same cell: straight across it
         centres = centres[:0]
-    pts = np.vstack([start, centres, goal])
-    keep = np.ones(len(pts), dtype=bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12
-    pts = pts[keep]
+    pts = drop_zero_segments(np.vstack([start, centres, goal]))
     return pts if len(pts) >= 2 else np.vstack([start, goal])

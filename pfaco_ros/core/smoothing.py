@@ -18,6 +18,7 @@ from typing import Optional
 import numpy as np
 
 from .collision import CollisionChecker
+from .polyline import drop_zero_segments, path_length
 
 #: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
 #: must pass the exact check too, even where a segment grazes an obstacle's corner.
@@ -39,14 +40,6 @@ def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
     pts = _string_pull(pts, checker)
     pts = _random_shortcuts(pts, checker, rng, shortcuts)
     return _reduce_vertices(pts, checker)
-
-
-def path_length(points: np.ndarray) -> float:
-    """Length [m] of a polyline (N, ndim)."""
-    pts = np.asarray(points, dtype=float)
-    if len(pts) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
 
 def _string_pull(pts: np.ndarray, checker: CollisionChecker) -> np.ndarray:
@@ -80,7 +73,7 @@ def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker,
             continue
         if checker.segment_free(a, b, MARGIN):
             pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
-    return _drop_duplicates(pts)
+    return drop_zero_segments(pts)
 
 
 def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker) -> np.ndarray:
@@ -95,10 +88,3 @@ def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker) -> np.ndarray:
             else:
                 k += 1
     return pts
-
-
-def _drop_duplicates(pts: np.ndarray) -> np.ndarray:
-    keep = np.ones(len(pts), dtype=bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12
-    keep[-1] = True
-    return pts[keep]

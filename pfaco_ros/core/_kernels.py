@@ -1,0 +1,546 @@
+"""Compiled kernels of the colony: ant walks, loop removal, updates, local search.
+
+The Python side (:mod:`pfaco_ros.core.colony`) holds the state and the
+algorithm's control flow; this module holds only the numba loops, as
+scikit-image keeps its ``_mcp`` kernels apart from ``spath``. The kernels take
+a few named bundles instead of long positional lists, so two swapped floats
+cannot pass silently:
+
+* :class:`GraphArrays`: the move graph (masks, offsets, costs, directions);
+* :class:`AntParams`: one iteration's walk parameters (mode, α, β, q0, ...);
+* :class:`Pheromone`: the stored pheromone and its lazy evaporation factor;
+* :class:`Work`: per-cell scratch arrays, the random state and the stop flag.
+
+Every kernel is compiled with ``cache=True``: ``make build`` fills the cache
+of the installed package (see ``pfaco_ros.core.warmup``).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+#: Heuristic modes of :class:`AntParams`: ACO with η = 1/d to the goal, ACO with
+#: η = 1/d_ij (step length), PFACO (eq. 9).
+MODE_ACO_GOAL = 0
+MODE_ACO_STEP = 1
+MODE_PFACO = 2
+
+_U1 = np.uint64(0x9E3779B97F4A7C15)
+_U2 = np.uint64(0xBF58476D1CE4E5B9)
+_U3 = np.uint64(0x94D049BB133111EB)
+_FAST = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}   # no 'nnan'/'ninf': inf is used
+
+
+class GraphArrays(NamedTuple):
+    """The move graph as the kernels read it (see :class:`graph.GridGraph`)."""
+
+    mask: np.ndarray
+    """Allowed-move bits per padded flat cell, uint32."""
+    deltas: np.ndarray
+    """Flat index offset of each move, int64 (M,)."""
+    costs: np.ndarray
+    """Length of each move [m], float64 (M,)."""
+    unit: np.ndarray
+    """Unit direction of each move, float64 (M, ndim)."""
+    vecs: np.ndarray
+    """Moves in cells, int64 (M, ndim)."""
+    strides: np.ndarray
+    """Flat index step per axis, int64 (ndim,)."""
+    res: float
+    """Cell size [m]."""
+
+
+class AntParams(NamedTuple):
+    """Parameters of one iteration's walks (the field's contrast changes per iteration)."""
+
+    mode: int
+    """MODE_ACO_GOAL, MODE_ACO_STEP or MODE_PFACO."""
+    alpha: float
+    """Pheromone exponent α, eqs. (1)-(2) [-]."""
+    beta: float
+    """Heuristic exponent β, eqs. (1)-(2) [-]."""
+    q0: float
+    """Probability of the greedy choice, eq. (1) [-]."""
+    K: float
+    """Weight of the field term, eq. (8) [-]."""
+    xi_att: float
+    """Attraction gain ξ, eq. (5) [1/m]."""
+    contrast: float
+    """Field contrast of this iteration (the heuristic decay) [-]."""
+    local_rate: float
+    """λ of eq. (10) [-]."""
+    tau0: float
+    """τ0 of eq. (10) [-]."""
+    tau_min: float
+    """Lower pheromone bound, section V-C [-]."""
+    tau_max: float
+    """Upper pheromone bound, section V-C [-]."""
+    reset_value: float
+    """τ below τmin is reset to this, section V-C [-]."""
+    shrink: float
+    """τ above τmax is multiplied by this, section V-C [-]."""
+    n_ants: int
+    """Ants to walk [-]."""
+    step_limit: int
+    """An ant is abandoned after this many steps [-]."""
+
+
+class Pheromone(NamedTuple):
+    """Pheromone per padded flat cell: the true value is ``tau[j] * scale``."""
+
+    tau: np.ndarray
+    scale: float
+
+
+class Work(NamedTuple):
+    """Scratch of the walks: tabu stamps and stack positions per cell, rng, stop flag."""
+
+    visited: np.ndarray
+    where: np.ndarray
+    rng: np.ndarray
+    stop: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True)
+def rand(state):
+    """Splitmix64: a uniform float in [0, 1) from a private uint64 state."""
+    state[0] += _U1
+    z = state[0]
+    z = (z ^ (z >> np.uint64(30))) * _U2
+    z = (z ^ (z >> np.uint64(27))) * _U3
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def bound(t, tau_min, tau_max, reset_value, shrink):
+    """Section V-C bound rules: τ < τmin → (τmin + τmax)·0.4; τ > τmax → τ·0.6."""
+    if t < tau_min * (1.0 - 1e-9):
+        t = reset_value
+    while t > tau_max:
+        t *= shrink
+    return t
+
+
+@numba.njit(cache=True, nogil=True)
+def grow(arr, size):
+    """Return ``arr`` copied into an array of at least ``size + 1`` (and double) entries."""
+    new = np.empty(max(2 * arr.size, size + 1), dtype=arr.dtype)
+    new[:arr.size] = arr
+    return new
+
+
+@numba.njit(cache=True, nogil=True)
+def unravel(flat, strides, out):
+    """Write the padded coordinates of flat index ``flat`` into ``out``."""
+    rem = flat
+    for k in range(strides.size):
+        out[k] = rem // strides[k]
+        rem = rem % strides[k]
+
+
+# ---------------------------------------------------------------- the walks
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
+    """One ant: a randomised depth-first search from ``start`` until ``goal`` or the limit.
+
+    The move choice is eq. (1)-(2) with η of eq. (9) (PFACO, the field ``field`` =
+    F_rep per cell, eqs. 5-8) or 1/d (ACO); ``buf`` is (w, dl, qv, fdir) scratch.
+    It stays inside this loop: as a separate function it cost 30 % of the walk.
+    Cells the ant visited carry ``stamp`` in ``work.visited`` (tabu); a stuck ant
+    steps back. Returns (stack, mv, depth, steps, arrived): the walk's cells are
+    ``stack[:depth]`` (``mv[k]`` the move into ``stack[k]``); the arrays may be
+    re-allocated when the walk outgrows them.
+    """
+    # Locals, not attribute reads in the loop: each read of a bundle's array
+    # costs a reference count update.
+    mask, deltas, vecs, unit, costs, res = g.mask, g.deltas, g.vecs, g.unit, g.costs, g.res
+    tau, scale = pher
+    stop, rng = work.stop, work.rng
+    step_limit = p.step_limit
+    w, dl, qv, fdir = buf
+    pfaco = p.mode == MODE_PFACO
+    halves = p.alpha == 0.5 and p.beta == 0.5
+    half_contrast = 0.5 * p.contrast
+    if p.beta != 0.5:
+        half_contrast = p.contrast
+    nm = deltas.size
+    ndim = g.strides.size
+    visited = work.visited
+    cand = np.empty(nm, dtype=np.int64)
+    coords = np.empty(ndim, dtype=np.int64)
+    unravel(start, g.strides, coords)
+    stack[0] = start
+    mv[0] = -1
+    depth = 1
+    visited[start] = stamp
+    nsteps = 0
+    arrived = False
+    while True:
+        cur = stack[depth - 1]
+        if cur == goal:
+            arrived = True
+            break
+        if nsteps >= step_limit:
+            break
+        nsteps += 1
+        if (nsteps & 4095) == 0 and stop[0]:
+            break
+        bits = mask[cur]
+        nc = 0
+        chosen = -1
+        for m in range(nm):
+            if (bits >> m) & 1:
+                j = cur + deltas[m]
+                if visited[j] != stamp:
+                    if j == goal:
+                        chosen = m               # the goal is taken when in reach
+                        break
+                    cand[nc] = m
+                    nc += 1
+        if chosen < 0:
+            if nc == 0:
+                # Stuck: no allowed, non-tabu neighbour. Step back; the dead end
+                # stays tabu for this ant.
+                depth -= 1
+                if depth == 0:
+                    break
+                last = mv[depth]
+                for k in range(ndim):
+                    coords[k] -= vecs[last, k]
+                continue
+            if nc == 1:
+                chosen = cand[0]
+            else:
+                dsum = 0.0
+                if pfaco:
+                    # eq. (7): the resultant force at the ant's cell,
+                    # F = F_att + F_rep = ξ (q_g − q) + F_rep(q), as a unit vector.
+                    fn = 0.0
+                    for k in range(ndim):
+                        fdir[k] = p.xi_att * (gcoords[k] - coords[k]) * res \
+                            + field[cur, k]
+                        fn += fdir[k] * fdir[k]
+                    fn = np.sqrt(fn)
+                    if fn > 0.0:
+                        for k in range(ndim):
+                            fdir[k] /= fn
+                for c in range(nc):
+                    m = cand[c]
+                    dg = 0.0
+                    for k in range(ndim):
+                        e = coords[k] + vecs[m, k] - gcoords[k]
+                        dg += e * e
+                    dg = np.sqrt(dg) * res             # distance candidate -> goal [m]
+                    if pfaco:
+                        # eqs. (7)-(8): θ between the move and the resultant force.
+                        cos_t = 0.0
+                        for k in range(ndim):
+                            cos_t += unit[m, k] * fdir[k]
+                        # sqrt(q) = sqrt(K)·exp(cos θ·contrast / 2), see β below.
+                        qv[c] = np.exp(cos_t * half_contrast)
+                        dl[c] = costs[m] + dg          # d_ij + L_jg
+                        dsum += dl[c]
+                    elif p.mode == MODE_ACO_GOAL:
+                        qv[c] = 1.0 / dg               # η = 1/d (candidate to goal)
+                    else:
+                        qv[c] = 1.0 / costs[m]         # η = 1/d_ij (step length)
+                best_w = -1.0
+                ties = 0
+                total = 0.0
+                chosen = -1
+                greedy = rand(rng) <= p.q0             # eq. (1): q ≤ q0
+                for c in range(nc):
+                    j = cur + deltas[cand[c]]
+                    # Unvisited cells may have evaporated below τmin: read them at
+                    # the floor τmin (MMAS), as the bound rules apply on update.
+                    t = max(tau[j] * scale, p.tau_min)
+                    if greedy and halves:
+                        # eq. (1) only needs the argmax, and for α = β = 1/2 the
+                        # argmax of [τ]^α[η]^β is that of τ·η: no square roots.
+                        if pfaco:
+                            wc = t * (1.0 - dl[c] / dsum) * qv[c] * qv[c]
+                        else:
+                            wc = t * qv[c]
+                    else:
+                        # [τ]^α [η]^β; eq. (9) for PFACO: η = [1 − (d+L)/Σ(d+L)]·q
+                        if p.alpha == 0.5:
+                            wc = np.sqrt(t)
+                        else:
+                            wc = t ** p.alpha
+                        if pfaco:
+                            if p.beta == 0.5:
+                                wc *= np.sqrt(p.K * (1.0 - dl[c] / dsum)) * qv[c]
+                            else:
+                                wc *= ((1.0 - dl[c] / dsum) * p.K) ** p.beta \
+                                    * qv[c] ** p.beta
+                        elif p.beta == 0.5:
+                            wc *= np.sqrt(qv[c])
+                        else:
+                            wc *= qv[c] ** p.beta
+                        w[c] = wc
+                        total += wc
+                    if wc > best_w:
+                        best_w = wc
+                        chosen = cand[c]
+                        ties = 1
+                    elif wc == best_w:
+                        ties += 1
+                        if rand(rng) * ties < 1.0:
+                            chosen = cand[c]
+                if not greedy and total > 0.0:
+                    # eq. (2): roulette-wheel selection.
+                    r = rand(rng) * total
+                    acc = 0.0
+                    chosen = cand[nc - 1]
+                    for c in range(nc):
+                        acc += w[c]
+                        if r < acc:
+                            chosen = cand[c]
+                            break
+        j = cur + deltas[chosen]
+        visited[j] = stamp
+        if depth == stack.size:
+            stack = grow(stack, depth)
+            mv = grow(mv, depth)
+        stack[depth] = j
+        mv[depth] = chosen
+        depth += 1
+        for k in range(ndim):
+            coords[k] += vecs[chosen, k]
+    return stack, mv, depth, nsteps, arrived
+
+
+@numba.njit(cache=True, nogil=True)
+def remove_loops(g, stack, depth, where, out, n_out):
+    """Append the loop-free path of ``stack[:depth]`` to ``out[n_out:]``.
+
+    From each node jump to the farthest later node that is an allowed neighbour
+    (``where`` holds each node's index on the stack). Returns (out, n_out, length [m]).
+    """
+    nm = g.deltas.size
+    for k in range(depth):
+        where[stack[k]] = k
+    i = 0
+    length = 0.0
+    if n_out + depth > out.size:
+        out = grow(out, max(n_out + depth, 2 * out.size))
+    out[n_out] = stack[0]
+    n_out += 1
+    while i < depth - 1:
+        cur = stack[i]
+        bits = g.mask[cur]
+        nxt = i + 1
+        step_cost = 0.0
+        for m in range(nm):
+            if (bits >> m) & 1:
+                j = cur + g.deltas[m]
+                q = where[j]
+                if q > nxt and q < depth and stack[q] == j:
+                    nxt = q
+        for m in range(nm):
+            if cur + g.deltas[m] == stack[nxt]:
+                step_cost = g.costs[m]
+                break
+        length += step_cost
+        i = nxt
+        out[n_out] = stack[i]
+        n_out += 1
+    return out, n_out, length
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def local_update(p, pher, nodes):
+    """Eq. (10): τ = (1 − λ)τ + λτ0 on ``nodes``, then the bound rules of section V-C.
+
+    As the paper writes it: a cell below τmin after this update (one the ants wore
+    down, or that evaporated before an ant came back to it) is reset to
+    (τmin + τmax)·0.4 by the bound rule.
+    """
+    tau = pher.tau
+    for k in range(nodes.size):
+        j = nodes[k]
+        t = (1.0 - p.local_rate) * tau[j] * pher.scale + p.local_rate * p.tau0
+        tau[j] = bound(t, p.tau_min, p.tau_max, p.reset_value, p.shrink) / pher.scale
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def walk_ants(g, field, p, pher, work, start, goal, stamp):
+    """Walk ``p.n_ants`` ants; return their loop-free paths and statistics.
+
+    Returns (lengths, steps, flat_paths, offsets, stamp, ran): ``lengths[a]`` is
+    inf for an ant that did not arrive; ant a's path is
+    ``flat_paths[offsets[a]:offsets[a + 1]]`` (empty if it did not arrive).
+    """
+    nm = g.deltas.size
+    ndim = g.strides.size
+    n_ants = p.n_ants
+    lengths = np.full(n_ants, np.inf)
+    steps = np.zeros(n_ants, dtype=np.int64)
+    offsets = np.zeros(n_ants + 1, dtype=np.int64)
+    out = np.empty(1024, dtype=np.int64)
+    n_out = 0
+    stack = np.empty(1024, dtype=np.int64)
+    mv = np.empty(1024, dtype=np.int64)
+    buf = (np.empty(nm, dtype=np.float64), np.empty(nm, dtype=np.float64),
+           np.empty(nm, dtype=np.float64), np.zeros(ndim, dtype=np.float64))
+    gcoords = np.empty(ndim, dtype=np.int64)
+    unravel(goal, g.strides, gcoords)
+    ran = 0
+    for a in range(n_ants):
+        if work.stop[0]:
+            break
+        ran += 1
+        stamp += 1
+        stack, mv, depth, nsteps, arrived = walk(g, field, p, pher, work, start, goal, stamp,
+                                                 stack, mv, gcoords, buf)
+        steps[a] = nsteps
+        offsets[a + 1] = n_out
+        if not arrived:
+            continue
+        first = n_out
+        out, n_out, length = remove_loops(g, stack, depth, work.where, out, n_out)
+        lengths[a] = length
+        offsets[a + 1] = n_out
+        if p.mode == MODE_PFACO:
+            local_update(p, pher, out[first:n_out])
+    return lengths, steps, out[:n_out], offsets, stamp, ran
+
+
+# ---------------------------------------------------------- pheromone updates
+@numba.njit(cache=True, nogil=True)
+def deposit(pher, nodes, amount, floor, tau_max, shrink):
+    """Add ``amount`` to τ on ``nodes``, floored at ``floor``, shrunk above τmax.
+
+    The shrink is section V-C's rule.
+    """
+    tau, scale = pher
+    for k in range(nodes.size):
+        j = nodes[k]
+        t = max(tau[j] * scale, floor) + amount
+        if t < floor:
+            t = floor
+        while t > tau_max:
+            t *= shrink
+        tau[j] = t / scale
+
+
+@numba.njit(cache=True, nogil=True)
+def clamp(pher, nodes, lo, hi):
+    """Clip τ on ``nodes`` to [lo, hi]."""
+    tau, scale = pher
+    for k in range(nodes.size):
+        j = nodes[k]
+        t = min(max(tau[j] * scale, lo), hi)
+        tau[j] = t / scale
+
+
+# ------------------------------------------------------------- local search
+@numba.njit(cache=True, nogil=True)
+def _move_index(v, ndim):
+    """Index in :func:`graph.moves` of the unit move ``v`` (entries in -1, 0, 1)."""
+    code = 0
+    for k in range(ndim):
+        code = code * 3 + (v[k] + 1)
+    centre = (3 ** ndim - 1) // 2
+    return code if code < centre else code - 1
+
+
+@numba.njit(cache=True, nogil=True)
+def line_moves(g, a, b, out):
+    """Grid line from ``a`` to ``b`` (flat indices): store its moves in ``out``.
+
+    The line takes ``max_k |b_k - a_k|`` steps, each the rounded straight-line
+    increment, and is checked move by move against the allowed-move masks.
+    Returns (number of moves, cost [m]), or (-1, inf) if a move is not allowed.
+    """
+    strides = g.strides
+    ndim = strides.size
+    ca = np.empty(ndim, dtype=np.int64)
+    cb = np.empty(ndim, dtype=np.int64)
+    unravel(a, strides, ca)
+    unravel(b, strides, cb)
+    n = 0
+    for k in range(ndim):
+        n = max(n, abs(cb[k] - ca[k]))
+    prev = ca.copy()
+    cur_flat = a
+    cost = 0.0
+    v = np.empty(ndim, dtype=np.int64)
+    for t in range(1, n + 1):
+        for k in range(ndim):
+            nxt = ca[k] + int(np.floor((cb[k] - ca[k]) * t / n + 0.5))
+            v[k] = nxt - prev[k]
+            prev[k] = nxt
+        m = _move_index(v, ndim)
+        if not (g.mask[cur_flat] >> m) & 1:
+            return -1, np.inf
+        out[t - 1] = m
+        cost += g.costs[m]
+        delta = 0
+        for k in range(ndim):
+            delta += v[k] * strides[k]
+        cur_flat += delta
+    return n, cost
+
+
+@numba.njit(cache=True, nogil=True)
+def straighten(g, path, window, stop):
+    """Local search: replace sub-paths by shorter free grid lines (farthest first).
+
+    From each node, the nodes up to ``window`` ahead are tried, farthest first;
+    the search polls ``stop`` and returns what it has when the flag is raised.
+    Returns (path, length [m]).
+    """
+    deltas, costs = g.deltas, g.costs
+    n = path.size
+    prefix = np.zeros(max(n, 1))
+    for i in range(1, n):
+        d = path[i] - path[i - 1]
+        for m in range(deltas.size):
+            if deltas[m] == d:
+                prefix[i] = prefix[i - 1] + costs[m]
+                break
+    if n < 3:
+        return path.copy(), prefix[n - 1]
+    buf = np.empty(n + 8, dtype=np.int64)
+    best_moves = np.empty(n + 8, dtype=np.int64)
+    out = np.empty(n * 2 + 8, dtype=np.int64)
+    n_out = 1
+    out[0] = path[0]
+    total = 0.0
+    i = 0
+    while i < n - 1:
+        jump = i + 1
+        jump_cost = prefix[i + 1] - prefix[i]
+        n_best = -1
+        if stop[0]:
+            window = 0                       # stopped: copy the rest unchanged
+        for k in range(min(n - 1, i + window), i + 1, -1):
+            old = prefix[k] - prefix[i]
+            cnt, c = line_moves(g, path[i], path[k], buf)
+            if cnt > 0 and c < old - 1e-9:
+                jump = k
+                jump_cost = c
+                n_best = cnt
+                best_moves[:cnt] = buf[:cnt]
+                break
+        if n_best > 0:
+            if n_out + n_best > out.size:
+                out = grow(out, n_out + n_best)
+            cur = path[i]
+            for q in range(n_best):
+                cur += deltas[best_moves[q]]
+                out[n_out] = cur
+                n_out += 1
+        else:
+            if n_out + 1 > out.size:
+                out = grow(out, n_out + 1)
+            out[n_out] = path[jump]
+            n_out += 1
+        total += jump_cost
+        i = jump
+    return out[:n_out].copy(), total

@@ -1,0 +1,44 @@
+"""Compile (or load from numba's cache) every kernel before the first real plan.
+
+One tiny plan per planner on a 3 x 3 x 3 world: the kernels' argument types do
+not depend on the world's size or dimension, so this compiles exactly what the
+first real plan would. The node calls it at start-up, the benchmarks before
+anything is timed, and ``make build`` at install time, so that numba's cache of
+the installed package is filled (see docs/performance.md).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Optional, Sequence
+
+from .planner import Planner, PLANNERS
+from .settings import Settings
+from .world import World
+
+
+def warm_up(planners: Sequence[str] = PLANNERS, *, settings: Optional[Settings] = None,
+            smooth: bool = True, cancel: Optional[Callable[[], bool]] = None) -> float:
+    """Plan once with each of ``planners`` on a tiny world; return the wall time [s].
+
+    ``settings`` (default ``Settings()``) is used with 2 ants x 2 iterations.
+    """
+    t0 = time.perf_counter()
+    tiny = (settings or Settings()).replace(ants=2, iterations=2, time_budget=0.0)
+    world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[3.0, 3.0, 3.0],
+                             resolution=1.0)
+    planner = Planner(world)
+    for name in planners:
+        planner.plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=name, settings=tiny, seed=0,
+                     smooth=smooth, cancel=cancel)
+    return time.perf_counter() - t0
+
+
+def main() -> int:
+    """Warm every kernel up (run by the build to fill numba's cache); print the time."""
+    print(f'pfaco_ros: kernels compiled or loaded in {warm_up():.2f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

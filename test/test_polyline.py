@@ -1,0 +1,22 @@
+"""Polyline rules (pfaco_ros.core.polyline): length and zero-length segments."""
+
+import numpy as np
+import pytest
+
+from pfaco_ros.core.polyline import drop_zero_segments, path_length
+
+
+def test_length_of_a_polyline_and_of_degenerate_ones():
+    assert path_length(np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 5.0]])) == pytest.approx(6.0)
+    assert path_length(np.zeros((1, 3))) == 0.0
+    assert path_length(np.zeros((0, 2))) == 0.0
+
+
+def test_repeats_are_dropped_and_the_endpoints_stay_exact():
+    end = np.array([2.0, 1.0 + 1e-13])
+    pts = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 1.0], [2.0, 1.0], end])
+    out = drop_zero_segments(pts)
+    assert len(out) == 3
+    assert np.array_equal(out[0], pts[0]) and np.array_equal(out[-1], end)
+    assert np.all(np.linalg.norm(np.diff(out, axis=0), axis=1) > 1e-12)
+    assert path_length(out) == pytest.approx(path_length(pts))
