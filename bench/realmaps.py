@@ -1,0 +1,396 @@
+#!/usr/bin/env python3
+"""Speed and route quality on real maps (issue 10): PFACO vs the grid optimum (A*).
+
+Maps (``--maps``, default all):
+
+* ``depot``, ``tb3_sandbox``: Nav2's map_server maps (../shared/benchmarks/nav2), 2D,
+  ``robot_radius`` 0.2 m; pairs of mutually reachable known-free cells >= 5 m apart.
+* ``warehouse``: a synthetic 1000 x 1700-cell warehouse at 0.03 m (racks, aisles, cross
+  aisles, pillars; :func:`warehouse_grid`), the same rules.
+* ``geb079``: the OctoMap scan of a building corridor (../shared/benchmarks/octomap), its
+  occupied leaves sent as a cloud of 0.08 m cell centres through
+  ``conversions.cloud_to_world`` (the node's path), ``robot_radius`` 0.25 m; pairs of
+  observed-free cells > 10 m apart.
+* ``simple``, ``complex``: Moving AI 3D maps (test/data/movingai/3d) with their
+  scenarios' published optima.
+
+Per map and method (PFACO with the default and the paper presets, A* for reference):
+success, median / max plan wall time (``Planner.plan``, node defaults: smoothing on,
+``max_planning_time`` 10 s), median / max ratio of the smoothed and of the raw grid
+length to the grid optimum (A* on the same graph, endpoints joined the same way).
+
+Usage (from the repository root)::
+
+    python3 bench/realmaps.py                 # everything (minutes)
+    python3 bench/realmaps.py --quick         # 4 pairs per map, the small maps
+    python3 bench/realmaps.py --maps depot,warehouse --pairs 20
+
+Writes ``--out-md`` (default docs/performance_realmaps.md) with the machine described.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import time
+from typing import Dict, List, Tuple
+
+import benchlib as bl
+import numpy as np
+from scipy import ndimage
+
+from pfaco_ros.core.errors import PlanningError
+from pfaco_ros.core.movingai import load_any, load_scenarios
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import PRESETS
+from pfaco_ros.core.warmup import warm_up
+from pfaco_ros.core.world import World
+
+SHARED = bl.REPO.parents[1] / 'shared' / 'benchmarks'
+MAPS = ('depot', 'tb3_sandbox', 'warehouse', 'geb079', 'simple', 'complex')
+#: The node's default plan budget (parameter max_planning_time) [s].
+NODE_BUDGET = 10.0
+#: Targets of issue 10 per map kind: median / max wall time [s], smoothed max ratio,
+#: raw median and max ratio.
+TARGETS = {'2d': (0.25, 1.0, 1.03, 1.01, 1.05), 'octomap': (0.5, 2.0, 1.03, 1.01, 1.05),
+           'movingai': (None, 5.0, None, 1.01, None)}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--maps', default=','.join(MAPS), help='comma list of %s' % ', '.join(MAPS))
+    p.add_argument('--pairs', type=int, default=20, help='pairs per 2D map (default 20)')
+    p.add_argument('--octomap-pairs', type=int, default=10)
+    p.add_argument('--scenarios', type=int, default=10, help='Moving AI scenarios per map')
+    p.add_argument('--presets', default='default,paper_pfaco')
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--data', default=str(SHARED), help='shared benchmark folder')
+    p.add_argument('--out-md', default='docs/performance_realmaps.md',
+                   help="markdown output ('' to skip)")
+    p.add_argument('--quick', action='store_true', help='4 pairs per map, small maps only')
+    args = p.parse_args(argv)
+    args.maps = [m for m in args.maps.split(',') if m]
+    for m in args.maps:
+        if m not in MAPS:
+            p.error(f'unknown map {m!r}; choose from {", ".join(MAPS)}')
+    args.presets = [x for x in args.presets.split(',') if x]
+    if args.quick:
+        args.pairs = args.octomap_pairs = args.scenarios = 4
+        args.maps = [m for m in args.maps if m != 'complex']
+    return args
+
+
+# ------------------------------------------------------------------ loading
+def _map_server(yaml_path: str, robot_radius: float) -> Tuple[World, np.ndarray]:
+    """A map_server map (trinary mode) as a 2D world, and its known-free cells.
+
+    Pixel v: p = (255 - v) / 255 (v / 255 with negate); p > occupied_thresh is an
+    obstacle, p < free_thresh free, else unknown (planned through, as the node's
+    ``allow_unknown`` default). Image row 0 is the top, map row 0 the bottom.
+    """
+    from PIL import Image
+    import yaml
+
+    meta = yaml.safe_load(open(yaml_path, encoding='utf-8'))
+    img = np.asarray(Image.open(str(bl.Path(yaml_path).parent / meta['image'])).convert('L'))
+    v = img.astype(float)
+    p = v / 255.0 if meta.get('negate', 0) else (255.0 - v) / 255.0
+    grid = p[::-1].T                                    # (x, y), row 0 at the bottom
+    occupied = grid > float(meta['occupied_thresh'])
+    free = grid < float(meta['free_thresh'])
+    world = World.from_voxels(occupied, origin=meta['origin'][:2],
+                              resolution=float(meta['resolution']), robot_radius=robot_radius,
+                              name=bl.Path(yaml_path).stem)
+    return world, free
+
+
+def warehouse_grid(seed: int = 0, shape=(1000, 1700)) -> np.ndarray:
+    """A synthetic warehouse at 0.03 m: walls, rack rows and aisles, cross aisles, pillars.
+
+    Racks run along y, 1.2 m deep, in back-to-back pairs; aisles 1.5-2.1 m wide;
+    cross aisles at both ends and two in between; a few pallets in the aisles.
+    True = obstacle, shape (nx, ny).
+    """
+    rng = np.random.default_rng(seed)
+    nx, ny = shape
+    occ = np.zeros(shape, dtype=bool)
+    occ[:4, :] = occ[-4:, :] = occ[:, :4] = occ[:, -4:] = True
+    rack = 40                                       # 1.2 m
+    cross = sorted([70, ny - 70 - 90] + list(rng.choice(np.arange(400, ny - 400), 2,
+                                                        replace=False)))
+    x = 80
+    while x + 2 * rack < nx - 80:
+        aisle = int(rng.integers(50, 71))            # 1.5-2.1 m
+        occ[x:x + 2 * rack, 160:ny - 160] = True
+        for c in cross[1:-1]:
+            occ[x:x + 2 * rack, c:c + 90] = False    # cross aisles, 2.7 m
+        x += 2 * rack + aisle
+    for _ in range(12):                              # pallets in the aisles, 0.9 m
+        px, py = int(rng.integers(80, nx - 110)), int(rng.integers(160, ny - 190))
+        occ[px:px + 30, py:py + 30] = True
+    for px in range(100, nx - 100, 300):             # pillars along the end aisles
+        for py in (100, ny - 110):
+            occ[px:px + 12, py:py + 12] = True
+    return occ
+
+
+def _warehouse(robot_radius: float) -> Tuple[World, np.ndarray]:
+    occ = warehouse_grid()
+    world = World.from_voxels(occ, origin=[0.0, 0.0], resolution=0.03,
+                              robot_radius=robot_radius, name='warehouse')
+    return world, ~occ
+
+
+def _octree_leaves(path: str):
+    """Leaves of an OctoMap ``.bt`` file: (centres (N, 3) [m], sizes [m], occupied (N,)).
+
+    The binary format: a header up to a line ``data``, then depth first, per inner
+    node two bytes of 2-bit child codes (01 free leaf, 10 occupied leaf, 11 inner).
+    """
+    raw = open(path, 'rb').read()
+    head, _, body = raw.partition(b'\ndata\n')
+    res = float(re.search(rb'\nres (\S+)', head).group(1))
+    tree_max = 1 << 15
+    centres, sizes, occ = [], [], []
+    pos = 0
+    # Stack of (key x, y, z, depth) of inner nodes still to read, depth first.
+    stack = [(tree_max, tree_max, tree_max, 0)]
+    while stack:
+        kx, ky, kz, depth = stack.pop()
+        bits = body[pos] | (body[pos + 1] << 8)
+        pos += 2
+        off = tree_max >> (depth + 1)
+        inner = []
+        for i in range(8):
+            code = (bits >> (2 * i)) & 3
+            if code == 0:
+                continue
+            ck = [k + off if i & (1 << a) else k - off - (0 if off else 1)
+                  for a, k in enumerate((kx, ky, kz))]
+            if code == 3:
+                inner.append((*ck, depth + 1))
+                continue
+            size = res * (1 << (16 - depth - 1))
+            lvl = 16 - depth - 1
+            centres.append([(np.floor((k - tree_max) / (1 << lvl)) + 0.5) * size for k in ck])
+            sizes.append(size)
+            occ.append(code == 2)
+        stack.extend(reversed(inner))
+    return np.array(centres), np.array(sizes), np.array(occ)
+
+
+def _octomap(path: str, robot_radius: float, res: float = 0.08):
+    """geb079 through the node's cloud path: occupied leaves as a cloud of cell centres."""
+    from pfaco_ros import conversions as conv
+
+    centres, sizes, occupied = _octree_leaves(path)
+    pts = []
+    for c, s in zip(centres[occupied], sizes[occupied]):
+        n = int(round(s / res))
+        g = (np.arange(n) + 0.5) * res - s / 2
+        pts.append(c + np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3))
+    pts = np.vstack(pts)
+    lo = np.floor((centres - sizes[:, None] / 2).min(axis=0) / res + 1e-9) * res
+    hi = np.ceil((centres + sizes[:, None] / 2).max(axis=0) / res - 1e-9) * res
+    msg = _cloud_msg(pts)
+    world, _ = conv.cloud_to_world(msg, bounds_min=lo, bounds_max=hi, resolution=res,
+                                   robot_radius=robot_radius)
+    free_pts = centres[~occupied & (sizes <= res + 1e-9)]
+    free = np.zeros(world.shape, dtype=bool)
+    idx = np.floor((free_pts - lo) / res).astype(int)
+    free[tuple(idx.T)] = True
+    return world, free
+
+
+def _cloud_msg(points: np.ndarray):
+    """A PointCloud2 of float32 x, y, z in frame 'map'."""
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    pts = np.ascontiguousarray(points, dtype=np.float32)
+    msg = PointCloud2()
+    msg.header.frame_id = 'map'
+    msg.height, msg.width = 1, len(pts)
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+                  for i, n in enumerate('xyz')]
+    msg.is_bigendian, msg.point_step, msg.row_step = False, 12, 12 * len(pts)
+    msg.is_dense = True
+    msg.data = pts.tobytes()
+    return msg
+
+
+# -------------------------------------------------------------------- pairs
+def free_pairs(planner: Planner, candidates: np.ndarray, n: int, min_dist: float,
+               rng) -> List[Tuple[np.ndarray, np.ndarray]]:
+    """``n`` random pairs of cell centres: free, in one component, > ``min_dist`` apart.
+
+    Both ends also lie in ``candidates`` (known free) and in the largest component.
+    """
+    w = planner.world
+    ok = candidates & ~w.occupied & (planner.labels > 0)
+    sizes = np.bincount(planner.labels[ok])
+    sizes[0] = 0
+    cells = np.argwhere(ok & (planner.labels == int(np.argmax(sizes))))
+    pairs = []
+    for _ in range(200 * n):
+        if len(pairs) == n:
+            break
+        a, b = cells[rng.integers(len(cells), size=2)]
+        pa, pb = w.point_of(a), w.point_of(b)
+        if np.linalg.norm(pb - pa) <= min_dist:
+            continue
+        try:
+            planner.snap(pa, is_goal=False)
+            planner.snap(pb, is_goal=True)
+        except PlanningError:
+            continue
+        pairs.append((pa, pb))
+    return pairs
+
+
+# ------------------------------------------------------------------ running
+def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
+    """Plan every pair with A* and each preset; return per-method records."""
+    out: Dict[str, list] = {'astar': []}
+    out.update({p: [] for p in presets})
+    bar = bl.progress(total=len(pairs) * (1 + len(presets)), desc=planner.world.name)
+    for k, (a, b) in enumerate(pairs):
+        ref = planner.plan(a, b, planner='astar', smooth=True, time_budget=NODE_BUDGET)
+        opt = ref.grid_length
+        out['astar'].append(dict(ok=True, time=ref.planning_time, smooth=ref.length / opt,
+                                 raw=1.0, stop=None))
+        bar.update()
+        for name in presets:
+            settings = PRESETS[name]
+            t0 = time.perf_counter()
+            try:
+                r = planner.plan(a, b, planner=settings.algorithm, settings=settings,
+                                 seed=seed + k, smooth=True, time_budget=NODE_BUDGET)
+            except PlanningError as exc:
+                out[name].append(dict(ok=False, time=time.perf_counter() - t0, smooth=np.nan,
+                                      raw=np.nan, stop=type(exc).__name__))
+            else:
+                ok = bool(planner.checker.path_free(r.path))
+                out[name].append(dict(ok=ok, time=time.perf_counter() - t0,
+                                      smooth=r.length / opt, raw=r.grid_length / opt,
+                                      stop=r.stopped_by))
+            bar.update()
+    bar.close()
+    return out
+
+
+def run_movingai(name: str, args) -> Tuple[dict, dict]:
+    """Moving AI 3D: first plan (field included) and the ratio to the published optimum."""
+    path = bl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'
+    t0 = time.perf_counter()
+    world = load_any(str(path))
+    planner = Planner(world)
+    prep = time.perf_counter() - t0
+    scen = bl.select_scenarios(load_scenarios(str(path) + '.3dscen'), args.scenarios)
+    out: Dict[str, list] = {'astar': []}
+    out.update({p: [] for p in args.presets})
+    first = {}
+    for k, s in enumerate(scen):
+        a, b = world.point_of(s.start), world.point_of(s.goal)
+        opt = s.optimal * world.resolution
+        r = planner.plan(a, b, planner='astar', time_budget=NODE_BUDGET)
+        out['astar'].append(dict(ok=True, time=r.planning_time, smooth=np.nan,
+                                 raw=r.cell_length / opt, stop=None))
+        for name_p in args.presets:
+            settings = PRESETS[name_p]
+            r = planner.plan(a, b, planner=settings.algorithm, settings=settings, seed=k,
+                             time_budget=NODE_BUDGET)
+            first.setdefault(name_p, prep + r.planning_time)
+            out[name_p].append(dict(ok=True, time=r.planning_time, smooth=np.nan,
+                                    raw=r.cell_length / opt, stop=r.stopped_by))
+    info = {'cells': world.size, 'prep': prep, 'first': first,
+            'peak_mib': bl.rss_bytes('VmHWM') / 2 ** 20}
+    return out, info
+
+
+def _ratio(vals, fn) -> str:
+    v = bl.finite(vals)
+    return bl.fmt(float(fn(v)), 4) if v.size else '—'
+
+
+def table(name: str, kind: str, world: World, records: Dict[str, list], extra: str = ''
+          ) -> bl.Table:
+    t_med, t_max, s_max, r_med, r_max = TARGETS[kind]
+    t = bl.Table(['method', 'success', 'time median [s]', 'time max [s]', 'smoothed / opt '
+                  'median', 'smoothed / opt max', 'grid / opt median', 'grid / opt max',
+                  'cut short'],
+                 title=f'{name}: {"x".join(map(str, world.shape))} cells at '
+                       f'{world.resolution} m, robot_radius {world.robot_radius} m{extra}')
+    for method, recs in records.items():
+        if not recs:
+            continue
+        times = [r['time'] for r in recs]
+        ok = sum(r['ok'] for r in recs)
+        t.add(method, f'{ok}/{len(recs)}', bl.fmt(bl.median(times), 3),
+              bl.fmt(max(times), 3), _ratio([r['smooth'] for r in recs], np.median),
+              _ratio([r['smooth'] for r in recs], np.max),
+              _ratio([r['raw'] for r in recs], np.median),
+              _ratio([r['raw'] for r in recs], np.max),
+              sum(r['stop'] is not None for r in recs))
+    targets = [f'time median <= {t_med} s' if t_med else '', f'max <= {t_max} s',
+               f'smoothed / opt <= {s_max}' if s_max else '',
+               f'grid / opt median <= {r_med}' if r_med else '',
+               f'max <= {r_max}' if r_max else '']
+    t.note('Targets (issue 10, PFACO default): ' + ', '.join(x for x in targets if x) + '.')
+    return t
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    print(f'kernels compiled or loaded in {warm_up():.2f} s')
+    rng = np.random.default_rng(args.seed)
+    tables: List[bl.Table] = []
+    t_start = time.perf_counter()
+    for name in args.maps:
+        t0 = time.perf_counter()
+        if name in ('simple', 'complex'):
+            records, info = run_movingai(name, args)
+            world = load_any(str(bl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'))
+            first = ', '.join(f'{k} {v:.2f} s' for k, v in info['first'].items())
+            tab = table(name, 'movingai', world, records,
+                        f'; load + prepare {info["prep"]:.2f} s; first plan incl. load: '
+                        f'{first}; peak RSS so far {info["peak_mib"]:.0f} MiB')
+            tab.note('Moving AI: ratios are the cell-path length to the published optimum.')
+        else:
+            if name == 'geb079':
+                world, free = _octomap(str(bl.Path(args.data) / 'octomap' / 'geb079.bt'), 0.25)
+                kind, n, dist = 'octomap', args.octomap_pairs, 10.0
+                # Corridor pairs: both ends well inside the observed free space.
+                free = ndimage.binary_erosion(free, iterations=1)
+            elif name == 'warehouse':
+                world, free = _warehouse(0.2)
+                kind, n, dist = '2d', args.pairs, 5.0
+            else:
+                world, free = _map_server(str(bl.Path(args.data) / 'nav2' / f'{name}.yaml'),
+                                          0.2)
+                kind, n, dist = '2d', args.pairs, 5.0
+            t1 = time.perf_counter()
+            planner = Planner(world)
+            prep = time.perf_counter() - t1
+            pairs = free_pairs(planner, free, n, dist, rng)
+            records = run_pairs(planner, pairs, args.presets, args.seed)
+            tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
+                        f'{len(pairs)} pairs > {dist} m apart')
+        print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
+        print(tab.text())
+        tables.append(tab)
+    print(f'\ntotal {time.perf_counter() - t_start:.1f} s')
+    if args.out_md:
+        head = (f'Generated by `{bl.command_line()}`. Wall time of `Planner.plan` (smoothing '
+                f'on, budget {NODE_BUDGET} s, as the node\'s defaults); opt = A* grid length '
+                'on the same graph. Presets: ' + '; '.join(
+                    f'{p}: {bl.settings_diff(PRESETS[p])}' for p in args.presets) + '.')
+        bl.write_markdown(args.out_md, 'Real maps (generated)',
+                          [head] + [tab.markdown(3) for tab in tables] + [bl.machine_markdown()])
+        print('markdown:', args.out_md)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
