@@ -2,13 +2,19 @@
 
 import json
 import os
+import time
 
 import numpy as np
 from numpy.testing import assert_allclose
 
+from pfaco_ros.core import smoothing
 from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
                                    StartOutsideMapError)
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
+from pfaco_ros.core.settings import Settings
+from pfaco_ros.core.warmup import warm_up
+from pfaco_ros.core.smoothing import smooth_path_within
 from pfaco_ros.core.world import World
 from pfaco_ros.plan import main as cli_main
 import pytest
@@ -122,3 +128,25 @@ def test_smoothed_paths_stay_free_where_they_graze_corners(city, paper_city):
         planned += 1
         assert city.checker.path_free(r.path), (a, b)
         assert city.checker.path_free(r.path[-2:]) and city.checker.path_free(r.path[:2])
+
+
+def test_time_budget_covers_smoothing(paper_city, monkeypatch):
+    """max_planning_time is a wall limit of the whole plan: smoothing is cut short too."""
+    p = Planner(paper_city)
+    warm_up()                                     # no kernel loading inside the budget
+    endless = Settings(iterations=1_000_000)
+    r = p.plan(paper_city.start, paper_city.goal, seed=0, smooth=True, time_budget=0.3,
+               settings=endless)
+    assert r.stopped_by == 'timeout' and p.checker.path_free(r.path)
+    assert r.planning_time < 0.3 + 0.25           # generous: the machine is shared
+    grid = p.plan(paper_city.start, paper_city.goal, planner='astar').grid_path
+    full, complete = smooth_path_within(grid, p.checker)
+    assert complete and path_length(full) < path_length(grid)
+    # The smoother's clock says the plan's deadline has passed: the A* path (found
+    # well within its budget) comes back unsmoothed, reported as cut short.
+    monkeypatch.setattr(smoothing, 'perf_counter', lambda: time.perf_counter() + 1e6)
+    r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True,
+               time_budget=30.0)
+    assert r.stopped_by == 'timeout' and np.array_equal(r.path, r.grid_path)
+    r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True)
+    assert r.stopped_by is None and r.length < r.grid_length     # no budget, no deadline

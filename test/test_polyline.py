@@ -1,9 +1,8 @@
 """Polyline rules (pfaco_ros.core.polyline): length and zero-length segments."""
 
 import numpy as np
-import pytest
-
 from pfaco_ros.core.polyline import drop_zero_segments, path_length
+import pytest
 
 
 def test_length_of_a_polyline_and_of_degenerate_ones():

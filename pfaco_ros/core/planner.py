@@ -23,10 +23,13 @@ from .graph import GridGraph
 from .polyline import drop_zero_segments, path_length
 from .result import IterationStats, PlanResult
 from .settings import Settings
-from .smoothing import smooth_path
+from .smoothing import smooth_path_within
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
+#: Share of a plan's time budget kept for smoothing when smoothing is on [-]: the
+#: search gets the rest, so the whole plan (search, smoothing, checks) keeps the budget.
+SMOOTHING_SHARE = 0.15
 
 
 class Planner:
@@ -104,7 +107,9 @@ class Planner:
         callback : callable, optional
             Called with each iteration's :class:`IterationStats`.
         time_budget : float, optional
-            Overrides ``settings.time_budget`` [s].
+            Overrides ``settings.time_budget`` [s]: a wall limit of the whole plan,
+            smoothing included (the search gets ``1 - SMOOTHING_SHARE`` of it when
+            smoothing is on). A plan cut short has ``stopped_by == 'timeout'``.
 
         Raises
         ------
@@ -130,6 +135,11 @@ class Planner:
         steps = 0
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
+        deadline = t0 + budget if budget > 0 else None
+        if deadline is not None:
+            # What is left of the budget for the search (0 would mean no limit).
+            share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
+            budget = max(t0 + share * budget - time.perf_counter(), 1e-3)
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
@@ -163,7 +173,9 @@ class Planner:
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            path = smooth_path(grid, self.checker, rng=rng)
+            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline)
+            if not complete and stopped is None:
+                stopped = 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
                 path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,
