@@ -2,10 +2,34 @@
 
 from glob import glob
 import os
+import subprocess
+import sys
 
 from setuptools import find_packages, setup
+from setuptools.command.install_lib import install_lib
 
 package_name = 'pfaco_ros'
+
+
+class InstallLibWithKernels(install_lib):
+    """Install the modules, then compile the numba kernels into the installed package.
+
+    numba's ``cache=True`` writes the compiled kernels next to the installed sources
+    (``core/__pycache__``), so the first start of the node or of ``pfaco_plan`` loads
+    them instead of compiling for ~10 s. Runs in a child process that imports the
+    installed copy; if it fails (e.g. numba missing at build time), the build goes on
+    and the first start compiles instead.
+    """
+
+    def run(self):
+        super().run()
+        code = 'from pfaco_ros.core.warmup import main; main()'
+        try:
+            subprocess.run([sys.executable, '-c', code], cwd=self.install_dir, check=True,
+                           timeout=600)
+        except (OSError, subprocess.SubprocessError) as exc:
+            print(f'pfaco_ros: kernels not compiled at install time ({exc}); the first '
+                  'plan will compile them', file=sys.stderr)
 
 setup(
     name=package_name,
@@ -19,6 +43,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
+    cmdclass={'install_lib': InstallLibWithKernels},
     maintainer='pfaco_ros maintainers',
     maintainer_email='maintainers@pfaco-ros.org',
     description='PFACO path planner for UAVs as a ROS 2 Jazzy node',

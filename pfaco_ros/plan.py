@@ -22,6 +22,7 @@ from .core.errors import PlanningError
 from .core.movingai import load_any
 from .core.planner import Planner, PLANNERS
 from .core.settings import PRESETS
+from .core.warmup import warm_up
 from .core.world import load_world_file
 
 
@@ -79,6 +80,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         changes = {k: v for k, v in (('ants', args.ants), ('iterations', args.iterations),
                                      ('time_budget', args.time_budget)) if v is not None}
         settings = settings.replace(**changes)
+        # Load the compiled kernels (from the cache the build filled) before the clock
+        # starts, as the node does at start-up: time_s is the plan, not the process start.
+        warm_up((args.planner,), settings=settings, smooth=args.smooth)
         t0 = time.perf_counter()
         if args.map:
             world = load_any(args.map)
