@@ -31,6 +31,7 @@ class InstallLibWithKernels(install_lib):
             print(f'pfaco_ros: kernels not compiled at install time ({exc}); the first '
                   'plan will compile them', file=sys.stderr)
 
+
 setup(
     name=package_name,
     version='0.1.0',
