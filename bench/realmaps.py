@@ -373,9 +373,15 @@ def main(argv=None) -> int:
             planner = Planner(world)
             prep = time.perf_counter() - t1
             pairs = free_pairs(planner, free, n, dist, rng)
+            if not pairs:
+                # A map smaller than the rule (tb3_sandbox's free area is ~4 m wide):
+                # half of its free extent instead, said in the table's title.
+                cells = np.argwhere(free & ~world.occupied)
+                dist = 0.5 * float(np.linalg.norm(np.ptp(cells, axis=0))) * world.resolution
+                pairs = free_pairs(planner, free, n, dist, rng)
             records = run_pairs(planner, pairs, args.presets, args.seed)
             tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
-                        f'{len(pairs)} pairs > {dist} m apart')
+                        f'{len(pairs)} pairs > {dist:.2f} m apart')
         print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
         print(tab.text())
         tables.append(tab)
