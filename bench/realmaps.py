@@ -31,7 +31,6 @@ Writes ``--out-md`` (default docs/performance_realmaps.md) with the machine desc
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from typing import Dict, List, Tuple
@@ -43,7 +42,7 @@ from pfaco_ros.core.movingai import load_any, load_scenarios
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PRESETS
 from pfaco_ros.core.warmup import warm_up
-from pfaco_ros.core.world import World
+from pfaco_ros.core.world import load_world_file, World
 from scipy import ndimage
 
 SHARED = bl.REPO.parents[1] / 'shared' / 'benchmarks'
@@ -83,26 +82,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 # ------------------------------------------------------------------ loading
 def _map_server(yaml_path: str, robot_radius: float) -> Tuple[World, np.ndarray]:
-    """A map_server map (trinary mode) as a 2D world, and its known-free cells.
-
-    Pixel v: p = (255 - v) / 255 (v / 255 with negate); p > occupied_thresh is an
-    obstacle, p < free_thresh free, else unknown (planned through, as the node's
-    ``allow_unknown`` default). Image row 0 is the top, map row 0 the bottom.
-    """
-    from PIL import Image
-    import yaml
-
-    meta = yaml.safe_load(open(yaml_path, encoding='utf-8'))
-    img = np.asarray(Image.open(str(bl.Path(yaml_path).parent / meta['image'])).convert('L'))
-    v = img.astype(float)
-    p = v / 255.0 if meta.get('negate', 0) else (255.0 - v) / 255.0
-    grid = p[::-1].T                                    # (x, y), row 0 at the bottom
-    occupied = grid > float(meta['occupied_thresh'])
-    free = grid < float(meta['free_thresh'])
-    world = World.from_voxels(occupied, origin=meta['origin'][:2],
-                              resolution=float(meta['resolution']), robot_radius=robot_radius,
-                              name=bl.Path(yaml_path).stem)
-    return world, free
+    """A map_server map as the node loads it (unknown planned through), and its free cells."""
+    world = load_world_file(yaml_path, robot_radius=robot_radius)
+    known = load_world_file(yaml_path, allow_unknown=False)      # unknown = obstacle
+    return world, ~known.raw
 
 
 def warehouse_grid(seed: int = 0, shape=(1000, 1700)) -> np.ndarray:
@@ -142,65 +125,23 @@ def _warehouse(robot_radius: float) -> Tuple[World, np.ndarray]:
     return world, ~occ
 
 
-def _octree_leaves(path: str):
-    """Leaves of an OctoMap ``.bt`` file: (centres (N, 3) [m], sizes [m], occupied (N,)).
+def _octomap(path: str, robot_radius: float):
+    """geb079 through the node's cloud path: occupied voxel centres as a PointCloud2.
 
-    The binary format: a header up to a line ``data``, then depth first, per inner
-    node two bytes of 2-bit child codes (01 free leaf, 10 occupied leaf, 11 inner).
+    The file is read by the core's OctoMap loader (0.08 m voxels, the tree's); its
+    occupied voxels' centres become the cloud that ``conversions.cloud_to_world``
+    turns into the world, with unknown space free (a cloud says only what is
+    occupied). Returns the world and the observed-free voxels.
     """
-    raw = open(path, 'rb').read()
-    head, _, body = raw.partition(b'\ndata\n')
-    res = float(re.search(rb'\nres (\S+)', head).group(1))
-    tree_max = 1 << 15
-    centres, sizes, occ = [], [], []
-    pos = 0
-    # Stack of (key x, y, z, depth) of inner nodes still to read, depth first.
-    stack = [(tree_max, tree_max, tree_max, 0)]
-    while stack:
-        kx, ky, kz, depth = stack.pop()
-        bits = body[pos] | (body[pos + 1] << 8)
-        pos += 2
-        off = tree_max >> (depth + 1)
-        inner = []
-        for i in range(8):
-            code = (bits >> (2 * i)) & 3
-            if code == 0:
-                continue
-            ck = [k + off if i & (1 << a) else k - off - (0 if off else 1)
-                  for a, k in enumerate((kx, ky, kz))]
-            if code == 3:
-                inner.append((*ck, depth + 1))
-                continue
-            size = res * (1 << (16 - depth - 1))
-            lvl = 16 - depth - 1
-            centres.append([(np.floor((k - tree_max) / (1 << lvl)) + 0.5) * size for k in ck])
-            sizes.append(size)
-            occ.append(code == 2)
-        stack.extend(reversed(inner))
-    return np.array(centres), np.array(sizes), np.array(occ)
-
-
-def _octomap(path: str, robot_radius: float, res: float = 0.08):
-    """geb079 through the node's cloud path: occupied leaves as a cloud of cell centres."""
     from pfaco_ros import conversions as conv
 
-    centres, sizes, occupied = _octree_leaves(path)
-    pts = []
-    for c, s in zip(centres[occupied], sizes[occupied]):
-        n = int(round(s / res))
-        g = (np.arange(n) + 0.5) * res - s / 2
-        pts.append(c + np.stack(np.meshgrid(g, g, g, indexing='ij'), -1).reshape(-1, 3))
-    pts = np.vstack(pts)
-    lo = np.floor((centres - sizes[:, None] / 2).min(axis=0) / res + 1e-9) * res
-    hi = np.ceil((centres + sizes[:, None] / 2).max(axis=0) / res - 1e-9) * res
-    msg = _cloud_msg(pts)
-    world, _ = conv.cloud_to_world(msg, bounds_min=lo, bounds_max=hi, resolution=res,
+    scan = load_world_file(path, allow_unknown_3d=True)
+    closed = load_world_file(path, allow_unknown_3d=False)     # unknown = obstacle
+    pts = scan.points_of(np.argwhere(scan.raw))
+    world, _ = conv.cloud_to_world(_cloud_msg(pts), bounds_min=scan.origin,
+                                   bounds_max=scan.upper, resolution=scan.resolution,
                                    robot_radius=robot_radius)
-    free_pts = centres[~occupied & (sizes <= res + 1e-9)]
-    free = np.zeros(world.shape, dtype=bool)
-    idx = np.floor((free_pts - lo) / res).astype(int)
-    free[tuple(idx.T)] = True
-    return world, free
+    return world, ~closed.raw
 
 
 def _cloud_msg(points: np.ndarray):

@@ -13,8 +13,8 @@ from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupied
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import Settings
-from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.smoothing import smooth_path_within
+from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import World
 from pfaco_ros.plan import main as cli_main
 import pytest

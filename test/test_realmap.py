@@ -1,0 +1,48 @@
+"""Route quality on a real map: a crop of Nav2's depot (test/data/nav2/depot_crop.yaml).
+
+Behaviour, not timing: every PFACO path is collision-free and ends exactly at the
+requested points, and its length is close to the grid optimum (A* on the same graph)
+on pairs around the racks, with the node's robot_radius of a small robot.
+"""
+
+import os
+
+import numpy as np
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import PRESETS
+from pfaco_ros.core.world import load_world_file
+import pytest
+
+CROP = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data', 'nav2',
+                    'depot_crop.yaml')
+#: Pairs [m] across the rack rows of the crop: each optimum is 7-18 % longer than the
+#: straight line (a detour round a rack).
+PAIRS = [((21.58, 7.42), (14.07, 2.68)), ((19.52, 6.97), (18.02, 0.78)),
+         ((16.27, 6.42), (14.72, 0.68)), ((14.93, 4.17), (20.62, 2.23)),
+         ((21.27, 0.57), (16.43, 3.18)), ((22.73, 4.77), (13.53, 1.83))]
+
+
+@pytest.fixture(scope='module')
+def depot():
+    return Planner(load_world_file(CROP, robot_radius=0.2))
+
+
+def test_the_crop_is_the_real_map(depot):
+    w = depot.world
+    assert w.shape == (200, 150) and w.resolution == pytest.approx(0.05)
+    assert 0.05 < w.raw.mean() < 0.4          # racks and walls, not an empty image
+
+
+def test_pfaco_paths_are_valid_and_near_the_grid_optimum(depot):
+    grid_ratio, smooth_ratio = [], []
+    for k, (a, b) in enumerate(PAIRS):
+        opt = depot.plan(a, b, planner='astar').grid_length
+        r = depot.plan(a, b, planner='pfaco', settings=PRESETS['default'], seed=k,
+                       smooth=True)
+        assert depot.checker.path_free(r.path) and depot.checker.path_free(r.grid_path)
+        assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
+        assert r.stopped_by is None
+        grid_ratio.append(r.grid_length / opt)
+        smooth_ratio.append(r.length / opt)
+    assert max(smooth_ratio) <= 1.03, smooth_ratio
+    assert np.median(grid_ratio) <= 1.01 and max(grid_ratio) <= 1.05, grid_ratio
