@@ -52,10 +52,14 @@ class Scratch:
             self.stamp = 0
 
 
-def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float
-                     ) -> np.ndarray:
-    """F_rep of eq. (6) at every padded flat index, shape (cells, ndim), float32."""
-    _, force = repulsion_vectors(graph.world, eta_rep=eta_rep, repulsion_range=repulsion_range)
+def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float,
+                     world=None) -> np.ndarray:
+    """F_rep of eq. (6) at every padded flat index, shape (cells, ndim), float32.
+
+    ``world`` (default the graph's) gives the obstacles; it must have the graph's shape.
+    """
+    _, force = repulsion_vectors(world if world is not None else graph.world, eta_rep=eta_rep,
+                                 repulsion_range=repulsion_range)
     out = np.zeros(graph.shape + (graph.ndim,), dtype=np.float32)
     out[tuple(slice(1, -1) for _ in range(graph.ndim))] = force
     return out.reshape(-1, graph.ndim)

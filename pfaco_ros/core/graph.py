@@ -73,6 +73,10 @@ class GridGraph:
         """Return the padded flat index of an (unpadded) cell index."""
         return int(np.dot(np.asarray(cell, dtype=np.int64) + 1, self.strides))
 
+    def flat_indices(self, cells: np.ndarray) -> np.ndarray:
+        """Return the padded flat indices (N,) of unpadded cell indices (N, ndim)."""
+        return (np.asarray(cells, dtype=np.int64) + 1) @ self.strides
+
     def cells(self, flat: np.ndarray) -> np.ndarray:
         """Return unpadded cell indices, shape (N, ndim), of padded flat indices."""
         idx = np.array(np.unravel_index(np.asarray(flat, dtype=np.int64), self.shape)).T

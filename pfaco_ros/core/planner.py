@@ -7,6 +7,7 @@ ACO or PFACO. Every path it returns has been checked with fcl.
 
 from __future__ import annotations
 
+from dataclasses import replace
 import threading
 import time
 from typing import Callable, Optional, Sequence
@@ -14,6 +15,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 from scipy import ndimage
 
+from . import coarse
 from .astar import astar
 from .collision import CollisionChecker
 from .colony import Colony, padded_repulsion, Scratch
@@ -52,6 +54,7 @@ class Planner:
         self._repulsion = {}
         self._repulsion_lock = threading.Lock()
         self._scratch = Scratch(self.graph.mask.size)
+        self._coarse = {}
         self.setup_time = time.perf_counter() - t0
 
     def repulsion(self, settings: Settings) -> np.ndarray:
@@ -147,18 +150,21 @@ class Planner:
             first = time.perf_counter() - t0
         else:
             settings = settings.replace(algorithm=planner, time_budget=budget)
-            repulsion = self.repulsion(settings) if planner == 'pfaco' else None
-            # The shared work arrays serve one run at a time; a concurrent run
-            # (another thread planning on the same world) gets its own.
-            owned = self._scratch.lock.acquire(blocking=False)
-            scratch = self._scratch if owned else Scratch(g.mask.size)
-            try:
-                colony = Colony(g, s_flat, g_flat, settings, seed=seed, repulsion=repulsion,
-                                scratch=scratch)
-                stopped = colony.run(cancel=cancel, callback=callback)
-            finally:
-                if owned:
-                    self._scratch.lock.release()
+            colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
+            if colony is None:
+                repulsion = self.repulsion(settings) if planner == 'pfaco' else None
+                # The shared work arrays serve one run at a time; a concurrent run
+                # (another thread planning on the same world) gets its own.
+                owned = self._scratch.lock.acquire(blocking=False)
+                scratch = self._scratch if owned else Scratch(g.mask.size)
+                try:
+                    colony = Colony(g, s_flat, g_flat, settings, seed=seed,
+                                    repulsion=repulsion, scratch=scratch)
+                    colony.stopped_by = colony.run(cancel=cancel, callback=callback)
+                finally:
+                    if owned:
+                        self._scratch.lock.release()
+            stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
@@ -184,6 +190,69 @@ class Planner:
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps)
+
+    def _coarse_to_fine(self, s_cell: tuple, g_cell: tuple, settings: Settings, seed,
+                        cancel, callback) -> Optional[Colony]:
+        """Settings.coarse_cell: route on blocks, refined in a corridor (core/coarse.py).
+
+        Returns the refining colony, its ``best_path`` in this world's padded flat
+        indices, ``history`` both runs' iterations and ``stopped_by`` the reason
+        either stopped; None where coarse to fine does not apply (then the caller
+        runs the colony at full resolution).
+        """
+        f = coarse.block_factor(self.world, settings.coarse_cell)
+        if f < 2:
+            return None
+        t0 = time.perf_counter()
+        with self._repulsion_lock:
+            if f not in self._coarse:
+                cw = coarse.coarse_world(self.world, f)
+                self._coarse = {f: (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})}
+            cw, cg, labels, fields = self._coarse[f]
+            key = (settings.eta_rep, settings.repulsion_range)
+            if settings.algorithm == 'pfaco' and key not in fields:
+                fields[key] = padded_repulsion(cg, eta_rep=settings.eta_rep,
+                                               repulsion_range=settings.repulsion_range)
+        cs = coarse.free_block(cw, labels, s_cell, f)
+        cgoal = coarse.free_block(cw, labels, g_cell, f, None if cs is None else labels[cs])
+        if cs is None or cgoal is None or cs == cgoal:
+            return None
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
+                       repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
+        stopped = route.run(cancel=cancel, callback=callback)
+        if not np.isfinite(route.best_length):
+            return None
+        ends = np.array([s_cell, g_cell])
+        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(route.best_path), f,
+                                                   settings.corridor_cells, ends)
+        a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
+        if not coarse.joined(sub, a, b):
+            return None
+        sg = GridGraph(sub)
+        left = settings.time_budget - (time.perf_counter() - t0)
+        fine = settings.replace(iterations=settings.refine_iterations,
+                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
+        field = None
+        if settings.algorithm == 'pfaco':
+            field = padded_repulsion(sg, eta_rep=settings.eta_rep,
+                                     repulsion_range=settings.repulsion_range, world=obstacles)
+        colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
+                        scratch=Scratch(sg.mask.size))
+        t_fine = time.perf_counter() - t0
+        n = len(route.history)
+
+        def renumbered(h):
+            return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
+        colony.stopped_by = colony.run(
+            cancel=cancel, callback=None if callback is None else
+            (lambda h: callback(renumbered(h)))) or stopped
+        colony.history = route.history + [renumbered(h) for h in colony.history]
+        colony.ant_steps += route.ant_steps
+        colony.first_path_time += t_fine
+        if np.isfinite(colony.best_length):
+            colony.best_path = self.graph.flat_indices(sg.cells(colony.best_path) + lo)
+        return colony
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:

@@ -98,6 +98,14 @@ class Settings:
     """Deposit on the best-so-far path (True) or the iteration best (False)."""
     time_budget: float = 0.0
     """Stop after this wall time with the best path so far; 0 = no limit [s]."""
+    # --- coarse to fine (not in the paper; core/coarse.py, docs/algorithm.md)
+    coarse_cell: float = 0.25
+    """Coarse to fine: a colony on blocks of f = floor(coarse_cell / resolution) cells per
+    axis chooses the route, a fine colony refines it in a corridor; off if f < 2 or 0 [m]."""
+    refine_iterations: int = 10
+    """Coarse to fine: iterations of the full-resolution colony in the corridor [-]."""
+    corridor_cells: int = 1
+    """Coarse to fine: the corridor holds the blocks within this many blocks of the route [-]."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -122,14 +130,16 @@ class Settings:
                                 f'got {self.aco_heuristic!r}')
         _at_least(self, 'ants', 1)
         _at_least(self, 'iterations', 1)
-        if self.ants > MAX_ANTS or self.iterations > MAX_ITERATIONS:
+        if self.ants > MAX_ANTS or max(self.iterations, self.refine_iterations) > MAX_ITERATIONS:
             raise SettingsError(f'at most {MAX_ANTS} ants and {MAX_ITERATIONS} iterations, got '
                                 f'{self.ants} and {self.iterations}')
         _at_least(self, 'rho_reset_iteration', 0)
         _at_least(self, 'local_search_ants', 1)
+        _at_least(self, 'refine_iterations', 1)
+        _at_least(self, 'corridor_cells', 0)
         for name in ('alpha', 'beta', 'Q', 'Q_auto_factor', 'K', 'xi_att', 'eta_rep',
                      'repulsion_range',
-                     'corridor_margin', 'tau0', 'worst_penalty', 'time_budget'):
+                     'corridor_margin', 'tau0', 'worst_penalty', 'time_budget', 'coarse_cell'):
             if getattr(self, name) < 0:
                 raise SettingsError(f'{name} must not be negative, got {getattr(self, name)}')
         for name in ('q0', 'initial_jitter', 'tau_reset_factor'):
@@ -173,14 +183,14 @@ def _at_least(s: Settings, name: str, low: int) -> None:
 #: The tuned default: PFACO plus a grid local search of the iteration best.
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
-PAPER_PFACO = Settings(local_search=False)
+PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
-                     step_limit_factor=0.0)
+                     step_limit_factor=0.0, coarse_cell=0.0)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
-                    step_limit_factor=0.0)
+                    step_limit_factor=0.0, coarse_cell=0.0)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}

@@ -1,0 +1,119 @@
+"""Coarse to fine (not in the paper): a coarse colony picks the route, a fine one refines it.
+
+On a fine grid (cells much smaller than the robot) an ant walk costs one step per
+cell, and a depth-first ant that enters a side room must exhaust it before it
+backs out, so the colony's work grows with the map, not with the route. With
+``Settings.coarse_cell`` > 0 the planner therefore runs
+
+1. the colony on a coarse grid of blocks of ``f`` x ``f`` (x ``f``) cells
+   (:func:`coarse_world`: a block is free if any of its cells is, so no narrow
+   passage closes), which chooses the route (which aisle, which door) at ``1/f``
+   of the path length. ``f`` is at most the inflation reach + 1 cells: every
+   obstacle, inflated by the robot's radius, is then at least ``2f - 1`` cells
+   thick, so a row of its blocks stays blocked and no coarse route passes
+   through it (:func:`block_factor`);
+2. a colony at full resolution with ``Settings.refine_iterations`` iterations
+   inside the corridor of blocks within ``Settings.corridor_cells`` blocks of that
+   route (:func:`corridor_world`), so the fine ants' work is sized by the
+   corridor, not the map.
+
+Either step falls back to the full-resolution colony when it cannot apply (the
+start or goal block is blocked with no free neighbour, or the corridor does not
+join start and goal). See docs/algorithm.md.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+from scipy import ndimage
+
+from .world import World
+
+
+def block_factor(world: World, coarse_cell: float) -> int:
+    """Cells per block edge for a coarse cell of about ``coarse_cell`` [m]; < 2 = off.
+
+    Capped at the inflation reach + 1 (the reach as in ``World.from_voxels``: the
+    robot's radius in cells, rounded), so inflated obstacles are >= 2f - 1 cells thick.
+    """
+    if coarse_cell <= 0.0:
+        return 1
+    reach = int(math.floor(0.5 + world.robot_radius / world.resolution + 1e-9))
+    return min(int(math.floor(coarse_cell / world.resolution + 1e-9)), reach + 1)
+
+
+def coarse_world(world: World, f: int) -> World:
+    """The world in blocks of ``f`` cells per axis; a block is free if any cell is.
+
+    The grid is padded with blocked cells up to a multiple of ``f``; the coarse
+    world shares the fine world's origin.
+    """
+    shape = tuple(-(-n // f) for n in world.shape)
+    pad = [(0, c * f - n) for c, n in zip(shape, world.shape)]
+    occ = np.pad(world.occupied, pad, constant_values=True)
+    split = []
+    for c in shape:
+        split += [c, f]
+    blocks = occ.reshape(split).all(axis=tuple(range(1, 2 * world.ndim, 2)))
+    res = world.resolution * f
+    return World(occupied=blocks, origin=world.origin.copy(),
+                 upper=world.origin + np.asarray(shape, dtype=float) * res, resolution=res,
+                 robot_radius=world.robot_radius, frame_id=world.frame_id,
+                 name=f'{world.name} in blocks of {f}')
+
+
+def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
+               label: Optional[int] = None) -> Optional[tuple]:
+    """The block of fine ``cell``, or its nearest free neighbour block (in ``label``)."""
+    own = np.asarray(cell) // f
+    best, best_d = None, np.inf
+    centre = (np.asarray(cell) + 0.5) / f
+    for off in np.ndindex(*(3,) * coarse.ndim):
+        b = own + np.asarray(off) - 1
+        if np.any(b < 0) or np.any(b >= coarse.shape):
+            continue
+        b = tuple(int(i) for i in b)
+        if coarse.occupied[b] or (label is not None and labels[b] != label):
+            continue
+        d = float(np.linalg.norm(np.asarray(b) + 0.5 - centre))
+        if d < best_d:
+            best, best_d = b, d
+    return best
+
+
+def corridor_world(world: World, route: np.ndarray, f: int, width: int,
+                   ends: np.ndarray) -> Tuple[World, World, np.ndarray]:
+    """The fine world cropped to the blocks within ``width`` blocks of ``route``.
+
+    ``route`` holds coarse cells (N, ndim); ``ends`` fine cells (start, goal) that
+    must lie in the crop. Returns the corridor (cells outside it blocked), the
+    same crop with only the real obstacles (for the potential field: the
+    corridor's edges are no obstacles) and the crop's offset [cells].
+    """
+    shape = np.asarray(world.shape)
+    lo = np.minimum((route.min(axis=0) - width) * f, ends.min(axis=0))
+    hi = np.maximum((route.max(axis=0) + width + 1) * f, ends.max(axis=0) + 1)
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, shape)
+    inside = np.zeros(tuple(hi - lo), dtype=bool)
+    for c in route:
+        a = np.maximum((c - width) * f - lo, 0)
+        b = np.minimum((c + width + 1) * f - lo, hi - lo)
+        inside[tuple(slice(i, j) for i, j in zip(a, b))] = True
+    box = tuple(slice(i, j) for i, j in zip(lo, hi))
+    origin = world.origin + lo * world.resolution
+    upper = origin + (hi - lo) * world.resolution
+
+    def crop(occ):
+        return World(occupied=occ, origin=origin, upper=upper, resolution=world.resolution,
+                     robot_radius=world.robot_radius, frame_id=world.frame_id,
+                     name=f'{world.name} corridor')
+    return crop(world.occupied[box] | ~inside), crop(world.occupied[box]), lo
+
+
+def joined(world: World, a: tuple, b: tuple) -> bool:
+    """Return True if free cells ``a`` and ``b`` of ``world`` are face-connected."""
+    labels, _ = ndimage.label(~world.occupied)
+    return bool(labels[a] != 0 and labels[a] == labels[b])
