@@ -150,3 +150,23 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
     assert r.stopped_by == 'timeout' and np.array_equal(r.path, r.grid_path)
     r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True)
     assert r.stopped_by is None and r.length < r.grid_length     # no budget, no deadline
+
+
+def test_the_smoothers_grid_test_agrees_with_fcl():
+    """GridTest settles segments without fcl only where fcl gives the same answer."""
+    rng = np.random.default_rng(5)
+    raw = np.zeros((60, 50), dtype=bool)
+    raw[rng.integers(0, 60, 12), rng.integers(0, 50, 12)] = True      # 12 posts
+    raw[30, 5:45] = True                                                # and a wall
+    world = World.from_voxels(raw, origin=[0.0, 0.0], resolution=0.1, robot_radius=0.25)
+    p = Planner(world)
+    grid = smoothing.GridTest(world)
+    settled = {True: 0, False: 0}
+    for _ in range(3000):
+        a = rng.uniform([0, 0], [6, 5])
+        b = np.clip(a + rng.normal(0.0, 1.0, 2), [0, 0], [6, 5])
+        known = grid.settle(a, b)
+        if known is not None:
+            settled[known] += 1
+            assert known == p.checker.segment_free(a, b, smoothing.MARGIN), (a, b)
+    assert settled[True] > 50 and settled[False] > 500

@@ -25,7 +25,7 @@ from .graph import GridGraph
 from .polyline import drop_zero_segments, path_length
 from .result import IterationStats, PlanResult
 from .settings import Settings
-from .smoothing import smooth_path_within
+from .smoothing import GridTest, smooth_path_within
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -55,6 +55,7 @@ class Planner:
         self._repulsion_lock = threading.Lock()
         self._scratch = Scratch(self.graph.mask.size)
         self._coarse = {}
+        self._grid_test: Optional[GridTest] = None
         self.setup_time = time.perf_counter() - t0
 
     def repulsion(self, settings: Settings) -> np.ndarray:
@@ -179,7 +180,11 @@ class Planner:
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline)
+            with self._repulsion_lock:
+                if self._grid_test is None:
+                    self._grid_test = GridTest(self.world)
+            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline,
+                                                grid=self._grid_test)
             if not complete and stopped is None:
                 stopped = 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path

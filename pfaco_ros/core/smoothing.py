@@ -12,6 +12,10 @@ passes, each only ever shortening the path:
 
 With a ``deadline`` each pass stops when it passes and keeps what it has: every
 accepted change was checked, so a smoothing cut short is still collision-free.
+
+On voxel worlds a grid test (:class:`GridTest`) first settles the segments that
+certainly collide or are certainly free, so fcl checks only the others: same
+result, fewer fcl calls (the planner's final check of the path is fcl's).
 """
 
 from __future__ import annotations
@@ -21,12 +25,71 @@ from typing import Optional
 
 import numpy as np
 
+from scipy import ndimage
+
 from .collision import CollisionChecker
 from .polyline import drop_zero_segments, path_length
+from .world import World
 
 #: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
 #: must pass the exact check too, even where a segment grazes an obstacle's corner.
 MARGIN = 1e-3
+
+
+class GridTest:
+    """Segments the grid settles without fcl, on voxel worlds (same answers as fcl).
+
+    * Sure hits: the obstacle voxels grown by m = floor(robot_radius / res) face
+      steps (an L1 ball): every point of a cell i, j (, k) cells from an obstacle
+      voxel is within sqrt(i² + j² + k²)·res <= m·res <= robot_radius of it.
+    * Sure free: the cells more than K - 1 cells (L∞) from every obstacle voxel,
+      K = ceil((robot_radius + MARGIN) / res + 1/4) + 1: every point within res/4
+      of such a cell is more than robot_radius + MARGIN from every obstacle.
+
+    A segment sampled every res/2 with a sample in a sure-hit cell collides; one
+    with every sample in a sure-free cell is free; fcl decides the rest. Worlds of
+    boxes (no voxels) get no test.
+    """
+
+    def __init__(self, world: World):
+        self.world = world
+        self.hit: Optional[np.ndarray] = None
+        self.free: Optional[np.ndarray] = None
+        if world.raw is not None and world.raw.any():
+            res = world.resolution
+            m = int(np.floor(world.robot_radius / res + 1e-9))
+            cross = ndimage.generate_binary_structure(world.ndim, 1)
+            self.hit = (ndimage.binary_dilation(world.raw, cross, iterations=m)
+                        if m > 0 else world.raw.copy())
+            k = int(np.ceil((world.robot_radius + MARGIN) / res + 0.25)) + 1
+            cube = ndimage.generate_binary_structure(world.ndim, world.ndim)
+            self.free = ~ndimage.binary_dilation(world.raw, cube, iterations=k - 1)
+
+    def settle(self, a: np.ndarray, b: np.ndarray) -> Optional[bool]:
+        """Return False (collides), True (free) or None (ask fcl) for segment ``a``-``b``."""
+        if self.hit is None:
+            return None
+        w = self.world
+        n = int(np.ceil(np.linalg.norm(b - a) / (0.5 * w.resolution))) + 1
+        t = np.linspace(0.0, 1.0, n + 1)[:, None]
+        idx = np.floor((a + t * (b - a) - w.origin) / w.resolution).astype(np.int64)
+        if np.any(idx < 0) or np.any(idx >= np.asarray(w.shape)):
+            return None                       # outside the grid: fcl's bounds rule
+        idx = tuple(idx.T)
+        if self.hit[idx].any():
+            return False
+        if self.free[idx].all():
+            return True
+        return None
+
+
+def _free(checker: CollisionChecker, grid: Optional[GridTest], a, b) -> bool:
+    """The smoother's segment test: the grid's sure answers first, then fcl."""
+    if grid is not None:
+        known = grid.settle(np.asarray(a, float), np.asarray(b, float))
+        if known is not None:
+            return known
+    return checker.segment_free(a, b, MARGIN)
 
 
 def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
@@ -45,20 +108,22 @@ def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
 
 def smooth_path_within(points: np.ndarray, checker: CollisionChecker, *,
                        rng: Optional[np.random.Generator] = None, shortcuts: int = 1000,
-                       deadline: Optional[float] = None) -> tuple:
+                       deadline: Optional[float] = None,
+                       grid: Optional[GridTest] = None) -> tuple:
     """Return (smoothed path, complete): :func:`smooth_path` with a wall-time deadline.
 
     ``complete`` is False when the deadline stopped a pass early; the path is
-    then the partly smoothed one (still collision-free).
+    then the partly smoothed one (still collision-free). ``grid`` (a
+    :class:`GridTest` of the checker's world) saves fcl calls.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) <= 2:
         return pts.copy(), True
     late = _Deadline(deadline)
     rng = rng if rng is not None else np.random.default_rng(0)
-    pts = _string_pull(pts, checker, late)
-    pts = _random_shortcuts(pts, checker, rng, shortcuts, late)
-    pts = _reduce_vertices(pts, checker, late)
+    pts = _string_pull(pts, checker, grid, late)
+    pts = _random_shortcuts(pts, checker, grid, rng, shortcuts, late)
+    pts = _reduce_vertices(pts, checker, grid, late)
     return pts, not late.passed
 
 
@@ -75,7 +140,8 @@ class _Deadline:
         return self.passed
 
 
-def _string_pull(pts: np.ndarray, checker: CollisionChecker, late: _Deadline) -> np.ndarray:
+def _string_pull(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
+                 late: _Deadline) -> np.ndarray:
     out = [pts[0]]
     i = 0
     n = len(pts)
@@ -84,14 +150,14 @@ def _string_pull(pts: np.ndarray, checker: CollisionChecker, late: _Deadline) ->
             out.extend(pts[i + 1:])           # the rest unchanged: it was checked
             break
         j = i + 1
-        while j + 1 < n and checker.segment_free(pts[i], pts[j + 1], MARGIN):
+        while j + 1 < n and _free(checker, grid, pts[i], pts[j + 1]):
             j += 1
         out.append(pts[j])
         i = j
     return np.array(out)
 
 
-def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker,
+def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
                       rng: np.random.Generator, tries: int, late: _Deadline) -> np.ndarray:
     for _ in range(tries):
         n = len(pts)
@@ -107,19 +173,19 @@ def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker,
                + np.linalg.norm(b - pts[j]))
         if np.linalg.norm(b - a) >= old - 1e-9:
             continue
-        if checker.segment_free(a, b, MARGIN):
+        if _free(checker, grid, a, b):
             pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
     return drop_zero_segments(pts)
 
 
-def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker, late: _Deadline
-                     ) -> np.ndarray:
+def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
+                     late: _Deadline) -> np.ndarray:
     changed = True
     while changed and len(pts) > 2:
         changed = False
         k = 1
         while k < len(pts) - 1 and not late():
-            if checker.segment_free(pts[k - 1], pts[k + 1], MARGIN):
+            if _free(checker, grid, pts[k - 1], pts[k + 1]):
                 pts = np.delete(pts, k, axis=0)
                 changed = True
             else:
