@@ -82,14 +82,14 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 # ------------------------------------------------------------------ loading
 def _map_server(yaml_path: str, robot_radius: float) -> Tuple[World, np.ndarray]:
-    """A map_server map as the node loads it (unknown planned through), and its free cells."""
+    """Load a map_server map as the node does (unknown planned through) and its free cells."""
     world = load_world_file(yaml_path, robot_radius=robot_radius)
     known = load_world_file(yaml_path, allow_unknown=False)      # unknown = obstacle
     return world, ~known.raw
 
 
 def warehouse_grid(seed: int = 0, shape=(1000, 1700)) -> np.ndarray:
-    """A synthetic warehouse at 0.03 m: walls, rack rows and aisles, cross aisles, pillars.
+    """Return a synthetic warehouse at 0.03 m: walls, rack rows, aisles, cross aisles, pillars.
 
     Racks run along y, 1.2 m deep, in back-to-back pairs; aisles 1.5-2.1 m wide;
     cross aisles at both ends and two in between; a few pallets in the aisles.
@@ -145,7 +145,7 @@ def _octomap(path: str, robot_radius: float):
 
 
 def _cloud_msg(points: np.ndarray):
-    """A PointCloud2 of float32 x, y, z in frame 'map'."""
+    """Return a PointCloud2 of float32 x, y, z in frame 'map'."""
     from sensor_msgs.msg import PointCloud2, PointField
 
     pts = np.ascontiguousarray(points, dtype=np.float32)
@@ -221,7 +221,7 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
 
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:
-    """Moving AI 3D: first plan (field included) and the ratio to the published optimum."""
+    """Plan Moving AI 3D scenarios: first plan (field included), ratio to the optimum."""
     path = bl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'
     t0 = time.perf_counter()
     world = load_any(str(path))

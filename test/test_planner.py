@@ -153,7 +153,7 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
 
 
 def test_the_smoothers_grid_test_agrees_with_fcl():
-    """GridTest settles segments without fcl only where fcl gives the same answer."""
+    """The grid test settles segments without fcl only where fcl gives the same answer."""
     rng = np.random.default_rng(5)
     raw = np.zeros((60, 50), dtype=bool)
     raw[rng.integers(0, 60, 12), rng.integers(0, 50, 12)] = True      # 12 posts

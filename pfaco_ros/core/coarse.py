@@ -46,7 +46,7 @@ def block_factor(world: World, coarse_cell: float) -> int:
 
 
 def coarse_world(world: World, f: int) -> World:
-    """The world in blocks of ``f`` cells per axis; a block is free if any cell is.
+    """Return the world in blocks of ``f`` cells per axis; a block is free if any cell is.
 
     The grid is padded with blocked cells up to a multiple of ``f``; the coarse
     world shares the fine world's origin.
@@ -67,7 +67,7 @@ def coarse_world(world: World, f: int) -> World:
 
 def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
                label: Optional[int] = None) -> Optional[tuple]:
-    """The block of fine ``cell``, or its nearest free neighbour block (in ``label``)."""
+    """Return the block of fine ``cell``, or its nearest free neighbour (in ``label``)."""
     own = np.asarray(cell) // f
     best, best_d = None, np.inf
     centre = (np.asarray(cell) + 0.5) / f
@@ -86,7 +86,7 @@ def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
 
 def corridor_world(world: World, route: np.ndarray, f: int, width: int,
                    ends: np.ndarray) -> Tuple[World, World, np.ndarray]:
-    """The fine world cropped to the blocks within ``width`` blocks of ``route``.
+    """Crop the fine world to the blocks within ``width`` blocks of ``route``.
 
     ``route`` holds coarse cells (N, ndim); ``ends`` fine cells (start, goal) that
     must lie in the crop. Returns the corridor (cells outside it blocked), the

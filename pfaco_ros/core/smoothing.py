@@ -84,7 +84,7 @@ class GridTest:
 
 
 def _free(checker: CollisionChecker, grid: Optional[GridTest], a, b) -> bool:
-    """The smoother's segment test: the grid's sure answers first, then fcl."""
+    """Test a segment for the smoother: the grid's sure answers first, then fcl."""
     if grid is not None:
         known = grid.settle(np.asarray(a, float), np.asarray(b, float))
         if known is not None:
