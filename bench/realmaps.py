@@ -31,7 +31,9 @@ Writes ``--out-md`` (default docs/performance_realmaps.md) with the machine desc
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import tempfile
 import time
 from typing import Dict, List, Tuple
 
@@ -47,6 +49,8 @@ from scipy import ndimage
 
 SHARED = bl.REPO.parents[1] / 'shared' / 'benchmarks'
 MAPS = ('depot', 'tb3_sandbox', 'warehouse', 'geb079', 'simple', 'complex')
+#: robot_radius of the 2D maps [m] (issue 10: a small robot on a Nav2 map).
+ROBOT_RADIUS_2D = 0.2
 #: The node's default plan budget (parameter max_planning_time) [s].
 NODE_BUDGET = 10.0
 #: Targets of issue 10 per map kind: median / max wall time [s], smoothed max ratio,
@@ -68,6 +72,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--out-md', default='docs/performance_realmaps.md',
                    help="markdown output ('' to skip)")
     p.add_argument('--quick', action='store_true', help='4 pairs per map, small maps only')
+    p.add_argument('--node', action='store_true',
+                   help='also time plan_path through the installed node on the 2D maps '
+                        '(world_file:=the map, robot_radius:=0.2; needs `make build` and '
+                        'install/setup.bash sourced)')
     args = p.parse_args(argv)
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
@@ -118,11 +126,18 @@ def warehouse_grid(seed: int = 0, shape=(1000, 1700)) -> np.ndarray:
     return occ
 
 
-def _warehouse(robot_radius: float) -> Tuple[World, np.ndarray]:
+def warehouse_files(folder: str) -> str:
+    """Write the warehouse as a map_server map (PGM + YAML) into ``folder``; return the YAML."""
+    from PIL import Image
+
     occ = warehouse_grid()
-    world = World.from_voxels(occ, origin=[0.0, 0.0], resolution=0.03,
-                              robot_radius=robot_radius, name='warehouse')
-    return world, ~occ
+    img = np.where(occ.T[::-1], 0, 254).astype(np.uint8)     # row 0 at the top
+    Image.fromarray(img).save(str(bl.Path(folder) / 'warehouse.pgm'))
+    path = bl.Path(folder) / 'warehouse.yaml'
+    path.write_text('image: warehouse.pgm\nmode: trinary\nresolution: 0.03\n'
+                    'origin: [0.0, 0.0, 0]\nnegate: 0\noccupied_thresh: 0.65\n'
+                    'free_thresh: 0.25\n', encoding='utf-8')
+    return str(path)
 
 
 def _octomap(path: str, robot_radius: float):
@@ -199,7 +214,7 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
         ref = planner.plan(a, b, planner='astar', smooth=True, time_budget=NODE_BUDGET)
         opt = ref.grid_length
         out['astar'].append(dict(ok=True, time=ref.planning_time, smooth=ref.length / opt,
-                                 raw=1.0, stop=None))
+                                 raw=1.0, stop=ref.stopped_by))
         bar.update()
         for name in presets:
             settings = PRESETS[name]
@@ -217,6 +232,43 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
                                       stop=r.stopped_by))
             bar.update()
     bar.close()
+    return out
+
+
+def node_pairs(yaml_path: str, pairs, seed: int) -> list:
+    """Time ``plan_path`` through the installed node (defaults, robot_radius 0.2 m).
+
+    Wall time from the call to the response, per pair; the node plans with its
+    default parameters (PFACO default preset, smoothing on, budget 10 s).
+    """
+    import rclpy
+    from rclpy.context import Context
+    import soak
+
+    domain = 200 + os.getpid() % 30
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    node = soak.NodeProcess(soak.node_executable(None), [
+        '--ros-args', '-p', f'world_file:={yaml_path}', '-p', f'robot_radius:={ROBOT_RADIUS_2D}',
+        '-p', f'seed:={seed}'])
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    client = soak.Client(ctx)
+    out = []
+    try:
+        if not client.client.wait_for_service(timeout_sec=60.0):
+            raise SystemExit('plan_path did not appear within 60 s')
+        client.call(pairs[0][0], pairs[0][1], 60.0)               # the world is prepared
+        for a, b in pairs:
+            t0 = time.perf_counter()
+            path = client.call(a, b, 60.0)
+            dt = time.perf_counter() - t0
+            ok = path is not None and len(path) > 1
+            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=None))
+    finally:
+        client.close()
+        rclpy.shutdown(context=ctx)
+        node.stop()
     return out
 
 
@@ -286,6 +338,7 @@ def main(argv=None) -> int:
     print(f'kernels compiled or loaded in {warm_up():.2f} s')
     rng = np.random.default_rng(args.seed)
     tables: List[bl.Table] = []
+    tmp = tempfile.mkdtemp(prefix='realmaps-')
     t_start = time.perf_counter()
     for name in args.maps:
         t0 = time.perf_counter()
@@ -303,12 +356,10 @@ def main(argv=None) -> int:
                 kind, n, dist = 'octomap', args.octomap_pairs, 10.0
                 # Corridor pairs: both ends well inside the observed free space.
                 free = ndimage.binary_erosion(free, iterations=1)
-            elif name == 'warehouse':
-                world, free = _warehouse(0.2)
-                kind, n, dist = '2d', args.pairs, 5.0
             else:
-                world, free = _map_server(str(bl.Path(args.data) / 'nav2' / f'{name}.yaml'),
-                                          0.2)
+                yaml_path = (warehouse_files(tmp) if name == 'warehouse' else
+                             str(bl.Path(args.data) / 'nav2' / f'{name}.yaml'))
+                world, free = _map_server(yaml_path, ROBOT_RADIUS_2D)
                 kind, n, dist = '2d', args.pairs, 5.0
             t1 = time.perf_counter()
             planner = Planner(world)
@@ -321,6 +372,8 @@ def main(argv=None) -> int:
                 dist = 0.5 * float(np.linalg.norm(np.ptp(cells, axis=0))) * world.resolution
                 pairs = free_pairs(planner, free, n, dist, rng)
             records = run_pairs(planner, pairs, args.presets, args.seed)
+            if args.node and kind == '2d':
+                records['node default'] = node_pairs(yaml_path, pairs, args.seed)
             tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
                         f'{len(pairs)} pairs > {dist:.2f} m apart')
         print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
