@@ -28,6 +28,7 @@ def test_blocks_never_exceed_the_inflation_reach():
     assert coarse.block_factor(w, 1.0) == 5
     assert coarse.block_factor(_world(np.zeros((9, 9), bool), radius=0.0), 1.0) == 1
     assert coarse.block_factor(w, 0.0) == 1
+    assert coarse.block_factor(w, 0.25, span=3 * coarse.MIN_ROUTE_BLOCKS) == 3   # short route
     assert all(PRESETS[p].coarse_cell == 0.0 for p in ('paper_pfaco', 'paper_aco', 'aco_goal'))
 
 

@@ -33,16 +33,23 @@ from scipy import ndimage
 from .world import World
 
 
-def block_factor(world: World, coarse_cell: float) -> int:
+#: The start-goal distance spans at least this many blocks [-]: a block route is
+#: off by up to about a block per turn, which must stay small against the route.
+MIN_ROUTE_BLOCKS = 32
+
+
+def block_factor(world: World, coarse_cell: float, span: float = math.inf) -> int:
     """Cells per block edge for a coarse cell of about ``coarse_cell`` [m]; < 2 = off.
 
     Capped at the inflation reach + 1 (the reach as in ``World.from_voxels``: the
-    robot's radius in cells, rounded), so inflated obstacles are >= 2f - 1 cells thick.
+    robot's radius in cells, rounded), so inflated obstacles are >= 2f - 1 cells
+    thick, and at ``span`` (the start-goal distance [cells]) / MIN_ROUTE_BLOCKS.
     """
     if coarse_cell <= 0.0:
         return 1
     reach = int(math.floor(0.5 + world.robot_radius / world.resolution + 1e-9))
-    return min(int(math.floor(coarse_cell / world.resolution + 1e-9)), reach + 1)
+    f = min(int(math.floor(coarse_cell / world.resolution + 1e-9)), reach + 1)
+    return min(f, int(span // MIN_ROUTE_BLOCKS)) if math.isfinite(span) else f
 
 
 def coarse_world(world: World, f: int) -> World:
@@ -82,6 +89,32 @@ def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
         if d < best_d:
             best, best_d = b, d
     return best
+
+
+#: Coarse routes (iteration bests) within this share of the best coarse length join the
+#: corridor, so the fine colony still chooses between them: on blocks the lengths are
+#: approximate (a block is free if any of its cells is) [-].
+ROUTE_SLACK = 0.2
+#: At most this many distinct coarse routes make the corridor [-].
+MAX_ROUTES = 8
+
+
+def alternatives(best_length: float, best_path: np.ndarray, routes) -> np.ndarray:
+    """Return the flat cells of the best coarse route and its close alternatives.
+
+    ``routes`` holds (length, path) of every iteration's best ant; the distinct
+    ones within :data:`ROUTE_SLACK` of ``best_length``, shortest first, up to
+    :data:`MAX_ROUTES` in all, are joined to the best path.
+    """
+    keep = [best_path]
+    seen = {best_path.tobytes()}
+    for length, path in sorted(routes, key=lambda r: r[0]):
+        if len(keep) >= MAX_ROUTES or length > (1.0 + ROUTE_SLACK) * best_length:
+            break
+        if path.tobytes() not in seen:
+            seen.add(path.tobytes())
+            keep.append(path)
+    return np.unique(np.concatenate(keep))
 
 
 def corridor_world(world: World, route: np.ndarray, f: int, width: int,

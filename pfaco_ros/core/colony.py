@@ -123,6 +123,9 @@ class Colony:
         self.history = []
         self.ant_steps = 0
         self.first_path_time = float('nan')
+        #: Keep each iteration's best (length, path) in ``routes`` (coarse to fine).
+        self.keep_routes = False
+        self.routes = []
 
     # ------------------------------------------------------------- pheromone
     def _initial_pheromone(self) -> np.ndarray:
@@ -203,6 +206,9 @@ class Colony:
                     paths[a], lengths[a] = kn.straighten(self.arrays, paths[a], _LS_WINDOW,
                                                          stop)
         self._take_best(lengths, paths)
+        if self.keep_routes and np.isfinite(lengths).any():
+            a = int(np.argmin(lengths))
+            self.routes.append((float(lengths[a]), paths[a]))
         if ran < s.ants:
             # Stopped mid-iteration: keep what arrived, but record no iteration.
             return None

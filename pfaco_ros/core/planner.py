@@ -205,7 +205,8 @@ class Planner:
         either stopped; None where coarse to fine does not apply (then the caller
         runs the colony at full resolution).
         """
-        f = coarse.block_factor(self.world, settings.coarse_cell)
+        span = float(np.linalg.norm(np.subtract(g_cell, s_cell)))
+        f = coarse.block_factor(self.world, settings.coarse_cell, span)
         if f < 2:
             return None
         t0 = time.perf_counter()
@@ -225,11 +226,13 @@ class Planner:
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
                        repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
+        route.keep_routes = True
         stopped = route.run(cancel=cancel, callback=callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
-        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(route.best_path), f,
+        routes = coarse.alternatives(route.best_length, route.best_path, route.routes)
+        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(routes), f,
                                                    settings.corridor_cells, ends)
         a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
         if not coarse.joined(sub, a, b):
