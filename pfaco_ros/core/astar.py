@@ -12,19 +12,12 @@ from typing import Callable, Optional
 import numba
 import numpy as np
 
+from ._kernels import unravel
 from .errors import NoPathError, PlanningCancelledError, PlanningTimeoutError
 from .graph import GridGraph
 from .stopping import StopFlag
 
 _SQRT = np.sqrt(np.arange(4, dtype=np.float64))
-
-
-@numba.njit(cache=True, nogil=True)
-def _coords(flat, strides, out):
-    rem = flat
-    for k in range(strides.size):
-        out[k] = rem // strides[k]
-        rem = rem % strides[k]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -99,9 +92,9 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     ndim = strides.size
     gc = np.empty(ndim, dtype=np.int64)
     cc = np.empty(ndim, dtype=np.int64)
-    _coords(goal, strides, gc)
+    unravel(goal, strides, gc)
     g[start] = 0.0
-    _coords(start, strides, cc)
+    unravel(start, strides, cc)
     hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
     expanded = 0
     nm = deltas.size
@@ -129,7 +122,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
             if ng < g[nb] - 1e-12:
                 g[nb] = ng
                 parent[nb] = cur
-                _coords(nb, strides, cc)
+                unravel(nb, strides, cc)
                 hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
     if not closed[goal]:
         return np.empty(0, dtype=np.int64), np.inf, expanded
