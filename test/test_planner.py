@@ -2,14 +2,19 @@
 
 import json
 import os
+import time
 
 import numpy as np
 from numpy.testing import assert_allclose
 
+from pfaco_ros.core import smoothing
 from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
                                    StartOutsideMapError)
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import MAX_ITERATIONS, Settings
+from pfaco_ros.core.smoothing import smooth_path_within
+from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import World
 from pfaco_ros.plan import main as cli_main
 import pytest
@@ -140,3 +145,45 @@ def test_values_at_the_ends_of_their_ranges_keep_the_colony_finite_and_stoppable
                        time_budget=0.3, smooth=False)
     assert result.stopped_by == 'timeout' and np.isfinite(result.length)
     assert city.checker.path_free(result.path)
+
+
+def test_time_budget_covers_smoothing(paper_city, monkeypatch):
+    """max_planning_time is a wall limit of the whole plan: smoothing is cut short too."""
+    p = Planner(paper_city)
+    warm_up()                                     # no kernel loading inside the budget
+    endless = Settings(iterations=1_000_000)
+    r = p.plan(paper_city.start, paper_city.goal, seed=0, smooth=True, time_budget=0.3,
+               settings=endless)
+    assert r.stopped_by == 'timeout' and p.checker.path_free(r.path)
+    assert r.planning_time < 0.3 + 0.25           # generous: the machine is shared
+    grid = p.plan(paper_city.start, paper_city.goal, planner='astar').grid_path
+    full, complete = smooth_path_within(grid, p.checker)
+    assert complete and path_length(full) < path_length(grid)
+    # The smoother's clock says the plan's deadline has passed: the A* path (found
+    # well within its budget) comes back unsmoothed, reported as cut short.
+    monkeypatch.setattr(smoothing, 'perf_counter', lambda: time.perf_counter() + 1e6)
+    r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True,
+               time_budget=30.0)
+    assert r.stopped_by == 'timeout' and np.array_equal(r.path, r.grid_path)
+    r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True)
+    assert r.stopped_by is None and r.length < r.grid_length     # no budget, no deadline
+
+
+def test_the_smoothers_grid_test_agrees_with_fcl():
+    """The grid test settles segments without fcl only where fcl gives the same answer."""
+    rng = np.random.default_rng(5)
+    raw = np.zeros((60, 50), dtype=bool)
+    raw[rng.integers(0, 60, 12), rng.integers(0, 50, 12)] = True      # 12 posts
+    raw[30, 5:45] = True                                                # and a wall
+    world = World.from_voxels(raw, origin=[0.0, 0.0], resolution=0.1, robot_radius=0.25)
+    p = Planner(world)
+    grid = smoothing.GridTest(world)
+    settled = {True: 0, False: 0}
+    for _ in range(3000):
+        a = rng.uniform([0, 0], [6, 5])
+        b = np.clip(a + rng.normal(0.0, 1.0, 2), [0, 0], [6, 5])
+        known = grid.settle(a, b)
+        if known is not None:
+            settled[known] += 1
+            assert known == p.checker.segment_free(a, b, smoothing.MARGIN), (a, b)
+    assert settled[True] > 50 and settled[False] > 500
