@@ -53,6 +53,7 @@ from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningErro
                           SettingsError)
 from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
+from .core.warmup import warm_up
 from .core.world import load_world_file, World
 from .goal_tolerance import resolve_goal
 from .lifecycle import ManagedPlanner
@@ -87,6 +88,8 @@ class _Job:
     done: threading.Event = field(default_factory=threading.Event)
     response: Optional[Path] = None
     reruns: int = 0
+    #: When the node's callback took the request (``sec.nanosec``, the node's clock).
+    received: str = ''
 
 
 @dataclass(frozen=True)
@@ -184,6 +187,9 @@ class PlannerNode(ManagedPlanner):
         self._init_lifecycle(managed=self._config.lifecycle)
 
         self._topics = MutuallyExclusiveCallbackGroup()
+        # Poses apart from worlds: a goal is taken while a map or cloud is converted
+        # (tens of ms to seconds), in order with the start poses.
+        self._poses = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
         self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, _latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
@@ -192,8 +198,10 @@ class PlannerNode(ManagedPlanner):
                                           _reliable(1))
         self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
                                         self._on_obstacle_markers, _reliable(10))
-        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10))
-        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10))
+        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10),
+                                      self._poses)
+        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10),
+                                     self._poses)
         self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
                                                qos_overriding_options=_overrides())
         self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
@@ -216,12 +224,13 @@ class PlannerNode(ManagedPlanner):
             f"service '{self._service.srv_name}', goals on '{self._goal_sub.topic_name}'")
 
     # ------------------------------------------------------------------ QoS
-    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile):
+    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile,
+               group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         events = SubscriptionEventCallbacks(
             incompatible_qos=lambda info: self._on_incompatible_qos(topic, qos, info),
             message_lost=lambda info: self._on_message_lost(topic, qos, info))
-        kwargs = dict(callback_group=self._topics, qos_overriding_options=_overrides())
+        kwargs = dict(callback_group=group or self._topics, qos_overriding_options=_overrides())
         try:
             return self.create_subscription(msg_type, topic, callback, qos,
                                             event_callbacks=events, **kwargs)
@@ -402,7 +411,8 @@ class PlannerNode(ManagedPlanner):
         with self._wake:
             if self._stop.is_set():
                 return
-            job = _Job(next(self._ids), 'topic', msg, self._start, cfg.goal_tolerance)
+            job = _Job(next(self._ids), 'topic', msg, self._start, cfg.goal_tolerance,
+                       received=conv.format_stamp(self._now()))
             self._topic_job = job
             if self._current is not None and self._current.source == 'topic':
                 self._cancel_locked('goal')
@@ -530,11 +540,8 @@ class PlannerNode(ManagedPlanner):
         cfg = self._config
         t0 = time.perf_counter()
         try:
-            world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[3.0, 3.0, 3.0],
-                                     resolution=1.0)
-            Planner(world).plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=cfg.planner,
-                                settings=cfg.settings.replace(ants=2, iterations=2), seed=0,
-                                smooth=cfg.smooth, cancel=self._stop.is_set)
+            warm_up((cfg.planner,), settings=cfg.settings, smooth=cfg.smooth,
+                    cancel=self._stop.is_set)
         except (PlanningError, TypeError, ValueError) as exc:
             self.get_logger().debug(f'warm-up plan failed: {exc}')
         self.get_logger().debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
@@ -543,6 +550,8 @@ class PlannerNode(ManagedPlanner):
              planner: Optional[Planner]) -> None:
         cfg = self._config
         values = self._job_values(job, cfg)
+        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
+        values['plan_started'] = conv.format_stamp(self._now())
         result: Optional[PlanResult] = None
         error: Optional[PlanningError] = None
         goal_q = None
@@ -613,6 +622,7 @@ class PlannerNode(ManagedPlanner):
         cfg = cfg or self._config
         return {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
                 'goal_stamp': conv.format_stamp(job.goal.header.stamp),
+                'goal_received': job.received,
                 'world_reruns': job.reruns}
 
     def _finish(self, job: _Job, state: Optional[_WorldState], *,
