@@ -4,7 +4,6 @@ Transitions are driven with lifecycle_msgs' ChangeState, GetState and GetAvailab
 from the peer node, as ``ros2 lifecycle`` or Nav2's lifecycle manager would.
 """
 
-import signal
 import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -13,11 +12,8 @@ from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from messages import pose, wall_grid
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.world import load_world_file
-from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, SMALL, Spinner
+from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
 import pytest
-import rclpy
-from rclpy.context import Context
-from test_node_process import _clean, executable, Process
 
 LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
 MANUAL = {'lifecycle': True, 'autostart': False}
@@ -194,28 +190,3 @@ def test_deactivate_and_shutdown_cancel_the_running_plan(harness):
     cancelled_by(Transition.TRANSITION_ACTIVE_SHUTDOWN, 'shutting down')
     assert life.state() == 'finalized'
     assert not h.peer.plans, 'a cancelled plan is never published'
-
-
-def test_installed_node_shut_down_over_dds_then_sigint_exits_with_0():
-    domain = dds_domain(offset=72)
-    isolate_dds(domain)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    peer = Peer(ctx)
-    spinner = Spinner(ctx, [peer.node], threads=1)
-    proc = Process([executable('planner_node'), '--ros-args', '-p', 'lifecycle:=true'], None)
-    try:
-        life = Lifecycle(peer)
-        # The node configures and activates itself before it serves any service.
-        assert life.state() == 'active'
-        assert life.change(Transition.TRANSITION_ACTIVE_SHUTDOWN)
-        assert life.state() == 'finalized'
-        assert proc.stop(signal.SIGINT) == 0
-        _clean(proc.output()[1])
-    finally:
-        if proc.popen.poll() is None:
-            proc.popen.kill()
-            proc.popen.wait()
-        spinner.close()
-        peer.node.destroy_node()
-        rclpy.try_shutdown(context=ctx)

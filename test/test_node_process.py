@@ -19,6 +19,7 @@ import time
 
 from ament_index_python.packages import get_package_prefix
 from diagnostic_msgs.msg import DiagnosticStatus
+from lifecycle_msgs.msg import Transition
 from messages import cloud, pose
 import numpy as np
 from pfaco_ros import conversions as conv
@@ -31,6 +32,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
+from test_lifecycle import Lifecycle
 
 ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
 LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
@@ -124,6 +126,18 @@ def test_installed_node_plans_over_dds_and_stops_on_sigint(dds):
     assert node.stop(signal.SIGINT) == 0
     out, err = node.output()
     _clean(err)
+
+
+def test_installed_managed_node_shut_down_over_dds_then_sigint_exits_with_0(dds):
+    peer, env, start = dds
+    node = start([executable('planner_node'), '--ros-args', '-p', 'lifecycle:=true'])
+    life = Lifecycle(peer)
+    # The node configures and activates itself (autostart) before it serves any service.
+    assert life.state() == 'active'
+    assert life.change(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    assert life.state() == 'finalized'
+    assert node.stop(signal.SIGINT) == 0
+    _clean(node.output()[1])
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
