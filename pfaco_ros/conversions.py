@@ -42,6 +42,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
 from .core.result import IterationStats, PlanResult
+from .core.scheduler import WorldState
 from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
@@ -562,6 +563,29 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
             stopped_by=str(stopped or ''))
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def world_status(*, name: str, hardware_id: str, state: WorldState,
+                 setup_time: float) -> DiagnosticStatus:
+    """Return the ``/diagnostics`` status of a world the node has prepared (OK)."""
+    world = state.world
+    return DiagnosticStatus(
+        level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
+        message=f'{world.ndim}D world from {state.label}',
+        values=[KeyValue(key=k, value=str(v)) for k, v in (
+            ('source', state.label), ('version', state.version), ('frame_id', world.frame_id),
+            ('cells', 'x'.join(map(str, world.shape))), ('free_cells', world.free_count),
+            ('resolution_m', world.resolution), ('robot_radius_m', world.robot_radius),
+            ('summary', state.summary), ('setup_time_s', f'{setup_time:.4f}'))])
+
+
+def input_status(*, name: str, hardware_id: str, topic: str,
+                 error: PlanningError) -> DiagnosticStatus:
+    """Return the ``/diagnostics`` status of a refused input (ERROR, with its code)."""
+    return DiagnosticStatus(level=DiagnosticStatus.ERROR, name=name, hardware_id=hardware_id,
+                            message=f'{topic} refused: {error.code}: {error}',
+                            values=[KeyValue(key='topic', value=topic),
+                                    KeyValue(key='error_code', value=error.code)])
 
 
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:

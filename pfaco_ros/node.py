@@ -1,41 +1,31 @@
 """The ROS 2 planner node: ``ros2 run pfaco_ros planner_node``.
 
-A thin adapter around the core: messages are converted by :mod:`pfaco_ros.conversions`,
-plans run in one worker thread, results go back out as messages. See
-docs/ros_interface.md for the interface.
+Wiring only: messages are converted by :mod:`pfaco_ros.conversions`, what runs when is
+decided by :class:`pfaco_ros.core.scheduler.Scheduler` (ROS-free, with its own unit
+tests), plans run in one worker thread, results go back out as messages. See
+docs/ros_interface.md for the interface and the scheduler's docstring for the policy
+(queues, preemption, world versions and reruns).
 
-Concurrency, in short:
-
-* Subscriptions run in one mutually exclusive callback group and only convert and
-  enqueue; they never plan. ``plan_path`` runs in a reentrant group: each call enqueues
-  a job and waits on its own ``threading.Event`` (completed by the worker, never by the
-  executor), so the other callbacks keep being served.
-* The worker runs one job at a time: service calls first (in order of arrival), then
-  the newest topic goal. A new topic goal cancels a running topic goal (preemption);
-  it does not cancel a service call.
-* A new world (map, obstacles, obstacle_markers) cancels the running plan, whatever its
-  source, and the same request is run again on the new world, at most
-  ``MAX_WORLD_RERUNS`` times per request; after that the request finishes on the world
-  it runs on. A plan therefore never mixes two worlds: each run holds one immutable
-  ``World`` and the ``Planner`` prepared for it.
-* A bug met by a callback is reported (code ``UNKNOWN``) instead of raised: rclpy
-  would re-raise it from ``spin()`` and end the node.
+Concurrency, in short: subscriptions run in one mutually exclusive callback group and
+only convert and hand over to the scheduler; they never plan. ``plan_path`` runs in a
+reentrant group: each call queues a job and waits on its own ``threading.Event``
+(completed by the worker, never by the executor), so the other callbacks keep being
+served. A bug met by a callback is reported (code ``UNKNOWN``) instead of raised: rclpy
+would re-raise it from ``spin()`` and end the node.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import functools
-import itertools
 import math
 import os
 import sys
 import threading
 import time
-from typing import Any, Callable, Deque, Dict, List, Optional
+from typing import Any, Callable, Dict, List, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from nav_msgs.srv import GetPlan
@@ -55,10 +45,12 @@ from visualization_msgs.msg import Marker, MarkerArray
 from . import conversions as conv
 from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningError,
                           SettingsError)
+from .core.goal_tolerance import resolve_goal
 from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
+from .core.scheduler import (Job, Scheduler, Source, TaskKind, Verdict, WorldSource,
+                             WorldState)
 from .core.world import load_world_file, World
-from .goal_tolerance import resolve_goal
 from .parameters import all_specs, NodeConfig
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
@@ -66,9 +58,10 @@ from .parameters import all_specs, NodeConfig
 #: while topics are still served; further calls, and then topic callbacks, queue until a
 #: call is answered.
 EXECUTOR_THREADS = 16
-#: A new world cancels a running plan and reruns it on the new world at most this many
-#: times per request; after that the request finishes on the (immutable) world it runs
-#: on, so a stream of worlds faster than a plan cannot starve a request.
+#: A new world with other cells cancels a running plan and reruns it on the new world
+#: at most this many times per request; after that the request finishes on the
+#: (immutable) world it runs on, so a stream of worlds faster than a plan cannot starve
+#: a request.
 MAX_WORLD_RERUNS = 2
 
 
@@ -78,28 +71,13 @@ class NoMapError(PlanningError):
     code = 'NO_MAP'
 
 
-@dataclass(eq=False)
-class _Job:
-    """One planning request, from the goal_pose topic or the plan_path service."""
+@dataclass(frozen=True)
+class _Request:
+    """What a job plans: the messages of a goal_pose or plan_path request."""
 
-    id: int
-    source: str
     goal: PoseStamped
     start: Optional[PoseStamped]
     tolerance: float
-    done: threading.Event = field(default_factory=threading.Event)
-    response: Optional[Path] = None
-    reruns: int = 0
-
-
-@dataclass(frozen=True)
-class _WorldState:
-    """An immutable world and where it came from."""
-
-    version: int
-    world: World
-    source: str
-    summary: str = ''
 
 
 def _latched() -> QoSProfile:
@@ -151,21 +129,9 @@ class PlannerNode(Node):
 
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        self._scheduler = Scheduler(max_world_reruns=MAX_WORLD_RERUNS)
         self._lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
-        self._stop = threading.Event()
-        self._cancel = threading.Event()
-        self._cancel_reason: Optional[str] = None
-        self._current: Optional[_Job] = None
-        self._topic_job: Optional[_Job] = None
-        self._service_jobs: Deque[_Job] = deque()
-        self._ids = itertools.count(1)
-        self._versions = itertools.count(1)
-        self._world: Optional[_WorldState] = None
-        self._prepared: Optional[_WorldState] = None
-        self._planner: Optional[Planner] = None
         self._world_markers: List[Marker] = []
-        self._start: Optional[PoseStamped] = None
         self._marker_obstacles = conv.MarkerObstacles()
 
         specs = all_specs(_default_world())
@@ -244,6 +210,16 @@ class PlannerNode(Node):
         """Return the validated parameters in use."""
         return self._config
 
+    @property
+    def scheduler(self) -> Scheduler:
+        """Return the scheduler: which world is prepared, the last start, waiting goals."""
+        return self._scheduler
+
+    @property
+    def worker_alive(self) -> bool:
+        """Return True while the planner thread runs (it ends with :meth:`stop`)."""
+        return self._worker.is_alive()
+
     # ---------------------------------------------------------------- worlds
     def _load_world_file(self) -> None:
         cfg = self._config
@@ -257,19 +233,17 @@ class PlannerNode(Node):
         except PlanningError as exc:
             self._input_error('world_file', exc)
             return
-        self._set_world(world, 'world_file ' + os.path.basename(cfg.world_file))
+        self._set_world(world, WorldSource.WORLD_FILE,
+                        'world_file ' + os.path.basename(cfg.world_file))
 
-    def _set_world(self, world: World, source: str, summary: str = '') -> None:
-        with self._wake:
-            self._world = _WorldState(next(self._versions), world, source, summary)
-            if self._current is not None and self._current.reruns < MAX_WORLD_RERUNS:
-                self._cancel_locked('map')
-            self._wake.notify_all()
-        self.get_logger().info(f'new world from {source}: {world.ndim}D, '
+    def _set_world(self, world: World, source: WorldSource, label: str = '',
+                   summary: str = '') -> None:
+        state = self._scheduler.set_world(world, source, label, summary)
+        self.get_logger().info(f'new world from {state.label}: {world.ndim}D, '
                                f'{"x".join(map(str, world.shape))} cells'
                                + (f'; {summary}' if summary else ''))
 
-    @_guarded('map')
+    @_guarded(WorldSource.MAP)
     def _on_map(self, msg: OccupancyGrid) -> None:
         cfg = self._config
         try:
@@ -278,11 +252,11 @@ class PlannerNode(Node):
                                        allow_unknown=cfg.allow_unknown,
                                        robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error('map', exc)
+            self._input_error(WorldSource.MAP, exc)
             return
-        self._set_world(world, 'map')
+        self._set_world(world, WorldSource.MAP)
 
-    @_guarded('obstacles')
+    @_guarded(WorldSource.OBSTACLES)
     def _on_obstacles(self, msg: PointCloud2) -> None:
         cfg = self._config
         try:
@@ -291,13 +265,13 @@ class PlannerNode(Node):
                 bounds_max=cfg.bounds_max, resolution=cfg.resolution,
                 robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error('obstacles', exc)
+            self._input_error(WorldSource.OBSTACLES, exc)
             return
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
-        self._set_world(world, 'obstacles', str(summary))
+        self._set_world(world, WorldSource.OBSTACLES, summary=str(summary))
 
-    @_guarded('obstacle_markers')
+    @_guarded(WorldSource.OBSTACLE_MARKERS)
     def _on_obstacle_markers(self, msg: MarkerArray) -> None:
         cfg = self._config
         try:
@@ -308,13 +282,13 @@ class PlannerNode(Node):
                                           robot_radius=cfg.robot_radius,
                                           max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error('obstacle_markers', exc)
+            self._input_error(WorldSource.OBSTACLE_MARKERS, exc)
             return
         self._marker_obstacles = obstacles
         summary = f'{len(world.boxes)} boxes'
         if ignored:
             summary += f', {ignored} markers of other types ignored'
-        self._set_world(world, 'obstacle_markers', summary)
+        self._set_world(world, WorldSource.OBSTACLE_MARKERS, summary=summary)
 
     # ------------------------------------------------------------ requests
     @_guarded('start_pose')
@@ -324,8 +298,7 @@ class PlannerNode(Node):
         except PlanningError as exc:
             self._input_error('start_pose', exc)
             return
-        with self._lock:
-            self._start = msg
+        self._scheduler.set_start(msg)
 
     @_guarded('goal_pose')
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -335,14 +308,7 @@ class PlannerNode(Node):
         except PlanningError as exc:
             self._input_error('goal_pose', exc)
             return
-        with self._wake:
-            if self._stop.is_set():
-                return
-            job = _Job(next(self._ids), 'topic', msg, self._start, cfg.goal_tolerance)
-            self._topic_job = job
-            if self._current is not None and self._current.source == 'topic':
-                self._cancel_locked('goal')
-            self._wake.notify_all()
+        self._scheduler.submit_goal(_Request(msg, self._scheduler.start, cfg.goal_tolerance))
 
     def _on_plan_path(self, request: GetPlan.Request,
                       response: GetPlan.Response) -> GetPlan.Response:
@@ -355,105 +321,75 @@ class PlannerNode(Node):
 
     def _serve_plan_path(self, request: GetPlan.Request,
                          response: GetPlan.Response) -> GetPlan.Response:
-        job = _Job(next(self._ids), 'service', request.goal, request.start,
-                   float(request.tolerance))
-        with self._wake:
-            if not self._stop.is_set():
-                self._service_jobs.append(job)
-                self._wake.notify_all()
-            else:
-                job.done.set()
+        job = self._scheduler.submit_call(_Request(request.goal, request.start,
+                                                   float(request.tolerance)))
         # Wait on this call's own event (set by the worker); the executor's other
         # threads keep serving topics and other calls meanwhile.
         while not job.done.wait(0.5):
-            if self._stop.is_set() or not self._worker.is_alive():
+            if self._scheduler.stopped or not self._worker.is_alive():
                 break
         response.plan = job.response or self._empty_path()
         return response
 
-    def _cancel_locked(self, reason: str) -> None:
-        """Cancel the running plan (caller holds the lock)."""
-        if self._cancel_reason is None or reason == 'shutdown':
-            self._cancel_reason = reason
-        self._cancel.set()
-
     # ---------------------------------------------------------------- worker
-    def _has_work_locked(self) -> bool:
-        unprepared = self._world is not None and self._world is not self._prepared
-        return bool(self._service_jobs or self._topic_job or unprepared)
-
     def _work(self) -> None:
         warmed = False
-        while True:
-            with self._wake:
-                while not self._stop.is_set() and not self._has_work_locked():
-                    self._wake.wait()
-                if self._stop.is_set():
-                    return
-                state = self._world
-                job, planner = None, None
-                if state is None or state is self._prepared:
-                    if self._service_jobs:
-                        job = self._service_jobs.popleft()
-                    else:
-                        job, self._topic_job = self._topic_job, None
-                    self._current = job
-                    self._cancel.clear()
-                    self._cancel_reason = None
-                    planner = self._planner
+        while (task := self._scheduler.next_task()) is not None:
             try:
-                if job is None:
-                    self._prepare(state)
+                if task.kind is TaskKind.PREPARE:
+                    self._prepare(task.state, task.planner)
                     if not warmed:
                         self._warm_up()
                         warmed = True
                 else:
-                    self._run(job, state, planner)
+                    self._run(task.job, task.state, task.planner)
             except Exception as exc:  # the worker must survive any bug
-                self._internal_error(job, state, exc)
-            finally:
-                with self._lock:
-                    self._current = None
+                self._internal_error(task.job, task.state, exc)
 
-    def _internal_error(self, job: Optional[_Job], state: Optional[_WorldState],
+    def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
                         exc: Exception) -> None:
         """Report a bug met by the worker and answer the job; never raise."""
+        self._scheduler.release()
         try:
             if self.context.ok():
                 self.get_logger().error(f'internal error in the planner thread: {exc!r}')
             if job is not None:
                 self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'),
-                             values=self._job_values(job))
+                             values=self._job_values(job, self._config))
         except Exception:  # reporting failed too: at least release a waiting call
             pass
         finally:
             if job is not None:
                 job.done.set()
 
-    def _prepare(self, state: _WorldState) -> None:
-        """Build the planner (move graph, components, fcl) and markers of a new world."""
+    def _prepare(self, state: WorldState, planner: Optional[Planner]) -> None:
+        """Build the planner (move graph, components, fcl) and markers of a new world.
+
+        ``planner`` is the prepared one when the world's obstacles did not change.
+        """
         t0 = time.perf_counter()
+        if planner is not None:
+            self._scheduler.set_prepared(state, planner)
+            self._publish_status(conv.world_status(
+                name=f'{self.get_name()}: world', hardware_id='pfaco_ros', state=state,
+                setup_time=time.perf_counter() - t0))
+            return
         try:
             planner = Planner(state.world)
         except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
             with self._lock:
-                self._prepared, self._planner, self._world_markers = state, None, []
+                self._world_markers = []
+            self._scheduler.set_prepared(state, None)
             self._input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
             return
         markers = conv.world_markers(state.world, stamp=self._now())
         with self._lock:
-            self._prepared, self._planner, self._world_markers = state, planner, markers
-        world = state.world
+            self._world_markers = markers
+        self._scheduler.set_prepared(state, planner)
         self._publish(self._markers_pub, conv.marker_array(markers, []))
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{self.get_name()}: world',
-            message=f'{world.ndim}D world from {state.source}', hardware_id='pfaco_ros')
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in (
-            ('source', state.source), ('version', state.version), ('frame_id', world.frame_id),
-            ('cells', 'x'.join(map(str, world.shape))), ('free_cells', world.free_count),
-            ('resolution_m', world.resolution), ('robot_radius_m', world.robot_radius),
-            ('summary', state.summary), ('setup_time_s', f'{time.perf_counter() - t0:.4f}'))]
-        self._publish_status(status)
+        self._publish_status(conv.world_status(
+            name=f'{self.get_name()}: world', hardware_id='pfaco_ros', state=state,
+            setup_time=time.perf_counter() - t0))
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) the kernels before the first real plan."""
@@ -464,13 +400,14 @@ class PlannerNode(Node):
                                      resolution=1.0)
             Planner(world).plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=cfg.planner,
                                 settings=cfg.settings.replace(ants=2, iterations=2), seed=0,
-                                smooth=cfg.smooth, cancel=self._stop.is_set)
+                                smooth=cfg.smooth, cancel=lambda: self._scheduler.stopped)
         except (PlanningError, TypeError, ValueError) as exc:
             self.get_logger().debug(f'warm-up plan failed: {exc}')
         self.get_logger().debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
 
-    def _run(self, job: _Job, state: Optional[_WorldState],
+    def _run(self, job: Job, state: Optional[WorldState],
              planner: Optional[Planner]) -> None:
+        """Run one job on the prepared world; answer it unless the scheduler reruns it."""
         cfg = self._config
         values = self._job_values(job, cfg)
         result: Optional[PlanResult] = None
@@ -480,72 +417,63 @@ class PlannerNode(Node):
             if planner is None or state is None:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
-            values['world'] = f'{state.source} (version {state.version})'
-            ndim = planner.world.ndim
-            goal = conv.pose_to_point(job.goal, map_frame=cfg.map_frame, ndim=ndim,
-                                      what='goal')
-            goal_q = conv.check_pose(job.goal, map_frame=cfg.map_frame, what='goal')
-            if job.start is not None:
-                start = conv.pose_to_point(job.start, map_frame=cfg.map_frame, ndim=ndim,
-                                           what='start')
-            elif planner.world.start is not None:
-                start = planner.world.start
-            else:
-                raise InvalidPoseError('no start: publish start_pose first (this world has '
-                                       'no default start)')
-            values['start'], values['goal'] = conv.format_point(start), conv.format_point(goal)
-            if not math.isfinite(job.tolerance) or job.tolerance < 0.0:
-                raise InvalidPoseError(f'tolerance must be a finite number >= 0, got '
-                                       f'{job.tolerance}')
-            target, moved = resolve_goal(planner, start, goal, job.tolerance)
-            if moved > 0.0:
-                values['goal_moved_m'] = f'{moved:.4f}'
-                values['goal_used'] = conv.format_point(target)
-            result = planner.plan(
-                start, target, planner=cfg.planner, settings=cfg.settings,
-                seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-                cancel=self._cancel.is_set, time_budget=cfg.max_planning_time,
-                callback=lambda stats: self._on_iteration(job.id, stats))
+            values['world'] = state.key
+            goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
+            result = self._plan(job, planner, cfg, values)
         except PlanningError as exc:
             error = exc
-        with self._lock:
-            reason = self._cancel_reason if self._cancel.is_set() else None
-            if reason == 'map' and not self._stop.is_set():
-                if job.source == 'service' or self._topic_job is None:
-                    # Run the same request again on the new world, under a new plan id so
-                    # its convergence samples are not mixed with the cancelled run's.
-                    old_id, job.id = job.id, next(self._ids)
-                    job.reruns += 1
-                    if job.source == 'service':
-                        self._service_jobs.appendleft(job)
-                    else:
-                        self._topic_job = job
-                    if self.context.ok():
-                        self.get_logger().info(f'plan {old_id}: the world changed, planning '
-                                               f'again on the new one as plan {job.id}')
-                    return
-                reason = 'goal'  # a newer topic goal is waiting: this one is superseded
-        if reason == 'goal':
-            error = PlanningCancelledError('preempted by a newer goal')
-            result = None
-        elif reason == 'shutdown':
-            error = PlanningCancelledError('the node is shutting down')
-            result = None
+        verdict = self._scheduler.settle(job)
+        if verdict is Verdict.RERUN:
+            if self.context.ok():
+                self.get_logger().info(f"plan {values['plan_id']}: the world changed, "
+                                       f'planning again on the new one as plan {job.id}')
+            return
+        if verdict is Verdict.PREEMPTED:
+            result, error = None, PlanningCancelledError('preempted by a newer goal')
+        elif verdict is Verdict.SHUTDOWN:
+            result, error = None, PlanningCancelledError('the node is shutting down')
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
-    def _job_values(self, job: _Job, cfg: Optional[NodeConfig] = None) -> Dict[str, object]:
+    def _plan(self, job: Job, planner: Planner, cfg: NodeConfig,
+              values: Dict[str, object]) -> PlanResult:
+        """Convert the request to core points and plan; raise the core's domain errors."""
+        ndim = planner.world.ndim
+        goal = conv.pose_to_point(job.request.goal, map_frame=cfg.map_frame, ndim=ndim,
+                                  what='goal')
+        if job.request.start is not None:
+            start = conv.pose_to_point(job.request.start, map_frame=cfg.map_frame, ndim=ndim,
+                                       what='start')
+        elif planner.world.start is not None:
+            start = planner.world.start
+        else:
+            raise InvalidPoseError('no start: publish start_pose first (this world has '
+                                   'no default start)')
+        values['start'], values['goal'] = conv.format_point(start), conv.format_point(goal)
+        tolerance = job.request.tolerance
+        if not math.isfinite(tolerance) or tolerance < 0.0:
+            raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
+        target, moved = resolve_goal(planner, start, goal, tolerance)
+        if moved > 0.0:
+            values['goal_moved_m'] = f'{moved:.4f}'
+            values['goal_used'] = conv.format_point(target)
+        plan_id = job.id
+        return planner.plan(
+            start, target, planner=cfg.planner, settings=cfg.settings,
+            seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
+            cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
+            callback=lambda stats: self._on_iteration(plan_id, stats))
+
+    def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
         """Return the key-values that tie a plan status to its request."""
-        cfg = cfg or self._config
         return {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
-                'goal_stamp': conv.format_stamp(job.goal.header.stamp),
+                'goal_stamp': conv.format_stamp(job.request.goal.header.stamp),
                 'world_reruns': job.reruns}
 
-    def _finish(self, job: _Job, state: Optional[_WorldState], *,
+    def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
                 result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
-                values: Optional[Dict[str, object]] = None, goal_q=None) -> None:
+                goal_q=None) -> None:
         """Answer a job: response or plan topic, markers, diagnostics and the log."""
         cfg = self._config
-        values = values or {'plan_id': job.id, 'source': job.source}
         stamp = self._now()
         path_msg = self._empty_path()
         # After SIGINT the context is gone and /rosout with it: stay quiet then.
@@ -555,10 +483,10 @@ class PlannerNode(Node):
                                         goal_orientation=goal_q,
                                         pitch=cfg.path_orientation == 'yaw_pitch')
             self._publish(self._plan_pub, path_msg)
-            res = state.world.resolution if state is not None else 0.5
             self._publish(self._markers_pub, conv.marker_array(
                 self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
-                                                       stamp=stamp, resolution=res)))
+                                                       stamp=stamp,
+                                                       resolution=state.world.resolution)))
             if not quiet:
                 self.get_logger().info(
                     f'plan {job.id} ({job.source}): {result.length:.3f} m, {len(result.path)} '
@@ -575,7 +503,7 @@ class PlannerNode(Node):
                 self.get_logger().warn(text, throttle_duration_sec=1.0)
             else:
                 self.get_logger().error(text)
-        if job.source == 'service':
+        if job.source is Source.SERVICE:
             job.response = path_msg
             job.done.set()
         self._publish_status(conv.plan_status(name=f'{self.get_name()}: plan',
@@ -624,26 +552,14 @@ class PlannerNode(Node):
     def _input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
         self.get_logger().error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
-        status = DiagnosticStatus(level=DiagnosticStatus.ERROR,
-                                  name=f'{self.get_name()}: input',
-                                  message=f'{topic} refused: {exc.code}: {exc}',
-                                  hardware_id='pfaco_ros')
-        status.values = [KeyValue(key='topic', value=topic),
-                         KeyValue(key='error_code', value=exc.code)]
-        self._publish_status(status)
+        self._publish_status(conv.input_status(name=f'{self.get_name()}: input',
+                                               hardware_id='pfaco_ros', topic=str(topic),
+                                               error=exc))
 
     # -------------------------------------------------------------- shutdown
     def stop(self, timeout: float = 5.0) -> None:
         """Cancel the running plan, answer waiting calls with an empty path, join the worker."""
-        with self._wake:
-            self._stop.set()
-            self._cancel_locked('shutdown')
-            pending = list(self._service_jobs)
-            self._service_jobs.clear()
-            self._topic_job = None
-            self._wake.notify_all()
-        for job in pending:
-            job.done.set()
+        self._scheduler.stop()
         if self._worker.is_alive() and self._worker is not threading.current_thread():
             self._worker.join(timeout)
             if self._worker.is_alive() and self.context.ok():

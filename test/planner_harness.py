@@ -153,6 +153,11 @@ class Spinner:
         while not self._halt.is_set() and self.executor.context.ok():
             self.executor.spin_once(timeout_sec=0.1)
 
+    @property
+    def alive(self) -> bool:
+        """Return True while the spinning thread runs."""
+        return self._thread.is_alive()
+
     def close(self) -> None:
         self._halt.set()
         self._thread.join(5.0)
@@ -180,9 +185,13 @@ class Harness:
 
         Discovery has no future to wait on, so this polls the match counts.
         """
-        n, p = self.node, self.peer
-        pubs = [n._plan_pub, n._convergence_pub, n._diagnostics_pub, n._markers_pub,
-                p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub]
+        p = self.peer
+        # The node's publishers through rclpy's public Node.publishers (which also
+        # holds /rosout and /parameter_events: those are not waited for).
+        ours = {'/plan', '/diagnostics', '/planner_node/convergence', '/planner_node/markers'}
+        pubs = [pub for pub in self.node.publishers if pub.topic_name in ours]
+        assert len(pubs) == len(ours), [pub.topic_name for pub in self.node.publishers]
+        pubs += [p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub]
         deadline = time.monotonic() + timeout
         while not all(pub.get_subscription_count() > 0 for pub in pubs):
             if time.monotonic() > deadline:

@@ -42,7 +42,7 @@ def test_a_bug_in_any_callback_is_reported_and_the_node_stays_up(harness, monkey
             publish()
             s = h.peer.wait_for(lambda: t.after(mark, ': input', topic=topic), 10, topic)
         assert s['error_code'] == 'UNKNOWN' and 'injected fault' in s['_message'], s
-        assert h.spinner._thread.is_alive() and h.node._worker.is_alive()
+        assert h.spinner.alive and h.node.worker_alive
         t.serving(f'a bug in the {topic} callback')
     # The planner thread: the call gets an empty path and an ERROR status.
     with monkeypatch.context() as m:
@@ -89,7 +89,7 @@ def test_a_client_that_vanishes_before_its_answer_does_not_hurt(harness):
     pending.cancel()
     # The plan ends by its 1 s budget and its answer goes to a client that is gone.
     h.peer.wait_for(lambda: h.peer.status(': plan', source='service'), 30, 'the answer')
-    assert h.spinner._thread.is_alive() and h.node._worker.is_alive()
+    assert h.spinner.alive and h.node.worker_alive
     pts, s = t.call(t.request(t.start, t.goal))
     assert s['_level'] == DiagnosticStatus.WARN and s['stopped_by'] == 'timeout'
     assert Planner(t.world).checker.path_free(pts)
@@ -166,7 +166,7 @@ def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
                            Parameter('max_planning_time', value=2.0)])
     goal = [8.0, 18.0, 0.0]
     h.peer.start_pub.publish(pose(base.start))
-    h.peer.wait_for(lambda: h.node._start is not None, 10, 'the start pose')
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start pose')
     stamp = h.node.get_clock().now().to_msg()
     seen = run_ids()
     h.peer.goal_pub.publish(pose(goal, stamp=stamp))

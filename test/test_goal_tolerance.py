@@ -3,9 +3,9 @@
 from hypothesis import given, settings, strategies as st
 import numpy as np
 from pfaco_ros.core.errors import GoalOccupiedError, GoalOutsideMapError, NoPathError
+from pfaco_ros.core.goal_tolerance import nearest_free, resolve_goal
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import World
-from pfaco_ros.goal_tolerance import nearest_free, resolve_goal
 import pytest
 
 # 10 x 10 cells of 1 m: a wall x in [4, 5] (cells 4) for y < 8, and a closed pocket

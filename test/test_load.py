@@ -99,7 +99,7 @@ def test_goal_storm_50hz_for_10s_plans_only_the_newest(harness):
     assert max(p for _, _, p in samples) <= 2, 'the worker and at most one watchdog'
     early = max(n for t, n, _ in samples if t < 2.0)
     assert max(n for t, n, _ in samples if t > storm - 2.0) <= early + 1
-    assert h.node._topic_job is None
+    assert h.node.scheduler.waiting_goal is None
     print(f'\nstorm: {len(goals)} goals in {storm:.1f} s ({len(goals) / storm:.1f} Hz); '
           f'plans started {len(statuses)}, completed {len(ok)}, preempted {len(cancelled)}, '
           f'no status (replaced while waiting) {len(goals) - len(statuses)}; plans received '

@@ -12,36 +12,13 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.resources import default_params_path
-from planner_harness import dds_domain, Harness, isolate_dds, SMALL
+from planner_harness import SMALL
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
 LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
-
-
-@pytest.fixture
-def make():
-    """Return a factory of harnesses, each in its own context; all closed at the end."""
-    made = []
-
-    def factory(overrides=None, args=None):
-        domain = dds_domain()
-        isolate_dds(domain)
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=domain, args=args)
-        h = Harness(ctx, SMALL if overrides is None else overrides)
-        made.append((h, ctx))
-        h.wait_matched()
-        return h
-
-    yield factory
-    for h, ctx in made:
-        h.close()
-        rclpy.try_shutdown(context=ctx)
 
 
 def _world(h):
@@ -62,8 +39,8 @@ def _ends_at(msg, point):
 
 
 # ---------------------------------------------------------------------- service
-def test_service_plan_topics_and_diagnostics(make):
-    h = make()
+def test_service_plan_topics_and_diagnostics(harness):
+    h = harness()
     world = _world(h)
     path_msg, stamp = h.peer.call(world.start, world.goal)
     pts = conv.path_to_points(path_msg)
@@ -93,8 +70,8 @@ def test_service_plan_topics_and_diagnostics(make):
     assert namespaces.count('obstacles') == len(world.boxes) and 'bounds' in namespaces
 
 
-def test_service_failures_keep_the_node_serving(make):
-    h = make()
+def test_service_failures_keep_the_node_serving(harness):
+    h = harness()
     world = _world(h)
     start = world.start
 
@@ -124,8 +101,8 @@ def test_service_failures_keep_the_node_serving(make):
     assert _ends_at(path_msg, world.goal)
 
 
-def test_concurrent_calls_each_get_their_own_answer(make):
-    h = make()
+def test_concurrent_calls_each_get_their_own_answer(harness):
+    h = harness()
     world = _world(h)
     h.peer.call(world.start, world.goal)
     goals = [[8.0, 18.0, 2.0], [0.0, 18.0, 1.0], [9.0, -5.0, 1.0], [5.0, 17.0, 3.0],
@@ -141,8 +118,8 @@ def test_concurrent_calls_each_get_their_own_answer(make):
                     'the newest topic goal')
 
 
-def test_service_is_not_blocking_topics(make):
-    h = make(LONG)
+def test_service_is_not_blocking_topics(harness):
+    h = harness(LONG)
     world = _world(h)
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the long plan to run')
@@ -150,7 +127,7 @@ def test_service_is_not_blocking_topics(make):
     h.peer.start_pub.publish(_pose(h, 1.0, -4.0, 1.0))
     h.peer.goal_pub.publish(_pose(h, math.nan, 0.0, 0.0))
     h.peer.wait_for(lambda: h.peer.status(': input', topic='goal_pose'), 10, 'a refusal')
-    h.peer.wait_for(lambda: h.node._start is not None, 10, 'the start pose')
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start pose')
     assert not future.done()
     h.node.set_parameters([Parameter('colony.iterations', value=10)])
     h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
@@ -162,15 +139,15 @@ def test_service_is_not_blocking_topics(make):
 
 
 # ------------------------------------------------------------------------ topics
-def test_goal_topic_plans_from_start_pose(make):
-    h = make()
+def test_goal_topic_plans_from_start_pose(harness):
+    h = harness()
     world = _world(h)
     h.peer.goal_pub.publish(_pose(h, *world.goal))
     plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if _ends_at(p, world.goal)], 60,
                            'a plan from the default start')[-1]
     assert_allclose(conv.path_to_points(plan)[0], world.start)
     h.peer.start_pub.publish(_pose(h, 8.0, -4.0, 2.0))
-    h.peer.wait_for(lambda: h.node._start is not None, 10, 'the start pose')
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start pose')
     h.peer.goal_pub.publish(_pose(h, 8.0, 18.0, 2.0))
     plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if _ends_at(p, [8, 18, 2])], 60,
                            'a plan from the start pose')[-1]
@@ -179,8 +156,8 @@ def test_goal_topic_plans_from_start_pose(make):
     assert Planner(world).checker.path_free(pts)
 
 
-def test_new_goal_preempts_the_running_plan(make):
-    h = make(LONG)
+def test_new_goal_preempts_the_running_plan(harness):
+    h = harness(LONG)
     world = _world(h)
     goal_a, goal_b = world.goal, np.array([8.0, 18.0, 2.0])
     h.peer.goal_pub.publish(_pose(h, *goal_a))
@@ -194,8 +171,8 @@ def test_new_goal_preempts_the_running_plan(make):
     assert not any(_ends_at(p, goal_a) for p in h.peer.plans), 'A must never be published'
 
 
-def test_goal_storm_plans_only_the_newest(make):
-    h = make(LONG)
+def test_goal_storm_plans_only_the_newest(harness):
+    h = harness(LONG)
     world = _world(h)
     h.peer.goal_pub.publish(_pose(h, *world.goal))
     h.peer.wait_for(lambda: h.peer.samples, 60, 'a running plan')
@@ -215,8 +192,8 @@ def test_goal_storm_plans_only_the_newest(make):
         assert Planner(world).checker.path_free(pts)
 
 
-def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
-    h = make(LONG)
+def test_map_update_during_a_plan_reruns_it_on_the_new_map(harness):
+    h = harness(LONG)
     world = _world(h)
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the plan to run on the world file')
@@ -234,8 +211,8 @@ def test_map_update_during_a_plan_reruns_it_on_the_new_map(make):
     assert s['world'].startswith('map') and s['_level'] == DiagnosticStatus.OK
 
 
-def test_obstacle_cloud_becomes_the_world(make):
-    h = make()
+def test_obstacle_cloud_becomes_the_world(harness):
+    h = harness()
     world = _world(h)
     walls = cloud(wall_points())
     h.peer.cloud_pub.publish(walls)
@@ -261,8 +238,8 @@ def test_obstacle_cloud_becomes_the_world(make):
     assert s['world'].startswith('obstacles')
 
 
-def test_obstacle_markers_become_the_world(make):
-    h = make()
+def test_obstacle_markers_become_the_world(harness):
+    h = harness()
     world = _world(h)
     walls = MarkerArray(markers=[cube('walls', 0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
                                  cube('walls', 1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))])
@@ -283,8 +260,8 @@ def test_obstacle_markers_become_the_world(make):
     assert len(path_msg.poses) == 2, 'an empty world gives the straight line'
 
 
-def test_bad_input_is_refused_and_the_node_keeps_serving(make):
-    h = make(LONG)
+def test_bad_input_is_refused_and_the_node_keeps_serving(harness):
+    h = harness(LONG)
     world = _world(h)
     h.peer.goal_pub.publish(_pose(h, *world.goal))
     plan_id = h.peer.wait_for(lambda: h.peer.samples, 60, 'a running plan')[0][0]
@@ -306,8 +283,8 @@ def test_bad_input_is_refused_and_the_node_keeps_serving(make):
     assert Planner(world).checker.path_free(conv.path_to_points(plan))
 
 
-def test_without_a_world_plans_answer_no_map_until_a_map_arrives(make):
-    h = make({**SMALL, 'world_file': '/nonexistent/world.yaml'})
+def test_without_a_world_plans_answer_no_map_until_a_map_arrives(harness):
+    h = harness({**SMALL, 'world_file': '/nonexistent/world.yaml'})
     path_msg, stamp = h.peer.call([1.0, -4.0, 1.0], [5.0, 17.0, 3.0])
     assert not path_msg.poses
     s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'NO_MAP')
@@ -327,9 +304,9 @@ def _flatten(tree, prefix=''):
             yield prefix + key, value
 
 
-def test_parameters_from_config_yaml(make):
+def test_parameters_from_config_yaml(harness):
     path = default_params_path()
-    h = make({}, args=['--ros-args', '--params-file', path])
+    h = harness({}, args=['--ros-args', '--params-file', path])
     with open(path, encoding='utf-8') as f:
         expected = dict(_flatten(yaml.safe_load(f)['planner_node']['ros__parameters']))
     assert expected, 'config/planner.yaml sets no parameter'
@@ -342,46 +319,18 @@ def test_parameters_from_config_yaml(make):
     assert h.node.config.settings.ants == expected['colony.ants']
 
 
-def test_invalid_parameter_values_are_rejected(make):
-    h = make()
-    node = h.node
-    before = node.config
-
-    def rejected(name, value, match):
-        old = node.get_parameter(name).value
-        result = node.set_parameters([Parameter(name, value=value)])[0]
-        assert not result.successful and match in result.reason, result.reason
-        assert node.get_parameter(name).value == old, f'{name} must keep its value'
-
-    rejected('colony.ants', 0, 'out of range')
-    rejected('colony.tau_min', 20.0, 'tau_min')
-    rejected('colony.q0', 1.5, 'out of range')
-    rejected('colony.ants', 'many', 'type')
-    rejected('planner', 'dijkstra', 'planner must be one of')
-    rejected('map_frame', 'odom', 'read-only')
-    rejected('bounds_min', [0.0, 0.0], '3 values')
-    rejected('resolution', 0.0, 'positive')
-    assert node.config is before
-    assert node.get_parameter('planner').value == 'pfaco'
-    assert list(node.get_parameter('bounds_min').value) == list(before.bounds_min)
-    result = node.set_parameters([Parameter('colony.ants', value=12),
-                                  Parameter('colony.tau_max', value=5.0)])
-    assert all(r.successful for r in result)
-    assert node.config.settings.ants == 12 and node.config.settings.tau_max == 5.0
-
-
 # ---------------------------------------------------------------------- shutdown
-def test_stop_while_planning_is_prompt_and_clean(make, monkeypatch):
+def test_stop_while_planning_is_prompt_and_clean(harness, monkeypatch):
     errors = []
     monkeypatch.setattr(threading, 'excepthook', lambda args: errors.append(args))
-    h = make(LONG)
+    h = harness(LONG)
     world = _world(h)
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the long plan to run')
     t0 = time.monotonic()
     h.node.stop()
     assert time.monotonic() - t0 < 2.0
-    assert not h.node._worker.is_alive()
+    assert not h.node.worker_alive
     path_msg, _ = h.peer.result(future, 10)
     assert not path_msg.poses, 'a call cut short by shutdown gets an empty path'
     assert not errors

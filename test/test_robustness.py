@@ -51,8 +51,8 @@ class Session:
             return
         self.world = load_world_file(h.node.config.world_file)
         # The first world's status went out before the peer subscribed: ask the node.
-        state = self.peer.wait_for(lambda: h.node._prepared, 30, 'the first world')
-        self.world_key = f'{state.source} (version {state.version})'
+        state = self.peer.wait_for(lambda: h.node.scheduler.prepared, 30, 'the first world')
+        self.world_key = state.key
         self.start, self.goal = self.world.start, self.world.goal
 
     # statuses after a mark, so that two refusals of one topic are told apart
@@ -131,9 +131,10 @@ class Session:
 
     def set_start(self, start):
         self.peer.start_pub.publish(pose(start, stamp=self.stamp()))
-        self.peer.wait_for(lambda: self.node._start is not None and np.allclose(
-            [self.node._start.pose.position.x, self.node._start.pose.position.y,
-             self.node._start.pose.position.z], start), 10, 'the start pose')
+        known = self.node.scheduler
+        self.peer.wait_for(lambda: known.start is not None and np.allclose(
+            [known.start.pose.position.x, known.start.pose.position.y,
+             known.start.pose.position.z], start), 10, 'the start pose')
 
     def new_world(self, row, publish, source, world):
         mark = self.mark()
@@ -521,6 +522,9 @@ RULES = [
     ('colony.aco_heuristic', 'nearest', 'aco_heuristic must be one of'),
     ('colony.K', INF, 'K must be finite'),
     ('colony.Q', -1.0, 'out of range'),
+    ('colony.ants', 0, 'out of range'),
+    ('colony.q0', 1.5, 'out of range'),
+    ('colony.ants', 'many', 'type'),
 ]
 
 
@@ -549,6 +553,8 @@ def test_every_parameter_rule_is_refused_with_a_reason_and_keeps_the_old_value(h
     for name, value, match in RULES:
         rejected(name, value, match)
     assert node.config is before, 'a refused change must not reach the config'
+    assert node.get_parameter('planner').value == 'pfaco'
+    assert list(node.get_parameter('bounds_min').value) == list(before.bounds_min)
     # Set together, each change is checked against the other: a pair valid together
     # passes, a pair invalid together is refused as a whole.
     result = node.set_parameters_atomically([Parameter('colony.tau_min', value=20.0),
@@ -575,6 +581,14 @@ def test_every_parameter_rule_is_refused_with_a_reason_and_keeps_the_old_value(h
     assert future.result().values[0].integer_value == SMALL['colony.ants']
     t.serving('after every refused parameter')
     assert len(tried) == ranged + len(RULES)
+    # Valid changes of two parameters in one call both apply.
+    assert node.set_parameters_atomically([
+        Parameter('colony.tau_min', value=before.settings.tau_min),
+        Parameter('colony.tau_max', value=before.settings.tau_max)]).successful
+    result = node.set_parameters([Parameter('colony.ants', value=12),
+                                  Parameter('colony.tau_max', value=5.0)])
+    assert all(r.successful for r in result)
+    assert node.config.settings.ants == 12 and node.config.settings.tau_max == 5.0
 
 
 # ------------------------------------------------------------------ world files

@@ -16,7 +16,8 @@ Array axes are the world axes: ``occupied[ix, iy]`` in 2D and
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 import math
 import os
 from typing import Any, Optional, Sequence
@@ -73,7 +74,6 @@ class World:
     start: Optional[np.ndarray] = None
     goal: Optional[np.ndarray] = None
     name: str = ''
-    _free_count: list = field(default_factory=list, repr=False)
 
     # ------------------------------------------------------------------ shape
     @property
@@ -91,12 +91,41 @@ class World:
         """Total number of cells."""
         return int(self.occupied.size)
 
-    @property
+    @cached_property
     def free_count(self) -> int:
         """Return the number of free cells (computed once)."""
-        if not self._free_count:
-            self._free_count.append(int(self.size - np.count_nonzero(self.occupied)))
-        return self._free_count[0]
+        # cached_property writes the instance __dict__ directly, so it works on a
+        # frozen dataclass without a mutable field as a cache.
+        return int(self.size - np.count_nonzero(self.occupied))
+
+    def same_geometry(self, other: 'World') -> bool:
+        """Return True if ``other`` has the same cells: shape, origin, resolution, frame.
+
+        Cell indices (and so a colony's pheromone, or a path's cells) mean the same
+        in both worlds exactly when this holds.
+        """
+        return (self.shape == other.shape and self.frame_id == other.frame_id
+                and self.resolution == other.resolution
+                and np.array_equal(self.origin, other.origin)
+                and np.array_equal(self.upper, other.upper))
+
+    def same_obstacles(self, other: 'World') -> bool:
+        """Return True if ``other`` plans exactly like this world.
+
+        Same geometry, clearance, occupied cells and obstacles (boxes or voxels): a
+        map republished unchanged gives such a world.
+        """
+        if self is other:
+            return True
+        if not self.same_geometry(other) or self.robot_radius != other.robot_radius:
+            return False
+        if not np.array_equal(self.occupied, other.occupied):
+            return False
+        if (self.boxes is None) != (other.boxes is None) or (
+                self.raw is None) != (other.raw is None):
+            return False
+        return ((self.boxes is None or np.array_equal(self.boxes, other.boxes))
+                and (self.raw is None or np.array_equal(self.raw, other.raw)))
 
     # ------------------------------------------------------------ conversions
     def contains(self, point: Sequence[float]) -> bool:

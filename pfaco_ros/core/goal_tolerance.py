@@ -13,8 +13,8 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from .core.errors import GoalOccupiedError, NoPathError
-from .core.planner import Planner
+from .errors import GoalOccupiedError, NoPathError
+from .planner import Planner
 
 
 def resolve_goal(planner: Planner, start: Sequence[float], goal: Sequence[float],
