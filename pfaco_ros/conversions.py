@@ -588,6 +588,28 @@ def input_status(*, name: str, hardware_id: str, topic: str,
                                     KeyValue(key='error_code', value=error.code)])
 
 
+def anytime_status(*, name: str, hardware_id: str, kind: str,
+                   values: Dict[str, object]) -> DiagnosticStatus:
+    """Return the status of an anytime path on ``plan``: ``kind`` 'first' or 'improvement'.
+
+    The plan's own status (``<node>: plan``, ``anytime`` = 'final') follows the last.
+    """
+    kv = {**{k: str(v) for k, v in values.items()}, 'anytime': kind}
+    return DiagnosticStatus(level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
+                            message=f"{kind} path of {kv.get('length_m', '?')} m (anytime)",
+                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def flight_status(*, name: str, hardware_id: str, event: str,
+                  values: Dict[str, object]) -> DiagnosticStatus:
+    """Return the status of a flight-loop event (WARN for a blocked plan, else OK)."""
+    kv = {**{k: str(v) for k, v in values.items()}, 'event': str(event)}
+    level = DiagnosticStatus.WARN if event == 'blocked' else DiagnosticStatus.OK
+    return DiagnosticStatus(level=level, name=name, hardware_id=hardware_id,
+                            message=f"goal {kv.get('flight_goal', '?')}: {event}",
+                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:
     """Return the key-values of a status as a dict."""
     return {kv.key: kv.value for kv in status.values}

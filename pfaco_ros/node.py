@@ -27,7 +27,7 @@ from typing import Any, Callable, Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -40,6 +40,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import conversions as conv
@@ -48,8 +49,9 @@ from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningErro
 from .core.goal_tolerance import resolve_goal
 from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
-from .core.scheduler import (Job, Scheduler, Source, TaskKind, Verdict, WorldSource,
-                             WorldState)
+from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
+                             WorldSource, WorldState)
+from .core.smoothing import path_length
 from .core.world import load_world_file, World
 from .parameters import all_specs, NodeConfig
 
@@ -129,7 +131,6 @@ class PlannerNode(Node):
 
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._scheduler = Scheduler(max_world_reruns=MAX_WORLD_RERUNS)
         self._lock = threading.Lock()
         self._world_markers: List[Marker] = []
         self._marker_obstacles = conv.MarkerObstacles()
@@ -140,6 +141,9 @@ class PlannerNode(Node):
         self._config = NodeConfig.from_values(self._parameter_values())
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._scheduler = Scheduler(max_world_reruns=MAX_WORLD_RERUNS,
+                                    replan_request=self._replan_request,
+                                    flight=self._config.flight)
 
         self._topics = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
@@ -157,6 +161,9 @@ class PlannerNode(Node):
                                                    _reliable(10), **sub)
         self._goal_sub = self.create_subscription(PoseStamped, 'goal_pose', self._on_goal,
                                                   _reliable(10), **sub)
+        # Best effort matches every publisher (PX4 / MAVROS odometry is best effort).
+        self._odom_sub = self.create_subscription(Odometry, 'odom', self._on_odom,
+                                                  qos_profile_sensor_data, **sub)
         self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
                                                qos_overriding_options=_overrides())
         self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
@@ -170,6 +177,8 @@ class PlannerNode(Node):
         self._service = self.create_service(GetPlan, 'plan_path', self._on_plan_path,
                                             qos_profile=_reliable(100),
                                             callback_group=self._calls)
+        self._cancel_service = self.create_service(Trigger, '~/cancel', self._on_cancel,
+                                                   callback_group=self._topics)
 
         self._load_world_file()
         self._worker = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
@@ -202,6 +211,7 @@ class PlannerNode(Node):
         config = NodeConfig.from_values(self._parameter_values())
         with self._lock:
             self._config = config
+        self._scheduler.configure_flight(config.flight)
         self.get_logger().info('parameters changed: ' + ', '.join(
             f'{p.name}={p.value}' for p in ours) + ' (used from the next plan or message)')
 
@@ -299,6 +309,41 @@ class PlannerNode(Node):
             self._input_error('start_pose', exc)
             return
         self._scheduler.set_start(msg)
+        self._vehicle_at(msg)
+
+    @_guarded('odom')
+    def _on_odom(self, msg: Odometry) -> None:
+        vehicle = PoseStamped(header=msg.header, pose=msg.pose.pose)
+        try:
+            conv.check_pose(vehicle, map_frame=self._config.map_frame, what='odom')
+        except PlanningError as exc:
+            self._input_error('odom', exc)
+            return
+        self._scheduler.set_start(vehicle)
+        self._vehicle_at(vehicle)
+
+    def _vehicle_at(self, msg: PoseStamped) -> None:
+        """Give the flight loop the vehicle's position; report a reached goal."""
+        p = msg.pose.position
+        reached = self._scheduler.set_position([p.x, p.y, p.z])
+        if reached is not None:
+            self._flight_status(FlightEvent.REACHED, reached.number)
+
+    def _reach(self) -> float:
+        """Return the distance within which the active goal counts as reached [m]."""
+        prepared = self._scheduler.prepared
+        half_cell = 0.5 * prepared.world.resolution if prepared is not None else 0.0
+        return max(self._config.goal_tolerance, half_cell)
+
+    def _on_cancel(self, request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
+        cleared = self._scheduler.clear()
+        response.success = cleared is not None
+        response.message = (f'goal {cleared.number} cleared' if cleared is not None
+                            else 'no active goal')
+        if cleared is not None:
+            self._flight_status(FlightEvent.CLEARED, cleared.number)
+        return response
 
     @_guarded('goal_pose')
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -308,7 +353,12 @@ class PlannerNode(Node):
         except PlanningError as exc:
             self._input_error('goal_pose', exc)
             return
-        self._scheduler.submit_goal(_Request(msg, self._scheduler.start, cfg.goal_tolerance))
+        p = msg.pose.position
+        job = self._scheduler.submit_goal(_Request(msg, self._scheduler.start,
+                                                   cfg.goal_tolerance),
+                                          point=[p.x, p.y, p.z], reach=self._reach())
+        if job is not None:
+            self._flight_status(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
 
     def _on_plan_path(self, request: GetPlan.Request,
                       response: GetPlan.Response) -> GetPlan.Response:
@@ -321,8 +371,13 @@ class PlannerNode(Node):
 
     def _serve_plan_path(self, request: GetPlan.Request,
                          response: GetPlan.Response) -> GetPlan.Response:
-        job = self._scheduler.submit_call(_Request(request.goal, request.start,
-                                                   float(request.tolerance)))
+        goal = request.goal.pose.position
+        track = self._config.flight.track_service_goals
+        job = self._scheduler.submit_call(
+            _Request(request.goal, request.start, float(request.tolerance)),
+            point=[goal.x, goal.y, goal.z] if track else None, reach=self._reach())
+        if job.goal:
+            self._flight_status(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
         # Wait on this call's own event (set by the worker); the executor's other
         # threads keep serving topics and other calls meanwhile.
         while not job.done.wait(0.5):
@@ -341,10 +396,25 @@ class PlannerNode(Node):
                     if not warmed:
                         self._warm_up()
                         warmed = True
+                elif task.kind is TaskKind.MONITOR:
+                    self._monitor(task)
                 else:
                     self._run(task.job, task.state, task.planner)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task.job, task.state, exc)
+
+    def _monitor(self, task: Task) -> None:
+        """Check the rest of the active plan against the new world (fcl)."""
+        if self._scheduler.monitor(task) is FlightEvent.BLOCKED:
+            self._flight_status(FlightEvent.BLOCKED, task.goal, world=task.state.key)
+            if self.context.ok():
+                self.get_logger().info(f'goal {task.goal}: the plan is blocked in world '
+                                       f'{task.state.key}: replanning from the vehicle')
+
+    def _replan_request(self, request: _Request, position) -> _Request:
+        """Return the request of a replan: from the vehicle to the active goal."""
+        start = conv.point_to_pose(position, self._config.map_frame, self._now())
+        return _Request(request.goal, start, request.tolerance)
 
     def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
                         exc: Exception) -> None:
@@ -419,7 +489,7 @@ class PlannerNode(Node):
                                  'set world_file')
             values['world'] = state.key
             goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
-            result = self._plan(job, planner, cfg, values)
+            result = self._plan(job, planner, cfg, values, goal_q)
         except PlanningError as exc:
             error = exc
         verdict = self._scheduler.settle(job)
@@ -434,8 +504,8 @@ class PlannerNode(Node):
             result, error = None, PlanningCancelledError('the node is shutting down')
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
-    def _plan(self, job: Job, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object]) -> PlanResult:
+    def _plan(self, job: Job, planner: Planner, cfg: NodeConfig, values: Dict[str, object],
+              goal_q) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
         ndim = planner.world.ndim
         goal = conv.pose_to_point(job.request.goal, map_frame=cfg.map_frame, ndim=ndim,
@@ -457,17 +527,44 @@ class PlannerNode(Node):
             values['goal_moved_m'] = f'{moved:.4f}'
             values['goal_used'] = conv.format_point(target)
         plan_id = job.id
+        warm = self._scheduler.warm_start(job, planner.world)
+        values['warm_start'] = str(warm is not None).lower()
+        anytime = self._anytime(job, cfg, goal_q) if cfg.anytime and not job.periodic else None
         return planner.plan(
             start, target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
             cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
-            callback=lambda stats: self._on_iteration(plan_id, stats))
+            callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
+            improved=anytime)
+
+    def _anytime(self, job: Job, cfg: NodeConfig, goal_q) -> Callable:
+        """Return the sink of anytime paths: publish them on plan, rate-limited."""
+        t0 = time.monotonic()
+        sent: List[float] = []
+
+        def improved(path) -> None:
+            now = time.monotonic()
+            if sent and now - sent[-1] < cfg.anytime_period:
+                return
+            kind = 'improvement' if sent else 'first'
+            sent.append(now)
+            self._publish(self._plan_pub, conv.path_to_msg(
+                path, frame_id=cfg.map_frame, stamp=self._now(), goal_orientation=goal_q,
+                pitch=cfg.path_orientation == 'yaw_pitch'))
+            self._publish_status(conv.anytime_status(
+                name=f'{self.get_name()}: anytime', hardware_id='pfaco_ros', kind=kind,
+                values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
+                        'elapsed_s': f'{now - t0:.4f}'}))
+        return improved
 
     def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
         """Return the key-values that tie a plan status to its request."""
-        return {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
-                'goal_stamp': conv.format_stamp(job.request.goal.header.stamp),
-                'world_reruns': job.reruns}
+        values = {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
+                  'goal_stamp': conv.format_stamp(job.request.goal.header.stamp),
+                  'world_reruns': job.reruns}
+        if job.goal:
+            values['flight_goal'] = job.goal
+        return values
 
     def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
                 result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
@@ -478,10 +575,20 @@ class PlannerNode(Node):
         path_msg = self._empty_path()
         # After SIGINT the context is gone and /rosout with it: stay quiet then.
         quiet = not self.context.ok()
+        event = None
         if result is not None:
+            event = self._scheduler.take_plan(job, result.path, state.version, result.warm,
+                                              state.world)
+            if event is not None:
+                values['flight'] = event
+            if cfg.anytime:
+                values['anytime'] = 'final'
             path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
                                         goal_orientation=goal_q,
                                         pitch=cfg.path_orientation == 'yaw_pitch')
+        if event is FlightEvent.KEPT:
+            pass                      # a periodic replan not shorter enough: not flown
+        elif result is not None:
             self._publish(self._plan_pub, path_msg)
             self._publish(self._markers_pub, conv.marker_array(
                 self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
@@ -548,6 +655,11 @@ class PlannerNode(Node):
             self._input_error(what, PlanningError(f'internal error: {exc!r}'))
         except Exception:  # reporting failed too (e.g. shutting down): stay up
             pass
+
+    def _flight_status(self, event: FlightEvent, goal: int, **values: object) -> None:
+        self._publish_status(conv.flight_status(name=f'{self.get_name()}: flight',
+                                                hardware_id='pfaco_ros', event=event,
+                                                values={'flight_goal': goal, **values}))
 
     def _input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""

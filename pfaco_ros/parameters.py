@@ -21,6 +21,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from .core.errors import SettingsError
 from .core.planner import PLANNERS
+from .core.scheduler import FlightSettings
 from .core.settings import Settings
 from .core.world import DEFAULT_MAX_CELLS
 
@@ -121,6 +122,27 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('allow_unknown', True,
                   'Plan through unknown (-1) OccupancyGrid cells (true) or treat them as '
                   'obstacles (false).'),
+        # --- the flight loop (docs/ros_interface.md, "The flight loop")
+        ParamSpec('track_service_goals', False,
+                  'A plan_path call also becomes the active goal (like a goal_pose goal): '
+                  'its plan is monitored and replanned as the world changes.'),
+        ParamSpec('monitor_period', 0.05,
+                  'New worlds are checked against the rest of the active plan at most this '
+                  'often [s]; a blocked plan is replanned at once from the vehicle.',
+                  low=0.0, high=3600.0),
+        ParamSpec('replan_period', 0.0,
+                  'A periodic replan of the active goal from the vehicle runs this often '
+                  '[s]; its plan is taken only if shorter by switch_threshold. 0: never.',
+                  low=0.0, high=3600.0),
+        ParamSpec('switch_threshold', 0.05,
+                  'A periodic replan replaces the active plan only if shorter than its '
+                  'rest by more than this fraction [-].', low=0.0, high=1.0),
+        ParamSpec('anytime', False,
+                  'Publish the first valid path on plan as soon as an ant finds it, then '
+                  'improvements at most every anytime_period s; the final plan last.'),
+        ParamSpec('anytime_period', 0.1,
+                  'With anytime: at most one improved path per this period on plan [s].',
+                  low=0.0, high=3600.0),
     ]
 
 
@@ -218,6 +240,9 @@ class NodeConfig:
     max_cells: int
     occupied_threshold: int
     allow_unknown: bool
+    flight: FlightSettings
+    anytime: bool
+    anytime_period: float
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
@@ -230,7 +255,8 @@ class NodeConfig:
         if v['path_orientation'] not in PATH_ORIENTATIONS:
             raise SettingsError(f"path_orientation must be one of {', '.join(PATH_ORIENTATIONS)}"
                                 f", got {v['path_orientation']!r}")
-        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance', 'resolution'):
+        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance', 'resolution',
+                     'monitor_period', 'replan_period', 'anytime_period'):
             x = v[name]
             if not math.isfinite(x) or x < 0.0:
                 raise SettingsError(f'{name} must be a finite number >= 0, got {x}')
@@ -256,6 +282,8 @@ class NodeConfig:
                                 f"{v['occupied_threshold']}")
         if v['max_cells'] < 1:
             raise SettingsError(f"max_cells must be at least 1, got {v['max_cells']}")
+        if not 0.0 <= v['switch_threshold'] <= 1.0:
+            raise SettingsError(f"switch_threshold must be in [0, 1], got {v['switch_threshold']}")
         if v['seed'] < -1:
             raise SettingsError(f"seed must be >= -1, got {v['seed']}")
         changes = {name[len(SETTINGS_PREFIX):]: value for name, value in v.items()
@@ -273,7 +301,13 @@ class NodeConfig:
                    bounds_max=tuple(float(x) for x in hi), resolution=float(v['resolution']),
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
-                   allow_unknown=bool(v['allow_unknown']))
+                   allow_unknown=bool(v['allow_unknown']),
+                   flight=FlightSettings(
+                       track_service_goals=bool(v['track_service_goals']),
+                       monitor_period=float(v['monitor_period']),
+                       replan_period=float(v['replan_period']),
+                       switch_threshold=float(v['switch_threshold'])),
+                   anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']))
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

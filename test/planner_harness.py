@@ -11,7 +11,7 @@ from typing import Callable, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from pfaco_ros import conversions as conv
 from pfaco_ros.node import PlannerNode
@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 #: First plans in a fresh process may compile numba kernels.
@@ -62,6 +63,7 @@ class Peer:
         self.markers_pub = n.create_publisher(MarkerArray, '/obstacle_markers', 10)
         self.start_pub = n.create_publisher(PoseStamped, '/start_pose', 10)
         self.goal_pub = n.create_publisher(PoseStamped, '/goal_pose', 10)
+        self.odom_pub = n.create_publisher(Odometry, '/odom', 10)
         n.create_subscription(Path, '/plan', self._record(self.plans), latched())
         n.create_subscription(Float64MultiArray, f'/{node_name}/convergence',
                               self._on_sample, 1000)
@@ -69,6 +71,7 @@ class Peer:
         n.create_subscription(MarkerArray, f'/{node_name}/markers',
                               self._record(self.markers), latched())
         self.client = n.create_client(GetPlan, '/plan_path')
+        self.cancel_client = n.create_client(Trigger, f'/{node_name}/cancel')
 
     def _record(self, store):
         def callback(msg):
@@ -127,6 +130,15 @@ class Peer:
         future = self.client.call_async(req)
         future.goal_stamp = conv.format_stamp(stamp)
         return future
+
+    def cancel(self, timeout: float = 10.0):
+        """Call ``~/cancel``; return its response (success, message)."""
+        assert self.cancel_client.wait_for_service(timeout_sec=10.0), 'no ~/cancel'
+        future = self.cancel_client.call_async(Trigger.Request())
+        done = threading.Event()
+        future.add_done_callback(lambda _: done.set())
+        assert done.wait(timeout), f'~/cancel gave no answer within {timeout} s'
+        return future.result()
 
     def result(self, future, timeout: float):
         done = threading.Event()
@@ -191,7 +203,7 @@ class Harness:
         ours = {'/plan', '/diagnostics', '/planner_node/convergence', '/planner_node/markers'}
         pubs = [pub for pub in self.node.publishers if pub.topic_name in ours]
         assert len(pubs) == len(ours), [pub.topic_name for pub in self.node.publishers]
-        pubs += [p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub]
+        pubs += [p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub, p.odom_pub]
         deadline = time.monotonic() + timeout
         while not all(pub.get_subscription_count() > 0 for pub in pubs):
             if time.monotonic() > deadline:

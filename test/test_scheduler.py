@@ -3,7 +3,8 @@
 import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros.core.planner import Planner
-from pfaco_ros.core.scheduler import (CancelReason, remaining_path, Scheduler, Source,
+from pfaco_ros.core.scheduler import (CancelReason, FlightEvent, FlightSettings, Job,
+                                      path_blocked, remaining_path, Scheduler, Source,
                                       TaskKind, Verdict, WorldSource)
 from pfaco_ros.core.world import World
 import pytest
@@ -174,3 +175,127 @@ def test_next_task_times_out_without_work():
 def test_remaining_path_starts_at_the_point_nearest_the_vehicle(position, expected):
     path = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
     assert_allclose(remaining_path(path, np.array(position)), expected)
+
+
+# ------------------------------------------------------------------ flight loop
+class Clock:
+    """A clock the test steps by hand [s]."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def _flying(clock=None, **flight):
+    """Return a scheduler with a prepared world, an active goal and its first plan."""
+    s = Scheduler(clock=clock or Clock(), flight=FlightSettings(**flight))
+    state = _prepared(s)
+    s.set_position([0.5, 0.5])
+    job = s.submit_goal('goal', point=[3.5, 0.5, 0.0], reach=0.5)
+    task = _run(s)
+    assert task.job is job and job.goal == s.active.number
+    path = np.array([[0.5, 0.5], [3.5, 0.5]])
+    assert s.settle(job) is Verdict.FINISH
+    assert s.take_plan(job, path, state.version) is FlightEvent.SWITCHED
+    return s, path
+
+
+def test_a_goal_is_active_until_reached_cleared_or_replaced():
+    s, _ = _flying()
+    goal = s.active
+    assert s.set_position([2.0, 0.5]) is None and s.active is goal
+    assert s.set_position([3.2, 0.6]) is goal and s.active is None, 'within reach'
+    s2, _ = _flying()
+    first = s2.active
+    s2.submit_goal('other', point=[0.5, 3.5, 0.0], reach=0.5)
+    assert s2.active is not first and s2.active.request == 'other'
+    assert s2.clear() is s2.active or s2.active is None
+    assert s2.clear() is None
+
+
+def test_clearing_cancels_the_goals_running_plan_but_not_a_service_call():
+    s = Scheduler()
+    _prepared(s)
+    s.submit_goal('goal', point=[3.5, 0.5, 0.0], reach=0.5)
+    job = _run(s).job
+    s.clear()
+    assert s.cancelled() and s.settle(job) is Verdict.PREEMPTED
+    s.submit_call('call', point=[3.5, 0.5, 0.0], reach=0.5)
+    call = _run(s).job
+    assert call.goal == s.active.number
+    s.submit_goal('goal 2', point=[0.5, 3.5, 0.0], reach=0.5)
+    assert not s.cancelled(), 'a new goal never cancels a service call'
+
+
+def test_a_new_world_that_blocks_the_plan_queues_a_replan_ahead_of_service_calls():
+    s, path = _flying()
+    s.submit_call('call')
+    s.set_position([1.0, 0.5])
+    wall = s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
+    task = s.next_task(timeout=0.0)
+    assert task.kind is TaskKind.PREPARE
+    s.set_prepared(wall, Planner(wall.world))
+    task = s.next_task(timeout=0.0)
+    assert task.kind is TaskKind.MONITOR
+    assert_allclose(task.path, [[1.0, 0.5], [3.5, 0.5]]), 'the rest of the plan'
+    assert s.monitor(task) is FlightEvent.BLOCKED
+    replan = _run(s).job
+    assert replan.source is Source.REPLAN and replan.goal == s.active.number
+    assert replan.request[0] == 'goal' and list(replan.request[1]) == [1.0, 0.5]
+    assert s.settle(replan) is Verdict.FINISH
+    assert _run(s).job.request == 'call'
+
+
+def test_a_new_world_off_the_route_keeps_the_plan_and_checks_are_rate_limited():
+    clock = Clock()
+    s, _ = _flying(clock, monitor_period=0.5)
+    off = s.set_world(_world(boxes=[([1.0, 2.0], [2.0, 3.0])]), WorldSource.MAP)
+    s.set_prepared(s.next_task(timeout=0.0).state, Planner(off.world))
+    task = s.next_task(timeout=0.0)
+    assert task.kind is TaskKind.MONITOR and s.monitor(task) is FlightEvent.KEPT
+    assert s.active.plan_version == off.version
+    again = s.set_world(_world(boxes=[([1.0, 2.0], [2.0, 2.5])]), WorldSource.MAP)
+    s.set_prepared(s.next_task(timeout=0.0).state, Planner(again.world))
+    assert s.next_task(timeout=0.0) is None, 'checked 0 s ago: the next check waits'
+    clock.now = 0.5
+    assert s.next_task(timeout=0.0).kind is TaskKind.MONITOR
+
+
+def test_periodic_replans_are_taken_only_when_shorter_by_the_threshold():
+    clock = Clock()
+    s, path = _flying(clock, replan_period=1.0, switch_threshold=0.1)
+    assert s.next_task(timeout=0.0) is None
+    clock.now = 1.0
+    job = _run(s).job
+    assert job.source is Source.REPLAN and job.periodic
+    assert s.settle(job) is Verdict.FINISH
+    # 3.0 m left; 2.8 m is not 10 % shorter, 2.6 m is.
+    slightly = np.array([[0.5, 0.5], [3.3, 0.5]])
+    assert s.take_plan(job, slightly, 1) is FlightEvent.KEPT
+    assert s.active.plan is not slightly
+    shorter = np.array([[0.5, 0.5], [3.1, 0.5]])
+    assert s.take_plan(job, shorter, 1) is FlightEvent.SWITCHED
+    assert s.active.plan is not None and len(s.active.plan) == 2
+    assert s.take_plan(Job(99, Source.SERVICE, 'x'), shorter, 1) is None, 'not a goal job'
+
+
+def test_warm_start_only_for_replans_on_the_same_cells():
+    s, path = _flying()
+    world = s.prepared.world
+    job = s.submit_goal('again', point=[3.5, 0.5, 0.0], reach=0.5)
+    assert s.warm_start(job, world) is None, 'a new goal starts cold'
+    replan = Job(50, Source.REPLAN, 'r', goal=s.active.number)
+    assert s.warm_start(replan, world) is None, 'its goal has no plan yet'
+    s.take_plan(replan, path, 1, warm='pheromone', world=world)
+    assert s.warm_start(replan, _world(boxes=[([1.0, 2.0], [2.0, 3.0])])) == 'pheromone'
+    assert s.warm_start(replan, _world(width=5.0)) is None, 'other cells'
+
+
+def test_path_blocked_by_obstacles_bounds_and_dimensions():
+    planner = Planner(_world(boxes=[([2.0, 0.0], [2.9, 1.9])]))
+    assert path_blocked(planner, np.array([[0.5, 0.5], [3.5, 0.5]]))
+    assert not path_blocked(planner, np.array([[0.5, 3.5], [3.5, 3.5]]))
+    assert path_blocked(planner, np.array([[0.5, 3.5], [9.5, 3.5]])), 'leaves the bounds'
+    assert path_blocked(planner, np.array([[0.5, 3.5, 1.0], [1.5, 3.5, 1.0]])), '3D in 2D'

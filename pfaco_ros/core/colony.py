@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import numba
 import numpy as np
@@ -429,6 +429,21 @@ def _clamp(tau, nodes, scale, lo, hi):
         tau[j] = t / scale
 
 
+class WarmStart(NamedTuple):
+    """What a run learned, to start the next run on the same grid from (an extension).
+
+    Attributes
+    ----------
+    pheromone : ndarray, shape (graph.mask.size,)
+        τ at every padded flat index at the end of the run [-].
+    best_path : ndarray of int64, shape (K,)
+        Padded flat indices of the run's best path, start to goal (empty if none).
+    """
+
+    pheromone: np.ndarray
+    best_path: np.ndarray
+
+
 class Scratch:
     """Per-cell work arrays of the ants (tabu stamps, path positions), reusable.
 
@@ -475,11 +490,14 @@ class Colony:
         :func:`padded_repulsion` of this graph and settings (computed if absent).
     scratch : Scratch, optional
         Reusable work arrays (allocated if absent).
+    warm : WarmStart, optional
+        Start from a previous run on the same grid (see :meth:`warm_start`); ignored
+        unless ``settings.warm_start``.
     """
 
     def __init__(self, graph: GridGraph, start: int, goal: int, settings: Settings, *,
                  seed=None, repulsion: Optional[np.ndarray] = None,
-                 scratch: Optional['Scratch'] = None):
+                 scratch: Optional['Scratch'] = None, warm: Optional[WarmStart] = None):
         self.graph = graph
         self.start = int(start)
         self.goal = int(goal)
@@ -513,6 +531,8 @@ class Colony:
         self.history = []
         self.ant_steps = 0
         self.first_path_time = float('nan')
+        if warm is not None and s.warm_start:
+            self._start_warm(warm)
 
     # ------------------------------------------------------------- pheromone
     def _initial_pheromone(self) -> np.ndarray:
@@ -541,6 +561,30 @@ class Colony:
                                   size=view[box].shape)
         view[box] = s.corridor_pheromone * jitter
         return tau
+
+    def _start_warm(self, warm: WarmStart) -> None:
+        """Warm start (not in the paper; docs/algorithm.md): begin where a run ended.
+
+        τ is the previous run's, multiplied by ``1 - warm_evaporation`` and bounded to
+        [τ_min, τ_max]; cells without any allowed move now (newly occupied) get τ_min.
+        The previous best path, from the new start on, is the first best path if the
+        new start lies on it, it ends at this goal and every move is still allowed.
+        """
+        s = self.settings
+        if warm.pheromone.shape != self.tau.shape:
+            return                                  # another grid: start cold
+        tau = np.clip(warm.pheromone * (1.0 - s.warm_evaporation), s.tau_min, s.tau_max)
+        tau[self.graph.mask == 0] = s.tau_min
+        self.tau, self.scale = tau, 1.0
+        path = np.asarray(warm.best_path, dtype=np.int64)
+        on = np.flatnonzero(path == self.start)
+        if on.size and path[-1] == self.goal and self.graph.is_valid_path(path[on[0]:]):
+            self.best_path = path[on[0]:].copy()
+            self.best_length = self.graph.path_length(self.best_path)
+
+    def warm_start(self) -> WarmStart:
+        """Return this run's pheromone and best path, to warm-start the next run."""
+        return WarmStart(self.tau * self.scale, self.best_path.copy())
 
     def pheromone(self) -> np.ndarray:
         """Return the pheromone of every cell, shape world.shape [-]."""

@@ -16,7 +16,7 @@ from scipy import ndimage
 
 from .astar import astar
 from .collision import CollisionChecker
-from .colony import Colony, padded_repulsion, Scratch
+from .colony import Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
@@ -84,7 +84,8 @@ class Planner:
              settings: Optional[Settings] = None, seed=None, smooth: bool = False,
              cancel: Optional[Callable[[], bool]] = None,
              callback: Optional[Callable[[IterationStats], None]] = None,
-             time_budget: Optional[float] = None) -> PlanResult:
+             time_budget: Optional[float] = None, warm: Optional[WarmStart] = None,
+             improved: Optional[Callable[[np.ndarray], None]] = None) -> PlanResult:
         """Plan from ``start`` to ``goal`` [m].
 
         Parameters
@@ -104,6 +105,13 @@ class Planner:
             Called with each iteration's :class:`IterationStats`.
         time_budget : float, optional
             Overrides ``settings.time_budget`` [s].
+        warm : WarmStart, optional
+            A previous run's :attr:`PlanResult.warm` on the same grid: the colony
+            starts from it (if ``settings.warm_start``; docs/algorithm.md).
+        improved : callable, optional
+            Anytime output: called after each iteration that improved the best path,
+            with that path [m], shape (K, ndim): the grid path with the exact
+            endpoints joined and every segment checked with fcl (not smoothed).
 
         Raises
         ------
@@ -124,6 +132,7 @@ class Planner:
         g = self.graph
         s_flat, g_flat = g.flat(s_cell), g.flat(g_cell)
         history = []
+        warm_out = None
         stopped = None
         first = float('nan')
         steps = 0
@@ -143,12 +152,14 @@ class Planner:
             scratch = self._scratch if owned else Scratch(g.mask.size)
             try:
                 colony = Colony(g, s_flat, g_flat, settings, seed=seed, repulsion=repulsion,
-                                scratch=scratch)
-                stopped = colony.run(cancel=cancel, callback=callback)
+                                scratch=scratch, warm=warm)
+                stopped = colony.run(cancel=cancel, callback=self._anytime(
+                    colony, start, goal, callback, improved))
             finally:
                 if owned:
                     self._scratch.lock.release()
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
+            warm_out = colony.warm_start()
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
                     raise PlanningCancelledError('cancelled before any ant reached the goal')
@@ -170,7 +181,30 @@ class Planner:
                           history=list(history),
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
-                          first_path_time=first, ant_steps=steps)
+                          first_path_time=first, ant_steps=steps, warm=warm_out)
+
+    def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
+                 callback: Optional[Callable[[IterationStats], None]],
+                 improved: Optional[Callable[[np.ndarray], None]]
+                 ) -> Optional[Callable[[IterationStats], None]]:
+        """Wrap ``callback`` to also hand each improved best path to ``improved``."""
+        if improved is None:
+            return callback
+        best = [np.inf]
+
+        def on_iteration(stats: IterationStats) -> None:
+            if colony.best_length < best[0]:
+                best[0] = colony.best_length
+                try:
+                    path = self._join_endpoints(self.graph.points(colony.best_path),
+                                                start, goal)
+                except PlanningError:       # an endpoint cannot be joined: wait for more
+                    path = None
+                if path is not None:
+                    improved(path)
+            if callback is not None:
+                callback(stats)
+        return on_iteration
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:

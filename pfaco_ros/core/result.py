@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List, Optional
+from typing import Any, List, Optional
 
 import numpy as np
 
@@ -69,6 +69,8 @@ class PlanResult:
     """Wall time until the first complete path [s]."""
     ant_steps: int = 0
     """Ant moves (advances and backtracks) over the run."""
+    warm: Optional[Any] = None
+    """The colony's :class:`~pfaco_ros.core.colony.WarmStart` at the end (None for A*)."""
 
     @property
     def iterations(self) -> int:

@@ -20,8 +20,16 @@ The rules:
   says which), and the flight loop checks the active plan against the new world. A
   plan therefore never mixes two worlds, and reruns of queued requests do not pile
   up behind each other while a map streams.
-* The flight loop (:class:`FlightLoop`): the active goal, its plan, plan monitoring on
-  new worlds and periodic replans; see that class.
+* The flight loop: a topic goal (and, with ``track_service_goals``, a service goal)
+  becomes the *active goal*; the vehicle's position comes from :meth:`set_position`.
+  The goal is cleared by :meth:`clear`, by a position within its reach tolerance, or by
+  a newer goal. While a goal is active, every new world (at most every
+  ``monitor_period`` s) is checked against the rest of the active plan from the point
+  nearest the vehicle (a MONITOR task, fcl): blocked -> a replan from the vehicle's
+  position runs at once, ahead of waiting service calls; not blocked -> the plan is
+  kept. Every ``replan_period`` s (0: never) a periodic replan runs, and its plan
+  replaces the active one only if shorter than the rest of it by more than
+  ``switch_threshold`` (a fraction), so plans do not flicker between equal choices.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from typing import Any, Callable, Deque, Optional
 import numpy as np
 
 from .planner import Planner
+from .smoothing import path_length
 from .world import World
 
 
@@ -84,6 +93,18 @@ class Verdict(Enum):
     """Answer with 'the node is shutting down'."""
 
 
+class FlightEvent(StrEnum):
+    """What happened to the active goal (the ``event`` key of a flight status)."""
+
+    ACTIVE = 'active'
+    REACHED = 'reached'
+    CLEARED = 'cleared'
+    REPLACED = 'replaced'
+    BLOCKED = 'blocked'
+    KEPT = 'kept'
+    SWITCHED = 'switched'
+
+
 class TaskKind(Enum):
     """What the worker is asked to do."""
 
@@ -106,6 +127,10 @@ class Job:
     done: threading.Event = field(default_factory=threading.Event)
     response: Any = None
     reruns: int = 0
+    goal: int = 0
+    """The active goal's number this job plans for (0: not a flight goal)."""
+    periodic: bool = False
+    """A periodic replan: its plan must be shorter by ``switch_threshold`` to be taken."""
 
 
 @dataclass(frozen=True)
@@ -137,6 +162,45 @@ class Task:
     state: Optional[WorldState]
     job: Optional[Job] = None
     planner: Optional[Planner] = None
+    path: Optional[np.ndarray] = None
+    """MONITOR: the rest of the active plan, from the point nearest the vehicle [m]."""
+    goal: int = 0
+    """MONITOR: the active goal's number."""
+
+
+@dataclass(frozen=True)
+class FlightSettings:
+    """The flight loop's settings (node parameters of the same names)."""
+
+    track_service_goals: bool = False
+    """A plan_path call also becomes the active goal."""
+    monitor_period: float = 0.05
+    """New worlds are checked against the active plan at most this often [s]."""
+    replan_period: float = 0.0
+    """A periodic replan of the active goal runs this often [s]; 0: never."""
+    switch_threshold: float = 0.05
+    """A periodic replan is taken only if shorter by more than this fraction [-]."""
+
+
+@dataclass
+class ActiveGoal:
+    """The goal the vehicle flies to, and the plan it flies."""
+
+    number: int
+    request: Any
+    """The request that made it active (its payload is the node's)."""
+    point: np.ndarray
+    """The goal [m], shape (3,) (a 2D world uses x and y)."""
+    reach: float
+    """The goal counts as reached within this distance [m]."""
+    plan: Optional[np.ndarray] = None
+    """The active plan [m], shape (N, ndim), or None before the first."""
+    plan_version: int = 0
+    """Version of the world the active plan was last planned or checked on."""
+    warm: Any = None
+    """The :class:`~pfaco_ros.core.colony.WarmStart` of the active plan's run, or None."""
+    warm_world: Optional[World] = None
+    """The world that run planned on."""
 
 
 class Scheduler:
@@ -151,9 +215,22 @@ class Scheduler:
     """
 
     def __init__(self, *, max_world_reruns: int = 2,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 replan_request: Callable[[Any, np.ndarray], Any] = lambda r, p: (r, p),
+                 flight: FlightSettings = FlightSettings()) -> None:
         self.max_world_reruns = max_world_reruns
         self.clock = clock
+        #: Builds the payload of a replan from the active goal's request and the
+        #: vehicle's position.
+        self.replan_request = replan_request
+        self.flight = flight
+        self._active: Optional[ActiveGoal] = None
+        self._goals = itertools.count(1)
+        self._position: Optional[np.ndarray] = None
+        self._urgent: Optional[Job] = None
+        self._monitor_due: Optional[float] = None
+        self._last_check = -np.inf
+        self._replan_due: Optional[float] = None
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -184,28 +261,38 @@ class Scheduler:
         """Return a fresh plan id."""
         return next(self._ids)
 
-    def submit_goal(self, request: Any, source: Source = Source.TOPIC) -> Optional[Job]:
+    def submit_goal(self, request: Any, point: Optional[np.ndarray] = None,
+                    reach: float = 0.0) -> Optional[Job]:
         """Queue a topic goal; it replaces a waiting one and preempts a running one.
 
-        Returns the job, or None once the scheduler is stopped.
+        With ``point`` (the goal [m]) it also becomes the active goal, reached within
+        ``reach`` [m]. Returns the job, or None once the scheduler is stopped.
         """
         with self._wake:
             if self._stop.is_set():
                 return None
-            job = Job(next(self._ids), source, request)
+            job = Job(next(self._ids), Source.TOPIC, request)
+            if point is not None:
+                self._activate_locked(job, point, reach)
             self._topic_job = job
             if self._current is not None and self._current.source is not Source.SERVICE:
                 self._cancel_locked(CancelReason.GOAL)
             self._wake.notify_all()
             return job
 
-    def submit_call(self, request: Any) -> Job:
-        """Queue a service call behind the others; its ``done`` is set when answered."""
+    def submit_call(self, request: Any, point: Optional[np.ndarray] = None,
+                    reach: float = 0.0) -> Job:
+        """Queue a service call behind the others; its ``done`` is set when answered.
+
+        With ``point`` it also becomes the active goal (``track_service_goals``).
+        """
         job = Job(next(self._ids), Source.SERVICE, request)
         with self._wake:
             if self._stop.is_set():
                 job.done.set()
             else:
+                if point is not None:
+                    self._activate_locked(job, point, reach)
                 self._service_jobs.append(job)
                 self._wake.notify_all()
         return job
@@ -222,6 +309,8 @@ class Scheduler:
             state = WorldState(next(self._versions), world, source, label or str(source),
                                summary)
             self._world = state
+            if self._active is not None and self._active.plan is not None:
+                self._schedule_monitor_locked()
             running = self._current
             if (running is not None and running.reruns < self.max_world_reruns
                     and (old is None or not old.world.same_geometry(world))):
@@ -236,7 +325,7 @@ class Scheduler:
             self._cancel_locked(CancelReason.SHUTDOWN)
             pending = list(self._service_jobs)
             self._service_jobs.clear()
-            self._topic_job = None
+            self._topic_job = self._urgent = None
             self._wake.notify_all()
         for job in pending:
             job.done.set()
@@ -269,36 +358,72 @@ class Scheduler:
     # ------------------------------------------------------------ worker
     def _has_work_locked(self) -> bool:
         unprepared = self._world is not None and self._world is not self._prepared
-        return bool(self._service_jobs or self._topic_job or unprepared)
+        due = self._due_locked()
+        return bool(self._service_jobs or self._topic_job or self._urgent or unprepared
+                    or (due is not None and due <= self.clock()))
+
+    def _due_locked(self) -> Optional[float]:
+        """Return when the next flight-loop task (monitor or replan) is due, or None."""
+        dues = [t for t in (self._monitor_due, self._replan_due) if t is not None]
+        return min(dues) if dues else None
 
     def next_task(self, timeout: Optional[float] = None) -> Optional[Task]:
         """Block until there is work; return it, or None when stopped (or timed out).
 
-        A newer world is always prepared before the next request runs.
+        Order: a newer world is prepared first; then a due plan check (MONITOR), an
+        urgent replan (the active plan is blocked), service calls, the topic goal or
+        periodic replan.
         """
         with self._wake:
             deadline = None if timeout is None else self.clock() + timeout
-            while not self._stop.is_set() and not self._has_work_locked():
-                left = None if deadline is None else deadline - self.clock()
-                if left is not None and left <= 0:
+            while True:
+                while not self._stop.is_set() and not self._has_work_locked():
+                    now = self.clock()
+                    if deadline is not None and deadline <= now:
+                        return None
+                    waits = [t - now for t in (deadline, self._due_locked()) if t is not None]
+                    self._wake.wait(max(min(waits), 0.0) if waits else None)
+                if self._stop.is_set():
                     return None
-                self._wake.wait(left)
-            if self._stop.is_set():
-                return None
-            state = self._world
-            if state is not None and state is not self._prepared:
-                # Unchanged obstacles: the prepared planner serves the new version too.
-                reuse = (self._planner if self._prepared is not None
-                         and self._prepared.world.same_obstacles(state.world) else None)
-                return Task(TaskKind.PREPARE, state, planner=reuse)
-            if self._service_jobs:
-                job = self._service_jobs.popleft()
-            else:
-                job, self._topic_job = self._topic_job, None
-            self._current = job
-            self._cancel.clear()
-            self._reason = None
-            return Task(TaskKind.RUN, self._prepared, job, self._planner)
+                task = self._take_task_locked()
+                if task is not None:
+                    return task
+
+    def _take_task_locked(self) -> Optional[Task]:
+        """Return the next task, or None if a due flight-loop step needed no work."""
+        state = self._world
+        if state is not None and state is not self._prepared:
+            # Unchanged obstacles: the prepared planner serves the new version too.
+            reuse = (self._planner if self._prepared is not None
+                     and self._prepared.world.same_obstacles(state.world) else None)
+            return Task(TaskKind.PREPARE, state, planner=reuse)
+        now = self.clock()
+        active = self._active
+        if self._monitor_due is not None and self._monitor_due <= now:
+            self._monitor_due = None
+            if active is not None and active.plan is not None and self._planner is not None:
+                self._last_check = now
+                ahead = (active.plan if self._position is None
+                         else remaining_path(active.plan, self._position))
+                return Task(TaskKind.MONITOR, state, planner=self._planner, path=ahead,
+                            goal=active.number)
+        if self._replan_due is not None and self._replan_due <= now:
+            self._replan_due = None
+            if (active is not None and self._position is not None
+                    and self._topic_job is None and self._urgent is None):
+                self._topic_job = self._replan_job_locked(active, periodic=True)
+        if self._urgent is not None:
+            job, self._urgent = self._urgent, None
+        elif self._service_jobs:
+            job = self._service_jobs.popleft()
+        elif self._topic_job is not None:
+            job, self._topic_job = self._topic_job, None
+        else:
+            return None
+        self._current = job
+        self._cancel.clear()
+        self._reason = None
+        return Task(TaskKind.RUN, self._prepared, job, self._planner)
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
         """Record that ``state`` is prepared (``planner`` None: it could not be)."""
@@ -321,6 +446,8 @@ class Scheduler:
                     job.reruns += 1
                     if job.source is Source.SERVICE:
                         self._service_jobs.appendleft(job)
+                    elif job.source is Source.REPLAN and not job.periodic:
+                        self._urgent = job
                     else:
                         self._topic_job = job
                     return Verdict.RERUN
@@ -346,6 +473,152 @@ class Scheduler:
         if self._reason is None or reason is CancelReason.SHUTDOWN:
             self._reason = reason
         self._cancel.set()
+
+    # ------------------------------------------------------- the flight loop
+    @property
+    def active(self) -> Optional[ActiveGoal]:
+        """Return the active goal (None when there is none)."""
+        return self._active
+
+    @property
+    def position(self) -> Optional[np.ndarray]:
+        """Return the vehicle's last position [m], shape (3,), or None."""
+        return self._position
+
+    def configure_flight(self, flight: FlightSettings) -> None:
+        """Use new flight-loop settings from the next decision on."""
+        with self._wake:
+            self.flight = flight
+            if self._active is not None and self._active.plan is not None:
+                self._replan_due = self._next_replan_locked()
+            self._wake.notify_all()
+
+    def _activate_locked(self, job: Job, point: np.ndarray, reach: float) -> None:
+        """Make ``job``'s goal the active goal (replacing any other)."""
+        self._active = ActiveGoal(next(self._goals), job.request,
+                                  np.asarray(point, dtype=float), float(reach))
+        job.goal = self._active.number
+        self._monitor_due = self._replan_due = None
+        self._urgent = None
+
+    def clear(self) -> Optional[ActiveGoal]:
+        """Clear the active goal and cancel its plans; return it (None if there was none)."""
+        with self._wake:
+            return self._clear_locked()
+
+    def _clear_locked(self) -> Optional[ActiveGoal]:
+        old, self._active = self._active, None
+        if old is None:
+            return None
+        self._monitor_due = self._replan_due = None
+        self._urgent = None
+        if self._topic_job is not None and self._topic_job.goal == old.number:
+            self._topic_job = None
+        if self._current is not None and self._current.goal == old.number:
+            self._cancel_locked(CancelReason.GOAL)
+        return old
+
+    def set_position(self, position: np.ndarray) -> Optional[ActiveGoal]:
+        """Record the vehicle's position [m]; return the active goal if this reached it."""
+        p = np.asarray(position, dtype=float)
+        with self._wake:
+            self._position = p
+            active = self._active
+            if active is None:
+                return None
+            n = self._prepared.world.ndim if self._prepared is not None else len(p)
+            if float(np.linalg.norm(p[:n] - active.point[:n])) <= active.reach:
+                return self._clear_locked()
+            return None
+
+    def warm_start(self, job: Job, world: World) -> Any:
+        """Return the warm start for a replan of the active goal on ``world``, or None.
+
+        Only replans get one, and only on a world with the same cells as the run that
+        made the active plan (pheromone is per cell).
+        """
+        with self._lock:
+            active = self._active
+            if (job.source is not Source.REPLAN or active is None
+                    or job.goal != active.number or active.warm_world is None
+                    or not active.warm_world.same_geometry(world)):
+                return None
+            return active.warm
+
+    def take_plan(self, job: Job, path: np.ndarray, version: int, warm: Any = None,
+                  world: Optional[World] = None) -> Optional[FlightEvent]:
+        """Offer a job's new plan to the flight loop; return what it did with it.
+
+        Returns None if the job is not for the active goal (the plan is answered as
+        usual), :attr:`FlightEvent.SWITCHED` (the plan is now the active plan: publish
+        it) or :attr:`FlightEvent.KEPT` (a periodic replan not shorter by
+        ``switch_threshold``: do not publish it).
+        """
+        with self._wake:
+            active = self._active
+            if active is None or job.goal != active.number:
+                return None
+            if job.periodic and active.plan is not None and self._position is not None:
+                ahead = path_length(remaining_path(active.plan, self._position))
+                if path_length(path) >= (1.0 - self.flight.switch_threshold) * ahead:
+                    self._replan_due = self._next_replan_locked()
+                    return FlightEvent.KEPT
+            active.plan, active.plan_version = np.asarray(path, dtype=float), version
+            active.warm, active.warm_world = warm, world
+            self._replan_due = self._next_replan_locked()
+            if self._world is not None and self._world.version != version:
+                self._schedule_monitor_locked()       # planned on a world already replaced
+            self._wake.notify_all()
+            return FlightEvent.SWITCHED
+
+    def monitor(self, task: Task) -> FlightEvent:
+        """Run a MONITOR task: check the rest of the plan; on a collision, queue a replan.
+
+        Returns :attr:`FlightEvent.BLOCKED` (a replan from the vehicle's position is
+        queued ahead of everything else) or :attr:`FlightEvent.KEPT`.
+        """
+        blocked = path_blocked(task.planner, task.path)
+        with self._wake:
+            active = self._active
+            if active is None or active.number != task.goal:
+                return FlightEvent.KEPT                # cleared meanwhile
+            if not blocked:
+                active.plan_version = task.state.version
+                return FlightEvent.KEPT
+            if self._position is not None:
+                self._urgent = self._replan_job_locked(active, periodic=False)
+                if self._topic_job is not None and self._topic_job.goal == active.number:
+                    self._topic_job = None             # the urgent replan supersedes it
+                running = self._current
+                if (running is not None and running.goal == active.number
+                        and running.source is not Source.SERVICE):
+                    self._cancel_locked(CancelReason.GOAL)
+            else:                                     # no position: plan from the start
+                self._urgent = Job(next(self._ids), Source.REPLAN, active.request,
+                                   goal=active.number)
+            self._wake.notify_all()
+            return FlightEvent.BLOCKED
+
+    def _replan_job_locked(self, active: ActiveGoal, *, periodic: bool) -> Job:
+        return Job(next(self._ids), Source.REPLAN,
+                   self.replan_request(active.request, self._position), goal=active.number,
+                   periodic=periodic)
+
+    def _schedule_monitor_locked(self) -> None:
+        due = max(self.clock(), self._last_check + self.flight.monitor_period)
+        if self._monitor_due is None or due < self._monitor_due:
+            self._monitor_due = due
+
+    def _next_replan_locked(self) -> Optional[float]:
+        period = self.flight.replan_period
+        return self.clock() + period if period > 0 else None
+
+
+def path_blocked(planner: Planner, path: np.ndarray) -> bool:
+    """Return True if ``path`` [m] leaves the world or touches an obstacle (fcl)."""
+    path = np.asarray(path, dtype=float)
+    return (path.ndim != 2 or path.shape[1] != planner.world.ndim
+            or not planner.checker.path_free(path))
 
 
 def remaining_path(path: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -98,6 +98,11 @@ class Settings:
     """Deposit on the best-so-far path (True) or the iteration best (False)."""
     time_budget: float = 0.0
     """Stop after this wall time with the best path so far; 0 = no limit [s]."""
+    # --- replanning (not in the paper): docs/algorithm.md, "Warm start"
+    warm_start: bool = True
+    """A replan on the same grid starts from the previous run's pheromone (not in the paper)."""
+    warm_evaporation: float = 0.5
+    """Warm start: the previous pheromone is multiplied by 1 - this, in [0, 1] [-]."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -132,7 +137,7 @@ class Settings:
                      'corridor_margin', 'tau0', 'worst_penalty', 'time_budget'):
             if getattr(self, name) < 0:
                 raise SettingsError(f'{name} must not be negative, got {getattr(self, name)}')
-        for name in ('q0', 'initial_jitter', 'tau_reset_factor'):
+        for name in ('q0', 'initial_jitter', 'tau_reset_factor', 'warm_evaporation'):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise SettingsError(f'{name} must be in [0, 1], got {getattr(self, name)}')
         for name in ('local_rate', 'tau_shrink', 'rho_decay'):
@@ -173,14 +178,14 @@ def _at_least(s: Settings, name: str, low: int) -> None:
 #: The tuned default: PFACO plus a grid local search of the iteration best.
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
-PAPER_PFACO = Settings(local_search=False)
+PAPER_PFACO = Settings(local_search=False, warm_start=False)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
-                     step_limit_factor=0.0)
+                     step_limit_factor=0.0, warm_start=False)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
-                    step_limit_factor=0.0)
+                    step_limit_factor=0.0, warm_start=False)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}

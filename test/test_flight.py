@@ -1,0 +1,181 @@
+"""The flight loop over DDS: active goal, vehicle position, cancel, monitoring, anytime."""
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from messages import cube, pose
+from nav_msgs.msg import Odometry
+import numpy as np
+from numpy.testing import assert_allclose
+from pfaco_ros import conversions as conv
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.world import load_world_file
+from planner_harness import SMALL
+from rclpy.parameter import Parameter
+from visualization_msgs.msg import MarkerArray
+
+FAST = {**SMALL, 'smooth': False}
+START, GOAL = [1.0, -4.0, 1.0], [5.0, 17.0, 3.0]
+
+
+def _world(h):
+    return load_world_file(h.node.config.world_file)
+
+
+def _markers(world, extra=()):
+    """Return the world's boxes (and ``extra`` ones) as obstacle_markers."""
+    boxes = [tuple(b) for b in world.boxes] + list(extra)
+    return MarkerArray(markers=[cube('flight', k, (lo + hi) / 2, hi - lo)
+                                for k, (lo, hi) in enumerate(np.asarray(boxes, float))])
+
+
+def _flight(h, event, **match):
+    return h.peer.status(': flight', event=event, **match)
+
+
+def _fly(h, goal=GOAL, start=START):
+    """Publish a start and a goal; return the goal's active status and its first plan."""
+    h.peer.start_pub.publish(pose(start))
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start pose')
+    n = len(h.peer.plans)
+    h.peer.goal_pub.publish(pose(goal))
+    active = h.peer.wait_for(lambda: _flight(h, 'active'), 10, 'the goal to be active')
+    plan = h.peer.wait_for(lambda: len(h.peer.plans) > n and h.peer.plans[-1], 60, 'a plan')
+    return active, conv.path_to_points(plan)
+
+
+def test_goal_is_active_until_the_vehicle_reaches_it(harness):
+    h = harness(FAST)
+    active, pts = _fly(h)
+    goal = active['flight_goal']
+    assert_allclose(pts[-1], GOAL)
+    h.peer.start_pub.publish(pose([4.0, 15.5, 3.0]))       # on the way: still active
+    h.peer.start_pub.publish(pose([5.0, 17.0, 3.1]))       # within half a cell
+    s = h.peer.wait_for(lambda: _flight(h, 'reached', flight_goal=goal), 10, 'reached')
+    assert s['_level'] == DiagnosticStatus.OK
+    assert h.node.scheduler.active is None
+    assert len([x for x in h.peer.statuses if x.get('event') == 'reached']) == 1
+
+
+def test_odometry_moves_the_vehicle_and_reaches_the_goal(harness):
+    h = harness(FAST)
+    active, _ = _fly(h)
+    odom = Odometry()
+    odom.header.frame_id = 'map'
+    odom.pose.pose = pose(GOAL).pose
+    h.peer.odom_pub.publish(odom)
+    h.peer.wait_for(lambda: _flight(h, 'reached', flight_goal=active['flight_goal']), 10,
+                    'reached by odometry')
+    odom.header.frame_id = 'odom'
+    h.peer.odom_pub.publish(odom)
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic='odom'), 10, 'a refusal')
+    assert s['error_code'] == 'TF_ERROR'
+
+
+def test_cancel_clears_the_active_goal(harness):
+    h = harness(FAST)
+    active, _ = _fly(h)
+    answer = h.peer.cancel()
+    assert answer.success and str(active['flight_goal']) in answer.message
+    h.peer.wait_for(lambda: _flight(h, 'cleared', flight_goal=active['flight_goal']), 10,
+                    'cleared')
+    answer = h.peer.cancel()
+    assert not answer.success and answer.message == 'no active goal'
+
+
+def test_a_blocked_plan_is_replanned_from_the_vehicle_and_an_unchanged_map_changes_nothing(
+        harness):
+    h = harness(FAST)
+    world = _world(h)
+    _, pts = _fly(h)
+    # The same boxes again, five times: new world versions, the plan stays.
+    n_plans = len(h.peer.plans)
+
+    def worlds():
+        return len([s for s in h.peer.statuses if s['_name'].endswith(': world')
+                    and s['source'] == 'obstacle_markers'])
+
+    for k in range(5):
+        h.peer.markers_pub.publish(_markers(world))
+        h.peer.wait_for(lambda: worlds() == k + 1, 30, f'world {k + 1}')
+    # A box far off the route: the plan stays too.
+    h.peer.markers_pub.publish(_markers(world, [([9.0, 19.0, 5.0], [9.5, 19.5, 5.5])]))
+    h.peer.wait_for(lambda: worlds() == 6, 30, 'world 6')
+    assert len(h.peer.plans) == n_plans and not _flight(h, 'blocked')
+    # The vehicle has flown to the second waypoint; a box drops on the rest of the plan.
+    vehicle = pts[1]
+    h.peer.start_pub.publish(pose(vehicle))
+    k = len(pts) // 2
+    centre = (pts[k] + pts[k + 1]) / 2 if k + 1 < len(pts) else pts[k]
+    block = (centre - 0.4, centre + 0.4)
+    h.peer.markers_pub.publish(_markers(world, [block]))
+    s = h.peer.wait_for(lambda: _flight(h, 'blocked'), 10, 'the blocked plan')
+    assert s['_level'] == DiagnosticStatus.WARN
+    replan = h.peer.wait_for(lambda: h.peer.status(': plan', source='replan'), 60, 'replan')
+    assert replan['error_code'] == 'NONE' and replan['flight'] == 'switched', replan
+    new = conv.path_to_points(h.peer.wait_for(
+        lambda: len(h.peer.plans) > n_plans and h.peer.plans[-1], 10, 'the new plan'))
+    assert_allclose(new[0], vehicle)
+    assert_allclose(new[-1], GOAL)
+    blocked_world = load_world_file(h.node.config.world_file).__class__.from_boxes(
+        bounds_min=world.origin, bounds_max=world.upper, resolution=world.resolution,
+        robot_radius=h.node.config.robot_radius,
+        boxes=[tuple(b) for b in world.boxes] + [block])
+    checker = Planner(blocked_world).checker
+    assert not checker.path_free(pts[1:]), 'the box must block the old plan'
+    assert checker.path_free(new)
+
+
+def test_periodic_replans_switch_only_to_a_shorter_plan(harness):
+    h = harness({**FAST, 'replan_period': 0.2, 'switch_threshold': 0.05})
+    _fly(h)
+    first = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 10, 'the plan')
+
+    def replans():
+        return [s for s in h.peer.statuses
+                if s.get('source') == 'replan' and s['_name'].endswith(': plan')]
+
+    h.peer.wait_for(lambda: len(replans()) >= 3, 30, 'three periodic replans')
+    h.node.set_parameters([Parameter('replan_period', value=0.0)])
+    h.peer.call(START, [8.0, 18.0, 2.0])      # answered after any replan still running
+    done = replans()
+    # The vehicle stays at the start, so the rest of the active plan is all of it.
+    current = float(first['length_m'])
+    for s in done:
+        assert s['warm_start'] == 'true', 'a replan on the same grid starts warm'
+        length = float(s['length_m'])
+        if s['flight'] == 'switched':
+            assert length < 0.95 * current, (length, current)
+            current = length
+        else:
+            assert s['flight'] == 'kept' and length >= 0.95 * current, (length, current)
+    switched = [s for s in done if s['flight'] == 'switched']
+    h.peer.wait_for(lambda: len(h.peer.plans) >= 2 + len(switched), 10, 'switched plans')
+    assert len(h.peer.plans) == 2 + len(switched), 'a kept replan is never published'
+
+
+def test_anytime_publishes_the_first_path_before_the_final_plan(harness):
+    h = harness({'colony.ants': 10, 'colony.iterations': 200, 'smooth': False,
+                 'anytime': True, 'anytime_period': 0.0})
+    _fly(h)
+    final = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 60, 'the plan')
+    first = h.peer.status(': anytime', anytime='first', plan_id=final['plan_id'])
+    assert first is not None and final['anytime'] == 'final'
+    order = [s['_name'] for s in h.peer.statuses if s.get('plan_id') == final['plan_id']]
+    assert order.index(first['_name']) < order.index(final['_name'])
+    world = _world(h)
+    checker = Planner(world).checker
+    for plan in h.peer.plans:
+        pts = conv.path_to_points(plan)
+        assert checker.path_free(pts) and np.allclose(pts[-1], GOAL)
+
+
+def test_tracked_service_goals_become_active(harness):
+    h = harness({**FAST, 'track_service_goals': True})
+    path_msg, stamp = h.peer.call(START, GOAL)
+    assert path_msg.poses
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'the status')
+    assert s['flight'] == 'switched' and int(s['flight_goal']) >= 1
+    assert h.node.scheduler.active is not None
+    h.node.set_parameters([Parameter('track_service_goals', value=False)])
+    path_msg, stamp = h.peer.call(START, [8.0, 18.0, 2.0])
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'untracked')
+    assert 'flight' not in s and 'flight_goal' not in s
