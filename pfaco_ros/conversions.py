@@ -41,12 +41,15 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
+from .core.occupancy import occupancy_to_world
 from .core.result import IterationStats, PlanResult
 from .core.scheduler import WorldState
-from .core.world import DEFAULT_MAX_CELLS, grid_shape, World
+from .core.world import DEFAULT_MAX_CELLS, grid_shape, too_large, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
+#: A unit quaternion whose vector part is longer than this is a rotation [-] (2e-9 rad).
+ROTATION_TOLERANCE = 1e-9
 #: At most this many voxels are drawn as obstacle markers (evenly subsampled above).
 MAX_MARKER_VOXELS = 200_000
 #: Layout of one ``~/convergence`` message (``std_msgs/Float64MultiArray``).
@@ -150,36 +153,27 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     if width == 0 or height == 0:
         raise WorldError(f'the map has zero size ({width} x {height} cells)')
     if width * height > max_cells:
-        raise WorldTooLargeError(f'the map has {width} x {height} = {width * height} cells, '
-                                 f'more than max_cells={max_cells}')
+        raise too_large(f'the map has {width} x {height} = {width * height} cells', max_cells)
     data = np.frombuffer(msg.data, dtype=np.int8) if len(msg.data) else np.zeros(0, np.int8)
     if data.size != width * height:
         raise WorldError(f'the map data has {data.size} values but width x height is '
                          f'{width} x {height} = {width * height}')
-    if not 1 <= occupied_threshold <= 100:
-        raise WorldError(f'occupied_threshold must be in 1..100, got {occupied_threshold}')
-    bad = (data < -1) | (data > 100)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise WorldError(f'the map has {int(bad.sum())} values outside -1..100 '
-                         f'(first: {int(data[k])} at index {k})')
     origin = info.origin
     pos = _finite([origin.position.x, origin.position.y], 'the map origin')
     q = _quaternion(origin.orientation, 'the map origin', WorldError)
-    if abs(abs(q[3]) - 1.0) > 1e-6:
-        raise WorldError('the map origin is rotated; only maps aligned with their frame '
-                         '(identity origin orientation) are supported')
-    with np.errstate(over='ignore'):
-        upper = pos + np.array([width, height], dtype=float) * res
-    if not np.all(np.isfinite(upper)) or np.any(upper <= pos):
-        raise WorldError(f'the map extent is not representable: origin {pos.tolist()} + '
-                         f'{width} x {height} cells of {res} m')
-    grid = data.reshape(height, width)
-    raw = grid >= occupied_threshold
-    if not allow_unknown:
-        raw |= grid == -1
-    return World.from_voxels(raw.T, origin=pos, resolution=res, robot_radius=robot_radius,
-                             frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
+    # Any rotation at all: the test on the vector part, not on w (w = cos(angle / 2)
+    # hides angles below ~0.16 degree, 0.28 m at the edge of a 100 m map).
+    axis = float(np.linalg.norm(q[:3]))
+    if axis > ROTATION_TOLERANCE:
+        angle = math.degrees(2.0 * math.atan2(axis, abs(float(q[3]))))
+        raise WorldError(f'the map origin is rotated by {angle:.3g} degrees; only maps '
+                         'aligned with their frame (identity origin orientation) are '
+                         'supported')
+    # The rule itself (thresholds, unknown cells, inflation) is shared with map files.
+    return occupancy_to_world(data.reshape(height, width), origin=pos, resolution=res,
+                              occupied_threshold=occupied_threshold,
+                              allow_unknown=allow_unknown, robot_radius=robot_radius,
+                              frame_id=map_frame, name='OccupancyGrid', max_cells=max_cells)
 
 
 # ---------------------------------------------------------------- PointCloud2
@@ -194,6 +188,11 @@ def cloud_to_points(msg: PointCloud2) -> np.ndarray:
 
 def _cloud_columns(msg: PointCloud2) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return the x, y and z columns of a cloud, each shape (N,), float64."""
+    names = [f.name for f in msg.fields]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:   # which one is meant is ambiguous: refuse rather than pick one
+        raise WorldError(f'the cloud has duplicate fields {", ".join(twice)} '
+                         f'(fields: {names}); each field name must appear once')
     by_name = {f.name: f for f in msg.fields}
     missing = [n for n in 'xyz' if n not in by_name]
     if missing:
@@ -306,8 +305,7 @@ def _grid_geometry(bounds_min, bounds_max, resolution, max_cells):
     try:
         shape = grid_shape(lo, hi, res, max_cells)
     except WorldTooLargeError as exc:
-        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc} '
-                                 f'(max_cells={max_cells})') from exc
+        raise WorldTooLargeError(f'the bounds at resolution {res} m: {exc}') from exc
     return lo, hi, res, shape
 
 
@@ -608,6 +606,15 @@ def flight_status(*, name: str, hardware_id: str, event: str,
     return DiagnosticStatus(level=level, name=name, hardware_id=hardware_id,
                             message=f"goal {kv.get('flight_goal', '?')}: {event}",
                             values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def input_warning_status(*, name: str, hardware_id: str, topic: str, text: str,
+                         values: Dict[str, str]) -> DiagnosticStatus:
+    """Return the WARN status of an input that cannot arrive (QoS, lost messages)."""
+    return DiagnosticStatus(level=DiagnosticStatus.WARN, name=name, hardware_id=hardware_id,
+                            message=text,
+                            values=[KeyValue(key='topic', value=topic)] + [
+                                KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
 
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:

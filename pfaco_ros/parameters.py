@@ -93,35 +93,41 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('goal_tolerance', 0.0,
                   'For goals from the goal_pose topic: a goal inside an obstacle (or not '
                   'reachable) is moved to the nearest reachable free cell within this '
-                  'distance [m]. The service uses its request tolerance.', low=0.0,
+                  'distance [m]. The service uses its request tolerance. The active goal '
+                  'counts as reached within it (within half a cell when 0).', low=0.0,
                   high=1000.0),
         ParamSpec('map_frame', 'map',
                   'The planning frame. Maps, obstacles, start and goal must be in it (an '
                   'empty frame_id counts as this frame); the plan is published in it.',
                   read_only=True),
         ParamSpec('world_file', default_world,
-                  'World file (YAML) planned on until a map, obstacles or obstacle_markers '
-                  'message arrives; default: the installed paper_city.yaml. Empty: none.',
-                  read_only=True),
+                  'World file planned on until a map, obstacles or obstacle_markers message '
+                  'arrives: a YAML world, a map_server map (.yaml + image) or an OctoMap '
+                  '(.bt, .ot), see docs/world_format.md; default: the installed '
+                  'paper_city.yaml. Empty: none.', read_only=True),
         ParamSpec('robot_radius', 0.3,
                   'Clearance [m] kept from obstacles of worlds built from messages (map, '
-                  'obstacles, obstacle_markers). A world file sets its own.', low=0.0,
-                  high=100.0),
+                  'obstacles, obstacle_markers) and from map_server and OctoMap files. A '
+                  'YAML world file sets its own.', low=0.0, high=100.0),
         ParamSpec('bounds_min', b_min, 'Lower corner [x, y, z] of the planning volume for '
                   'obstacles and obstacle_markers [m].'),
         ParamSpec('bounds_max', b_max, 'Upper corner [x, y, z] of the planning volume for '
                   'obstacles and obstacle_markers [m].'),
-        ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m].',
-                  low=0.0, high=1000.0),
+        ParamSpec('resolution', 0.5, 'Voxel edge for obstacles and obstacle_markers [m]; '
+                  'for an OctoMap world_file, rounded down to the tree resolution times a '
+                  'power of two (at least the tree resolution).', low=0.0, high=1000.0),
         ParamSpec('max_cells', DEFAULT_MAX_CELLS,
                   'Refuse (before allocating) any world with more cells than this.',
                   low=1, high=_INT_MAX),
         ParamSpec('occupied_threshold', 65,
-                  'An OccupancyGrid cell is an obstacle when its value is at least this.',
-                  low=1, high=100),
+                  'An OccupancyGrid (or map_server map) cell is an obstacle when its value '
+                  'is at least this.', low=1, high=100),
         ParamSpec('allow_unknown', True,
-                  'Plan through unknown (-1) OccupancyGrid cells (true) or treat them as '
-                  'obstacles (false).'),
+                  'Plan through unknown (-1) OccupancyGrid (or map_server map) cells (true) '
+                  'or treat them as obstacles (false).'),
+        ParamSpec('allow_unknown_3d', False,
+                  'Plan through unknown voxels of an OctoMap world_file (true) or treat them '
+                  'as obstacles (false, the default: never leave the scanned space).'),
         # --- the flight loop (docs/ros_interface.md, "The flight loop")
         ParamSpec('track_service_goals', False,
                   'A plan_path call also becomes the active goal (like a goal_pose goal): '
@@ -240,6 +246,7 @@ class NodeConfig:
     max_cells: int
     occupied_threshold: int
     allow_unknown: bool
+    allow_unknown_3d: bool
     flight: FlightSettings
     anytime: bool
     anytime_period: float
@@ -302,6 +309,7 @@ class NodeConfig:
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
                    allow_unknown=bool(v['allow_unknown']),
+                   allow_unknown_3d=bool(v['allow_unknown_3d']),
                    flight=FlightSettings(
                        track_service_goals=bool(v['track_service_goals']),
                        monitor_period=float(v['monitor_period']),

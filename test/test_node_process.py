@@ -6,7 +6,9 @@ domain of its own) and stops it with a signal: in the middle of a plan, with mor
 waiting and goals streaming in, and while the node is still being constructed.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -16,7 +18,9 @@ import threading
 import time
 
 from ament_index_python.packages import get_package_prefix
-from messages import pose
+from diagnostic_msgs.msg import DiagnosticStatus
+from messages import cloud, pose
+import numpy as np
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
@@ -25,6 +29,8 @@ from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, S
 import pytest
 import rclpy
 from rclpy.context import Context
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import PointCloud2
 
 ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
 LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
@@ -194,21 +200,17 @@ def test_signal_with_waiting_calls_and_streaming_goals_exits_promptly_with_0(dds
 
 
 STARTUP_SCRIPT = textwrap.dedent("""
-    import os, signal, sys, time
-    import rclpy
-    from pfaco_ros import node
+    import os, signal, sys
+    from pfaco_ros import node, node_process
 
     built = node.PlannerNode.__init__
 
     def interrupted(self, *args, **kwargs):
         os.kill(os.getpid(), {sig})          # the user's Ctrl-C / systemd's stop
-        deadline = time.monotonic() + 5.0
-        while rclpy.ok() and time.monotonic() < deadline:
-            time.sleep(0.01)                 # rclpy shuts the context down
-        built(self, *args, **kwargs)
+        built(self, *args, **kwargs)         # the signal came while the node was built
 
     node.PlannerNode.__init__ = interrupted
-    sys.exit(node.main([]))
+    sys.exit(node_process.main([]))
 """)
 
 
@@ -220,6 +222,46 @@ def test_signal_while_the_node_is_constructed_exits_0_without_traceback(dds, sig
     assert proc.returncode == 0, proc.stderr
     _clean(proc.stderr)
     assert 'RCLError' not in proc.stderr
+
+
+#: A bash script's background job (so the node inherits SIGINT ignored); bash prints the
+#: node's pid and exits with the node's exit code (128 + N after death by signal N).
+BASH_JOB = '"$@" >/dev/null & echo "$!"; wait "$!"'
+
+
+def _signal_cycle(exe, env, via_bash, sig, delay):
+    """Start the node, signal it after ``delay`` seconds; return (exit code, stderr)."""
+    argv = [exe] + ARGS
+    if via_bash:
+        argv = ['bash', '-c', BASH_JOB, 'bash'] + argv
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE if via_bash else
+                            subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    pid = int(proc.stdout.readline()) if via_bash else proc.pid
+    time.sleep(delay)                 # the random moment of the signal is the point here
+    os.kill(pid, sig)
+    try:
+        _, err = proc.communicate(timeout=10.0)
+    except subprocess.TimeoutExpired:
+        os.kill(pid, signal.SIGKILL)
+        proc.communicate()
+        return 'hung', ''
+    return proc.returncode, err
+
+
+def test_one_signal_always_stops_the_node_at_any_moment(dds):
+    """30 cycles: start-up or idle, SIGINT or SIGTERM, a Python parent or a bash job."""
+    _, env, _ = dds
+    exe = executable('planner_node')
+    rng = random.Random(12)
+    # From 0.5 s on: before that, on a busy machine, the interpreter itself may still be
+    # starting, and no program's code can take a signal yet (docs/robustness.md, "Signals").
+    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2], rng.uniform(0.5, 3.0))
+              for k in range(30)]
+    with ThreadPoolExecutor(3) as pool:   # three nodes at a time keep the test short
+        results = list(pool.map(lambda c: _signal_cycle(exe, env, *c), cycles))
+    failed = [(c, code, err[-300:]) for c, (code, err) in zip(cycles, results)
+              if code != 0 or 'Traceback' in err]
+    assert not failed, failed
 
 
 def test_startup_without_an_ament_index_uses_no_default_world(dds):
@@ -239,3 +281,43 @@ def test_startup_without_an_ament_index_uses_no_default_world(dds):
     assert proc.returncode == 0, proc.stderr
     assert "world_file=''" in proc.stdout
     assert os.environ.get('AMENT_PREFIX_PATH'), 'the test itself runs with an index'
+
+
+# ------------------------------------------------------------- QoS of the inputs
+def _world_versions(peer, source):
+    return [int(s['version']) for s in peer.statuses
+            if s['_name'].endswith(': world') and s.get('source') == source]
+
+
+def test_a_multi_mb_cloud_builds_the_world_on_its_first_publish(dds):
+    """A reliable publisher's 3 MB cloud arrives whole, every time, over DDS."""
+    peer, env, start = dds
+    node = start([executable('planner_node')] + ARGS)
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    peer.wait_for(lambda: peer.cloud_pub.get_subscription_count() > 0, 30.0, 'a match')
+    rng = np.random.default_rng(3)
+    for attempt in range(3):
+        points = rng.uniform([-2.0, -6.0, 0.0], [10.0, 20.0, 6.0], size=(250_000, 3))
+        msg = cloud(points)
+        assert len(msg.data) > 2_900_000
+        before = len(_world_versions(peer, 'obstacles'))
+        peer.cloud_pub.publish(msg)        # once: no retry hides a lost cloud
+        peer.wait_for(lambda: len(_world_versions(peer, 'obstacles')) > before, 60.0,
+                      f'the world of cloud {attempt}')
+    assert node.stop() == 0
+
+
+def test_a_publisher_the_node_cannot_hear_is_reported(dds):
+    """A best-effort cloud publisher: WARN log and /diagnostics, naming topic and QoS."""
+    peer, env, start = dds
+    node = start([executable('planner_node')] + ARGS)
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    lossy = peer.node.create_publisher(PointCloud2, '/obstacles', qos_profile_sensor_data)
+    warning = peer.wait_for(lambda: peer.status(': input', topic='/obstacles'), 30.0,
+                            'a warning about /obstacles')
+    assert warning['_level'] == DiagnosticStatus.WARN
+    assert 'RELIABILITY' in warning['_message'] and 'reliable' in warning['_message']
+    peer.node.destroy_publisher(lossy)
+    assert node.stop() == 0
+    _, err = node.output()
+    assert 'obstacles: a publisher offers QoS incompatible' in err, err

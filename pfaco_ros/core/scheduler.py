@@ -347,6 +347,11 @@ class Scheduler:
         return self._prepared
 
     @property
+    def running(self) -> Optional[Job]:
+        """Return the job that runs now, if any (read without the lock: a snapshot)."""
+        return self._current
+
+    @property
     def waiting_goal(self) -> Optional[Job]:
         """Return the topic goal waiting to run, if any."""
         return self._topic_job
