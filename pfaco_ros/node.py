@@ -28,6 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
@@ -43,7 +44,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from . import conversions as conv
 from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningError,
                           SettingsError)
-from .core.goal_tolerance import resolve_goal
+from .core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from .core.planner import Planner
 from .core.result import IterationStats, PlanResult
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
@@ -346,27 +347,20 @@ class PlannerNode(Node):
     # ------------------------------------------------------------ requests
     @_guarded('start_pose')
     def _on_start(self, msg: PoseStamped) -> None:
-        try:
-            conv.check_pose(msg, map_frame=self._config.map_frame, what='start_pose')
-        except PlanningError as exc:
-            self._input_error('start_pose', exc)
-            return
-        self._scheduler.set_start(msg)
-        self._vehicle_at(msg)
+        self._vehicle_at(msg, 'start_pose')
 
     @_guarded('odom')
     def _on_odom(self, msg: Odometry) -> None:
-        vehicle = PoseStamped(header=msg.header, pose=msg.pose.pose)
-        try:
-            conv.check_pose(vehicle, map_frame=self._config.map_frame, what='odom')
-        except PlanningError as exc:
-            self._input_error('odom', exc)
-            return
-        self._scheduler.set_start(vehicle)
-        self._vehicle_at(vehicle)
+        self._vehicle_at(PoseStamped(header=msg.header, pose=msg.pose.pose), 'odom')
 
-    def _vehicle_at(self, msg: PoseStamped) -> None:
-        """Give the flight loop the vehicle's position; report a reached goal."""
+    def _vehicle_at(self, msg: PoseStamped, topic: str) -> None:
+        """Take the vehicle's position: the next start, and the flight loop's position."""
+        try:
+            conv.check_pose(msg, map_frame=self._config.map_frame, what=topic)
+        except PlanningError as exc:
+            self._input_error(topic, exc)
+            return
+        self._scheduler.set_start(msg)
         p = msg.pose.position
         reached = self._scheduler.set_position([p.x, p.y, p.z])
         if reached is not None:
@@ -532,7 +526,7 @@ class PlannerNode(Node):
                                  'set world_file')
             values['world'] = state.key
             goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
-            result = self._plan(job, planner, cfg, values, goal_q)
+            result = self._plan(job, state, planner, cfg, values, goal_q)
         except PlanningError as exc:
             error = exc
         verdict = self._scheduler.settle(job)
@@ -547,8 +541,8 @@ class PlannerNode(Node):
             result, error = None, PlanningCancelledError('the node is shutting down')
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
-    def _plan(self, job: Job, planner: Planner, cfg: NodeConfig, values: Dict[str, object],
-              goal_q) -> PlanResult:
+    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
+              values: Dict[str, object], goal_q) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
         ndim = planner.world.ndim
         goal = conv.pose_to_point(job.request.goal, map_frame=cfg.map_frame, ndim=ndim,
@@ -562,6 +556,9 @@ class PlannerNode(Node):
             raise InvalidPoseError('no start: publish start_pose first (this world has '
                                    'no default start)')
         values['start'], values['goal'] = conv.format_point(start), conv.format_point(goal)
+        leg = None
+        if job.source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
+            start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
         tolerance = job.request.tolerance
         if not math.isfinite(tolerance) or tolerance < 0.0:
             raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
@@ -572,25 +569,35 @@ class PlannerNode(Node):
         plan_id = job.id
         warm = self._scheduler.warm_start(job, planner.world)
         values['warm_start'] = str(warm is not None).lower()
-        anytime = self._anytime(job, cfg, goal_q) if cfg.anytime and not job.periodic else None
-        return planner.plan(
+        anytime = (self._anytime(job, state, cfg, goal_q, leg)
+                   if cfg.anytime and not job.periodic else None)
+        result = planner.plan(
             start, target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
             cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
+        return result if leg is None else with_leg(result, leg)
 
-    def _anytime(self, job: Job, cfg: NodeConfig, goal_q) -> Callable:
-        """Return the sink of anytime paths: publish them on plan, rate-limited."""
+    def _anytime(self, job: Job, state: WorldState, cfg: NodeConfig, goal_q,
+                 leg) -> Callable:
+        """Return the sink of anytime paths: publish them on plan, rate-limited.
+
+        A published path is what the vehicle flies: it becomes the active plan (and is
+        monitored) until a better one comes.
+        """
         t0 = time.monotonic()
         sent: List[float] = []
 
         def improved(path) -> None:
+            if leg is not None:
+                path = np.vstack([leg, path])
             now = time.monotonic()
             if sent and now - sent[-1] < cfg.anytime_period:
                 return
             kind = 'improvement' if sent else 'first'
             sent.append(now)
+            self._scheduler.take_plan(job, path, state.version)
             self._publish(self._plan_pub, conv.path_to_msg(
                 path, frame_id=cfg.map_frame, stamp=self._now(), goal_orientation=goal_q,
                 pitch=cfg.path_orientation == 'yaw_pitch'))

@@ -9,12 +9,15 @@ reachable from the start. ROS-free, like the core it builds on.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import GoalOccupiedError, NoPathError
+from .errors import GoalOccupiedError, NoPathError, StartOccupiedError
 from .planner import Planner
+from .result import PlanResult
+from .smoothing import path_length
 
 
 def resolve_goal(planner: Planner, start: Sequence[float], goal: Sequence[float],
@@ -101,3 +104,61 @@ def _nearest_in_window(planner: Planner, label: int, goal: np.ndarray, lo: np.nd
         if planner.checker.point_free(point):
             return point
     return None
+
+
+def resolve_start(planner: Planner, start: Sequence[float],
+                  reach: float) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    """Return where a replan from a flying vehicle starts, and the leg to prepend.
+
+    A vehicle on an any-angle path can be where its cell counts as occupied (the cell's
+    centre lies within ``robot_radius`` of an obstacle) although the vehicle itself is
+    clear (fcl). Planning from there would fail with ``START_OCCUPIED``; instead the
+    nearest free cell centre within ``reach`` [m] that the vehicle reaches on a straight,
+    fcl-checked leg becomes the start.
+
+    Returns
+    -------
+    start : ndarray, shape (ndim,)
+        The start to plan from [m].
+    leg : ndarray, shape (ndim,) or None
+        The vehicle's position, to put before the plan's first point (None: the plan
+        starts at the vehicle).
+
+    Raises
+    ------
+    StartOccupiedError
+        The vehicle itself is within ``robot_radius`` of an obstacle, or no such cell.
+    """
+    start = planner.world.check_point(start, 'start')
+    try:
+        planner.snap(start, is_goal=False)
+        return start, None
+    except StartOccupiedError:
+        if not planner.checker.point_free(start):
+            raise
+    world = planner.world
+    res = world.resolution
+    centre = np.floor((start - world.origin) / res).astype(np.int64)
+    radius = int(np.ceil(reach / res)) + 1
+    lo = np.maximum(centre - radius, 0)
+    hi = np.minimum(centre + radius + 1, np.asarray(world.shape))
+    window = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
+    cells = lo + np.argwhere(~world.occupied[window])
+    points = world.points_of(cells)
+    dist = np.linalg.norm(points - start, axis=1)
+    for k in np.argsort(dist, kind='stable'):
+        if dist[k] > reach:
+            break
+        if (planner.checker.point_free(points[k])
+                and planner.checker.segment_free(start, points[k])):
+            return points[k], start
+    raise StartOccupiedError(f'start {start.tolist()} is in an occupied cell and no free cell '
+                             f'centre within {reach} m is reachable on a straight line')
+
+
+def with_leg(result: PlanResult, leg: np.ndarray) -> PlanResult:
+    """Return ``result`` with its paths starting at ``leg`` [m] (see :func:`resolve_start`)."""
+    path = np.vstack([leg, result.path])
+    grid = np.vstack([leg, result.grid_path])
+    return replace(result, path=path, length=path_length(path), grid_path=grid,
+                   grid_length=path_length(grid))

@@ -414,9 +414,11 @@ class Scheduler:
                             goal=active.number)
         if self._replan_due is not None and self._replan_due <= now:
             self._replan_due = None
-            if (active is not None and self._position is not None
-                    and self._topic_job is None and self._urgent is None):
-                self._topic_job = self._replan_job_locked(active, periodic=True)
+            if active is not None and self._position is not None:
+                if self._topic_job is None and self._urgent is None:
+                    self._topic_job = self._replan_job_locked(active, periodic=True)
+                else:                         # another plan of this goal comes first
+                    self._replan_due = self._next_replan_locked()
         if self._urgent is not None:
             job, self._urgent = self._urgent, None
         elif self._service_jobs:

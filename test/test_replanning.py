@@ -1,0 +1,113 @@
+"""Warm start and anytime output of the core planner (no DDS)."""
+
+import numpy as np
+from numpy.testing import assert_allclose
+from pfaco_ros.core.colony import Colony
+from pfaco_ros.core.errors import StartOccupiedError
+from pfaco_ros.core.goal_tolerance import resolve_start, with_leg
+from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import PAPER_PFACO, Settings
+from pfaco_ros.core.smoothing import path_length
+from pfaco_ros.core.world import World
+import pytest
+
+SMALL = Settings(ants=10, iterations=15)
+
+
+def _world(boxes=()):
+    return World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[12.0, 12.0, 3.0],
+                            resolution=0.5, robot_radius=0.2,
+                            boxes=[([4.0, 0.0, 0.0], [5.0, 9.0, 3.0])] + list(boxes))
+
+
+START, GOAL = [1.0, 1.0, 1.0], [11.0, 1.0, 1.0]
+
+
+def test_a_warm_replan_starts_from_the_previous_best_path():
+    planner = Planner(_world())
+    cold = planner.plan(START, GOAL, settings=SMALL, seed=1)
+    warm = planner.plan(START, GOAL, settings=SMALL, seed=2, warm=cold.warm)
+    # The previous best path is the first best: never worse from iteration 1 on.
+    assert warm.history[0].best_length <= cold.history[-1].best_length + 1e-9
+    assert warm.history[-1].best_length <= cold.history[-1].best_length + 1e-9
+    assert planner.checker.path_free(warm.path)
+    # What the colony starts from: the previous best path and the evaporated pheromone.
+    g = planner.graph
+    colony = Colony(g, g.flat(planner.snap(START, is_goal=False)),
+                    g.flat(planner.snap(GOAL, is_goal=True)), SMALL, seed=2, warm=cold.warm)
+    assert np.array_equal(colony.best_path, cold.warm.best_path)
+    assert colony.best_length == g.path_length(cold.warm.best_path)
+    free = g.mask != 0
+    assert_allclose(colony.tau[free], np.clip(cold.warm.pheromone[free] * 0.5, SMALL.tau_min,
+                                              SMALL.tau_max))
+
+
+def test_warm_start_is_off_in_the_paper_presets_and_ignored_there():
+    planner = Planner(_world())
+    first = planner.plan(START, GOAL, settings=PAPER_PFACO.replace(ants=10, iterations=5),
+                         seed=1)
+    again = planner.plan(START, GOAL, settings=PAPER_PFACO.replace(ants=10, iterations=5),
+                         seed=3, warm=first.warm)
+    cold = planner.plan(START, GOAL, settings=PAPER_PFACO.replace(ants=10, iterations=5),
+                        seed=3)
+    assert not PAPER_PFACO.warm_start
+    assert_allclose(again.path, cold.path)
+    assert again.convergence == cold.convergence
+
+
+def test_a_blocked_previous_path_is_dropped_and_the_warm_plan_is_free():
+    planner = Planner(_world())
+    cold = planner.plan(START, GOAL, settings=SMALL, seed=1)
+    # Block the previous route where it passes the wall's end.
+    top = cold.grid_path[np.argmax(cold.grid_path[:, 1])]
+    blocked = Planner(_world([(top - 0.6, top + 0.6)]))
+    assert not blocked.checker.path_free(cold.grid_path)
+    warm = blocked.plan(START, GOAL, settings=SMALL, seed=2, warm=cold.warm)
+    assert blocked.checker.path_free(warm.path)
+    assert_allclose(warm.path[0], START)
+    assert_allclose(warm.path[-1], GOAL)
+
+
+def test_warm_start_from_another_grid_is_ignored():
+    planner = Planner(_world())
+    cold = planner.plan(START, GOAL, settings=SMALL, seed=1)
+    other = Planner(World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[12.0, 12.0, 3.0],
+                                     resolution=1.0, robot_radius=0.2))
+    with_warm = other.plan(START, GOAL, settings=SMALL, seed=2, warm=cold.warm)
+    without = other.plan(START, GOAL, settings=SMALL, seed=2)
+    assert_allclose(with_warm.path, without.path)
+
+
+def test_anytime_hands_over_each_improved_checked_path():
+    planner = Planner(_world())
+    seen = []
+    result = planner.plan(START, GOAL, settings=SMALL, seed=1, improved=seen.append)
+    assert seen, 'the first path is handed over'
+    lengths = [path_length(p) for p in seen]
+    assert all(b < a for a, b in zip(lengths, lengths[1:])), 'each one shorter'
+    for p in seen:
+        assert planner.checker.path_free(p)
+        assert_allclose(p[0], START)
+        assert_allclose(p[-1], GOAL)
+    assert_allclose(seen[-1], result.grid_path), 'the last is the final grid path'
+
+
+def test_a_replan_from_a_vehicle_in_a_grazed_cell_starts_at_the_nearest_free_centre():
+    world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[10.0, 10.0], resolution=1.0,
+                             robot_radius=0.6, boxes=[([4.0, 0.0], [5.0, 7.0])])
+    planner = Planner(world)
+    vehicle = np.array([3.2, 1.5])       # 0.8 m from the box, in a cell whose centre is not
+    assert planner.checker.point_free(vehicle) and world.occupied[world.cell_of(vehicle)]
+    with pytest.raises(StartOccupiedError):
+        planner.plan(vehicle, [8.0, 1.5], settings=SMALL, seed=0)
+    start, leg = resolve_start(planner, vehicle, 2.0)
+    assert_allclose(start, [2.5, 1.5]) and leg is not None
+    assert_allclose(leg, vehicle)
+    result = with_leg(planner.plan(start, [8.0, 1.5], settings=SMALL, seed=0), leg)
+    assert_allclose(result.path[0], vehicle)
+    assert planner.checker.path_free(result.path)
+    assert result.length == pytest.approx(path_length(result.path))
+    free = np.array([1.5, 1.5])
+    assert resolve_start(planner, free, 2.0)[1] is None, 'a free cell: plan from the vehicle'
+    with pytest.raises(StartOccupiedError):
+        resolve_start(planner, [3.6, 1.5], 2.0)   # the vehicle itself is too close
