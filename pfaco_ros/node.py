@@ -669,6 +669,16 @@ class PlannerNode(Node):
 
     def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
         self._publish(self._convergence_pub, conv.convergence_msg(plan_id, stats))
+        # A new world is checked against the flown plan now, not after this run.
+        try:
+            while (task := self._scheduler.side_task()) is not None:
+                if task.kind is TaskKind.PREPARE:
+                    self._prepare(task.state, task.planner)
+                else:
+                    self._monitor(task)
+        except Exception as exc:  # the running plan must not die of it
+            if self.context.ok():
+                self.get_logger().error(f'plan monitoring failed: {exc!r}')
         if self.context.ok():
             self.get_logger().debug(f'plan {plan_id}: iteration {stats.iteration}, best '
                                     f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',

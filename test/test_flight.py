@@ -179,3 +179,33 @@ def test_tracked_service_goals_become_active(harness):
     path_msg, stamp = h.peer.call(START, [8.0, 18.0, 2.0])
     s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'untracked')
     assert 'flight' not in s and 'flight_goal' not in s
+
+
+def test_a_plan_still_running_is_checked_against_a_new_world_at_once(harness):
+    # The goal's plan never ends by itself (no budget); its first path is flown.
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0,
+                 'smooth': False, 'anytime': True, 'anytime_period': 0.0})
+    world = _world(h)
+    _, pts = _fly(h)
+    first = h.peer.wait_for(lambda: h.peer.status(': anytime', anytime='first'), 10, 'first')
+    k = len(pts) // 2
+    block = ((pts[k] + pts[k + 1]) / 2 - 0.4, (pts[k] + pts[k + 1]) / 2 + 0.4)
+    blocked_world = world.__class__.from_boxes(
+        bounds_min=world.origin, bounds_max=world.upper, resolution=world.resolution,
+        robot_radius=h.node.config.robot_radius,
+        boxes=[tuple(b) for b in world.boxes] + [block])
+    checker = Planner(blocked_world).checker
+    assert not checker.path_free(pts)
+    n = len(h.peer.plans)
+    h.peer.markers_pub.publish(_markers(world, [block]))
+    h.peer.wait_for(lambda: _flight(h, 'blocked'), 10, 'the check during the run')
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', plan_id=first['plan_id']), 10,
+                        'the running plan to be preempted')
+    assert s['error_code'] == 'CANCELLED'
+    replan = h.peer.wait_for(lambda: h.peer.status(': anytime', source='replan'), 30, 'replan')
+    assert replan['anytime'] == 'first'
+    new = h.peer.wait_for(lambda: [p for p in h.peer.plans[n:]
+                                   if checker.path_free(conv.path_to_points(p))], 10,
+                          'a plan free in the new world')
+    assert_allclose(conv.path_to_points(new[0])[-1], GOAL)
+    h.node.stop()

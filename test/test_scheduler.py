@@ -299,3 +299,29 @@ def test_path_blocked_by_obstacles_bounds_and_dimensions():
     assert not path_blocked(planner, np.array([[0.5, 3.5], [3.5, 3.5]]))
     assert path_blocked(planner, np.array([[0.5, 3.5], [9.5, 3.5]])), 'leaves the bounds'
     assert path_blocked(planner, np.array([[0.5, 3.5, 1.0], [1.5, 3.5, 1.0]])), '3D in 2D'
+
+
+def test_while_a_plan_runs_a_new_world_is_prepared_and_checked_between_iterations():
+    s, path = _flying()
+    s.submit_call('a long call')
+    call = _run(s).job
+    assert s.side_task() is None, 'nothing new'
+    wall = s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
+    assert not s.cancelled(), 'same cells: the call runs on'
+    task = s.side_task()
+    assert task.kind is TaskKind.PREPARE and task.state is wall
+    s.set_prepared(wall, Planner(wall.world))
+    task = s.side_task()
+    assert task.kind is TaskKind.MONITOR and s.monitor(task) is FlightEvent.BLOCKED
+    assert s.side_task() is None
+    assert s.settle(call) is Verdict.FINISH
+    assert _run(s).job.source is Source.REPLAN, 'the replan comes first'
+
+
+def test_no_side_work_without_a_flown_plan():
+    s = Scheduler()
+    _prepared(s)
+    s.submit_call('call')
+    _run(s)
+    s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
+    assert s.side_task() is None, 'no active goal: the world waits for the end of the run'

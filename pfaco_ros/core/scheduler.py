@@ -396,22 +396,11 @@ class Scheduler:
 
     def _take_task_locked(self) -> Optional[Task]:
         """Return the next task, or None if a due flight-loop step needed no work."""
-        state = self._world
-        if state is not None and state is not self._prepared:
-            # Unchanged obstacles: the prepared planner serves the new version too.
-            reuse = (self._planner if self._prepared is not None
-                     and self._prepared.world.same_obstacles(state.world) else None)
-            return Task(TaskKind.PREPARE, state, planner=reuse)
+        task = self._prepare_task_locked() or self._monitor_task_locked()
+        if task is not None:
+            return task
         now = self.clock()
         active = self._active
-        if self._monitor_due is not None and self._monitor_due <= now:
-            self._monitor_due = None
-            if active is not None and active.plan is not None and self._planner is not None:
-                self._last_check = now
-                ahead = (active.plan if self._position is None
-                         else remaining_path(active.plan, self._position))
-                return Task(TaskKind.MONITOR, state, planner=self._planner, path=ahead,
-                            goal=active.number)
         if self._replan_due is not None and self._replan_due <= now:
             self._replan_due = None
             if active is not None and self._position is not None:
@@ -431,6 +420,43 @@ class Scheduler:
         self._cancel.clear()
         self._reason = None
         return Task(TaskKind.RUN, self._prepared, job, self._planner)
+
+    def _prepare_task_locked(self) -> Optional[Task]:
+        state = self._world
+        if state is None or state is self._prepared:
+            return None
+        # Unchanged obstacles: the prepared planner serves the new version too.
+        reuse = (self._planner if self._prepared is not None
+                 and self._prepared.world.same_obstacles(state.world) else None)
+        return Task(TaskKind.PREPARE, state, planner=reuse)
+
+    def _monitor_task_locked(self) -> Optional[Task]:
+        now = self.clock()
+        if self._monitor_due is None or self._monitor_due > now:
+            return None
+        self._monitor_due = None
+        active = self._active
+        if active is None or active.plan is None or self._planner is None:
+            return None
+        self._last_check = now
+        ahead = (active.plan if self._position is None
+                 else remaining_path(active.plan, self._position))
+        return Task(TaskKind.MONITOR, self._prepared, planner=self._planner, path=ahead,
+                    goal=active.number)
+
+    def side_task(self) -> Optional[Task]:
+        """Return a PREPARE or MONITOR task to run between two iterations of a plan.
+
+        While a plan runs (any plan: a long service call too), a new world must still
+        be checked against the active goal's plan at once: the worker asks for this
+        from the colony's per-iteration callback. None when no goal is flown (then a
+        new world waits for the end of the run, as before).
+        """
+        with self._lock:
+            active = self._active
+            if self._stop.is_set() or active is None or active.plan is None:
+                return None
+            return self._prepare_task_locked() or self._monitor_task_locked()
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
         """Record that ``state`` is prepared (``planner`` None: it could not be)."""
