@@ -199,7 +199,7 @@ def _along(path: np.ndarray, distance: float) -> np.ndarray:
 
 
 def _length(path: np.ndarray) -> float:
-    from pfaco_ros.core.smoothing import path_length
+    from pfaco_ros.core.polyline import path_length
     return path_length(path)
 
 

@@ -46,10 +46,11 @@ from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningErro
                           SettingsError)
 from .core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from .core.planner import Planner
+from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldSource, WorldState)
-from .core.smoothing import path_length
+from .core.warmup import warm_up
 from .core.world import load_world_file, World
 from .parameters import all_specs, NodeConfig
 
@@ -78,6 +79,8 @@ class _Request:
     goal: PoseStamped
     start: Optional[PoseStamped]
     tolerance: float
+    received: str = ''
+    """When the node's callback took the request (``sec.nanosec``, the node's clock)."""
 
 
 def _latched() -> QoSProfile:
@@ -150,6 +153,9 @@ class PlannerNode(Node):
                                     flight=self._config.flight)
 
         self._topics = MutuallyExclusiveCallbackGroup()
+        # Poses apart from worlds: a goal is taken while a map or cloud is converted
+        # (tens of ms to seconds), in order with the start poses.
+        self._poses = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
         self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, _latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
@@ -158,10 +164,13 @@ class PlannerNode(Node):
                                           _reliable(1))
         self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
                                         self._on_obstacle_markers, _reliable(10))
-        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10))
-        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10))
+        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10),
+                                      self._poses)
+        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10),
+                                     self._poses)
         # Best effort matches every publisher (PX4 / MAVROS odometry is best effort).
-        self._odom_sub = self._input(Odometry, 'odom', self._on_odom, qos_profile_sensor_data)
+        self._odom_sub = self._input(Odometry, 'odom', self._on_odom, qos_profile_sensor_data,
+                                     self._poses)
         self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
                                                qos_overriding_options=_overrides())
         self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
@@ -186,12 +195,13 @@ class PlannerNode(Node):
             f"service '{self._service.srv_name}', goals on '{self._goal_sub.topic_name}'")
 
     # ------------------------------------------------------------------ QoS
-    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile):
+    def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile,
+               group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         events = SubscriptionEventCallbacks(
             incompatible_qos=lambda info: self._on_incompatible_qos(topic, qos, info),
             message_lost=lambda info: self._on_message_lost(topic, qos, info))
-        kwargs = dict(callback_group=self._topics, qos_overriding_options=_overrides())
+        kwargs = dict(callback_group=group or self._topics, qos_overriding_options=_overrides())
         try:
             return self.create_subscription(msg_type, topic, callback, qos,
                                             event_callbacks=events, **kwargs)
@@ -275,7 +285,7 @@ class PlannerNode(Node):
                                     occupied_threshold=cfg.occupied_threshold,
                                     allow_unknown=cfg.allow_unknown,
                                     allow_unknown_3d=cfg.allow_unknown_3d,
-                                    resolution=cfg.resolution)
+                                    resolution=cfg.resolution, frame_id=cfg.map_frame)
             conv.check_frame(world.frame_id, cfg.map_frame, f'world file {cfg.world_file}')
         except PlanningError as exc:
             self._input_error('world_file', exc)
@@ -392,7 +402,8 @@ class PlannerNode(Node):
             return
         p = msg.pose.position
         job = self._scheduler.submit_goal(_Request(msg, self._scheduler.start,
-                                                   cfg.goal_tolerance),
+                                                   cfg.goal_tolerance,
+                                                   conv.format_stamp(self._now())),
                                           point=[p.x, p.y, p.z], reach=self._reach())
         if job is not None:
             self._flight_status(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
@@ -451,7 +462,7 @@ class PlannerNode(Node):
     def _replan_request(self, request: _Request, position) -> _Request:
         """Return the request of a replan: from the vehicle to the active goal."""
         start = conv.point_to_pose(position, self._config.map_frame, self._now())
-        return _Request(request.goal, start, request.tolerance)
+        return _Request(request.goal, start, request.tolerance, request.received)
 
     def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
                         exc: Exception) -> None:
@@ -503,11 +514,8 @@ class PlannerNode(Node):
         cfg = self._config
         t0 = time.perf_counter()
         try:
-            world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[3.0, 3.0, 3.0],
-                                     resolution=1.0)
-            Planner(world).plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=cfg.planner,
-                                settings=cfg.settings.replace(ants=2, iterations=2), seed=0,
-                                smooth=cfg.smooth, cancel=lambda: self._scheduler.stopped)
+            warm_up((cfg.planner,), settings=cfg.settings, smooth=cfg.smooth,
+                    cancel=lambda: self._scheduler.stopped)
         except (PlanningError, TypeError, ValueError) as exc:
             self.get_logger().debug(f'warm-up plan failed: {exc}')
         self.get_logger().debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
@@ -517,6 +525,8 @@ class PlannerNode(Node):
         """Run one job on the prepared world; answer it unless the scheduler reruns it."""
         cfg = self._config
         values = self._job_values(job, cfg)
+        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
+        values['plan_started'] = conv.format_stamp(self._now())
         result: Optional[PlanResult] = None
         error: Optional[PlanningError] = None
         goal_q = None
@@ -611,7 +621,7 @@ class PlannerNode(Node):
         """Return the key-values that tie a plan status to its request."""
         values = {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
                   'goal_stamp': conv.format_stamp(job.request.goal.header.stamp),
-                  'world_reruns': job.reruns}
+                  'goal_received': job.request.received, 'world_reruns': job.reruns}
         if job.goal:
             values['flight_goal'] = job.goal
         return values

@@ -202,8 +202,10 @@ def test_a_plan_still_running_is_checked_against_a_new_world_at_once(harness):
     s = h.peer.wait_for(lambda: h.peer.status(': plan', plan_id=first['plan_id']), 10,
                         'the running plan to be preempted')
     assert s['error_code'] == 'CANCELLED'
-    replan = h.peer.wait_for(lambda: h.peer.status(': anytime', source='replan'), 30, 'replan')
-    assert replan['anytime'] == 'first'
+    replan = h.peer.wait_for(lambda: next((x for x in h.peer.statuses
+                                           if x['_name'].endswith(': anytime')
+                                           and x.get('source') == 'replan'), None), 30, 'replan')
+    assert replan['anytime'] == 'first', 'the earliest path of the replan comes first'
     new = h.peer.wait_for(lambda: [p for p in h.peer.plans[n:]
                                    if checker.path_free(conv.path_to_points(p))], 10,
                           'a plan free in the new world')

@@ -6,8 +6,8 @@ from pfaco_ros.core.colony import Colony
 from pfaco_ros.core.errors import StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
-from pfaco_ros.core.smoothing import path_length
 from pfaco_ros.core.world import World
 import pytest
 

@@ -1,6 +1,7 @@
 """The world files users already have: map_server maps and OctoMap files (core, no ROS)."""
 
 import os
+import sys
 
 import numpy as np
 from pfaco_ros.core.errors import WorldError, WorldTooLargeError
@@ -121,6 +122,19 @@ def test_negate_scale_raw_and_alpha(tmp_path):
     assert map_values(str(path), mode='trinary')[0].tolist() == [0, -1]
 
 
+def test_sixteen_bit_images(tmp_path):
+    # 16-bit grey (PNG: Pillow mode I;16; PGM: mode I) on map_server's 16-bit scale.
+    grey = np.array([[0, 16383, 32768, 65535]], dtype=np.uint16)
+    occ = 1.0 - grey / 65535.0
+    expected = np.where(occ > 0.65, 100, np.where(occ < 0.25, 0, -1))[0]
+    png = tmp_path / 'g16.png'
+    Image.fromarray(grey).save(png)
+    pgm = tmp_path / 'g16.pgm'
+    pgm.write_bytes(b'P5\n4 1\n65535\n' + grey.astype('>u2').tobytes())
+    for path in (png, pgm):
+        np.testing.assert_array_equal(map_values(str(path))[0], expected, err_msg=str(path))
+
+
 def _png(tmp_path, pixels):
     path = tmp_path / 'g.png'
     Image.fromarray(pixels).save(path)
@@ -190,6 +204,23 @@ def test_cli_plans_on_the_depot_map(capsys):
     assert rc == 1 and 'sets its own robot_radius' in capsys.readouterr().out
 
 
+def test_cli_allow_unknown_flags(capsys):
+    from pfaco_ros.plan import main as cli_main
+    unknown, free = ['-9.975', '-9.975'], ['-0.025', '1.525']   # tb3_sandbox cells -1 and 0
+    base = ['--world', SANDBOX, '--planner', 'astar', '--json', '--start', *unknown]
+    # Default for a map_server map: unknown cells are free, as on the map topic.
+    assert cli_main(base + ['--goal', *unknown]) == 0
+    capsys.readouterr()
+    assert cli_main(base + ['--goal', *free, '--no-allow-unknown']) == 1
+    assert '"START_OCCUPIED"' in capsys.readouterr().out
+    # For an OctoMap the default is the other way round; --allow-unknown opens it.
+    outside = ['10.0', '7.0', '2.6']
+    base = ['--world', GEB079, '--resolution', '0.32', '--planner', 'astar', '--json',
+            '--start', *outside, '--goal', *outside]
+    assert cli_main(base) == 1 and '"START_OCCUPIED"' in capsys.readouterr().out
+    assert cli_main(base + ['--allow-unknown']) == 0
+
+
 def test_cli_max_cells_names_the_limit(capsys):
     from pfaco_ros.plan import main as cli_main
     rc = cli_main(['--world', DEPOT, '--max-cells', '1000', '--start', '2', '2', '--goal',
@@ -210,6 +241,18 @@ def test_geb079_voxels_match_the_tree():
     closed = load_world_file(GEB079)
     # Free voxels: 243,351 + 36,154 x 8 + 4,678 x 64 + 232 x 512 tree cells.
     assert int((~closed.raw).sum()) == 243351 + 36154 * 8 + 4678 * 64 + 232 * 512
+
+
+def test_ot_files_read_like_bt_files(tmp_path):
+    import pyoctomap
+    tree = pyoctomap.OcTree(0.1)
+    assert tree.readBinary(GEB079)
+    path = tmp_path / 'geb079.ot'
+    assert tree.write(str(path))
+    bt = load_world_file(GEB079, resolution=0.32)
+    ot = load_world_file(str(path), resolution=0.32)
+    assert ot.shape == bt.shape
+    np.testing.assert_array_equal(ot.raw, bt.raw)
 
 
 def test_coarser_octomap_voxels_are_conservative():
@@ -296,3 +339,13 @@ def test_corrupt_octomap_files(tmp_path, make, message):
 def test_octomap_over_max_cells_names_the_limit():
     with pytest.raises(WorldTooLargeError, match=r'max_cells=1000 .*--max-cells'):
         load_world_file(GEB079, max_cells=1000)
+
+
+def test_a_missing_reader_library_is_a_world_error(monkeypatch):
+    # A native ROS install may lack pyoctomap (PyPI only): one line, not a traceback.
+    monkeypatch.setitem(sys.modules, 'pyoctomap', None)
+    monkeypatch.setitem(sys.modules, 'PIL', None)
+    with pytest.raises(WorldError, match='reading OctoMap files needs pyoctomap'):
+        load_world_file(GEB079)
+    with pytest.raises(WorldError, match='reading map images needs Pillow'):
+        load_world_file(DEPOT)

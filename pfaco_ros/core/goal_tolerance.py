@@ -16,8 +16,8 @@ import numpy as np
 
 from .errors import GoalOccupiedError, NoPathError, StartOccupiedError
 from .planner import Planner
+from .polyline import path_length
 from .result import PlanResult
-from .smoothing import path_length
 
 
 def resolve_goal(planner: Planner, start: Sequence[float], goal: Sequence[float],

@@ -7,6 +7,7 @@ ACO or PFACO. Every path it returns has been checked with fcl.
 
 from __future__ import annotations
 
+from dataclasses import replace
 import threading
 import time
 from typing import Callable, Optional, Sequence
@@ -14,18 +15,23 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 from scipy import ndimage
 
+from . import coarse
 from .astar import astar
 from .collision import CollisionChecker
 from .colony import Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
+from .polyline import drop_zero_segments, path_length
 from .result import IterationStats, PlanResult
 from .settings import Settings
-from .smoothing import path_length, smooth_path
+from .smoothing import GridTest, smooth_path_within
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
+#: Share of a plan's time budget kept for smoothing when smoothing is on [-]: the
+#: search gets the rest, so the whole plan (search, smoothing, checks) keeps the budget.
+SMOOTHING_SHARE = 0.15
 
 
 class Planner:
@@ -48,6 +54,8 @@ class Planner:
         self._repulsion = {}
         self._repulsion_lock = threading.Lock()
         self._scratch = Scratch(self.graph.mask.size)
+        self._coarse = {}
+        self._grid_test: Optional[GridTest] = None
         self.setup_time = time.perf_counter() - t0
 
     def repulsion(self, settings: Settings) -> np.ndarray:
@@ -104,7 +112,9 @@ class Planner:
         callback : callable, optional
             Called with each iteration's :class:`IterationStats`.
         time_budget : float, optional
-            Overrides ``settings.time_budget`` [s].
+            Overrides ``settings.time_budget`` [s]: a wall limit of the whole plan,
+            smoothing included (the search gets ``1 - SMOOTHING_SHARE`` of it when
+            smoothing is on). A plan cut short has ``stopped_by == 'timeout'``.
         warm : WarmStart, optional
             A previous run's :attr:`PlanResult.warm` on the same grid: the colony
             starts from it (if ``settings.warm_start``; docs/algorithm.md).
@@ -112,6 +122,8 @@ class Planner:
             Anytime output: called after each iteration that improved the best path,
             with that path [m], shape (K, ndim): the grid path with the exact
             endpoints joined and every segment checked with fcl (not smoothed).
+            ``warm`` and ``improved`` run the colony at full resolution (no coarse
+            to fine).
 
         Raises
         ------
@@ -138,6 +150,11 @@ class Planner:
         steps = 0
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
+        deadline = t0 + budget if budget > 0 else None
+        if deadline is not None:
+            # What is left of the budget for the search (0 would mean no limit).
+            share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
+            budget = max(t0 + share * budget - time.perf_counter(), 1e-3)
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
@@ -145,19 +162,24 @@ class Planner:
             first = time.perf_counter() - t0
         else:
             settings = settings.replace(algorithm=planner, time_budget=budget)
-            repulsion = self.repulsion(settings) if planner == 'pfaco' else None
-            # The shared work arrays serve one run at a time; a concurrent run
-            # (another thread planning on the same world) gets its own.
-            owned = self._scratch.lock.acquire(blocking=False)
-            scratch = self._scratch if owned else Scratch(g.mask.size)
-            try:
-                colony = Colony(g, s_flat, g_flat, settings, seed=seed, repulsion=repulsion,
-                                scratch=scratch, warm=warm)
-                stopped = colony.run(cancel=cancel, callback=self._anytime(
-                    colony, start, goal, callback, improved))
-            finally:
-                if owned:
-                    self._scratch.lock.release()
+            colony = None
+            if warm is None and improved is None:
+                colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
+            if colony is None:
+                repulsion = self.repulsion(settings) if planner == 'pfaco' else None
+                # The shared work arrays serve one run at a time; a concurrent run
+                # (another thread planning on the same world) gets its own.
+                owned = self._scratch.lock.acquire(blocking=False)
+                scratch = self._scratch if owned else Scratch(g.mask.size)
+                try:
+                    colony = Colony(g, s_flat, g_flat, settings, seed=seed,
+                                    repulsion=repulsion, scratch=scratch, warm=warm)
+                    colony.stopped_by = colony.run(cancel=cancel, callback=self._anytime(
+                        colony, start, goal, callback, improved))
+                finally:
+                    if owned:
+                        self._scratch.lock.release()
+            stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
             warm_out = colony.warm_start()
             if not np.isfinite(colony.best_length):
@@ -173,7 +195,13 @@ class Planner:
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            path = smooth_path(grid, self.checker, rng=rng)
+            with self._repulsion_lock:
+                if self._grid_test is None:
+                    self._grid_test = GridTest(self.world)
+            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline,
+                                                grid=self._grid_test)
+            if not complete and stopped is None:
+                stopped = 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
                 path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,
@@ -205,6 +233,72 @@ class Planner:
             if callback is not None:
                 callback(stats)
         return on_iteration
+
+    def _coarse_to_fine(self, s_cell: tuple, g_cell: tuple, settings: Settings, seed,
+                        cancel, callback) -> Optional[Colony]:
+        """Settings.coarse_cell: route on blocks, refined in a corridor (core/coarse.py).
+
+        Returns the refining colony, its ``best_path`` in this world's padded flat
+        indices, ``history`` both runs' iterations and ``stopped_by`` the reason
+        either stopped; None where coarse to fine does not apply (then the caller
+        runs the colony at full resolution).
+        """
+        span = float(np.linalg.norm(np.subtract(g_cell, s_cell)))
+        f = coarse.block_factor(self.world, settings.coarse_cell, span)
+        if f < 2:
+            return None
+        t0 = time.perf_counter()
+        with self._repulsion_lock:
+            if f not in self._coarse:
+                cw = coarse.coarse_world(self.world, f)
+                self._coarse = {f: (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})}
+            cw, cg, labels, fields = self._coarse[f]
+            key = (settings.eta_rep, settings.repulsion_range)
+            if settings.algorithm == 'pfaco' and key not in fields:
+                fields[key] = padded_repulsion(cg, eta_rep=settings.eta_rep,
+                                               repulsion_range=settings.repulsion_range)
+        cs = coarse.free_block(cw, labels, s_cell, f)
+        cgoal = coarse.free_block(cw, labels, g_cell, f, None if cs is None else labels[cs])
+        if cs is None or cgoal is None or cs == cgoal:
+            return None
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
+                       repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
+        route.keep_routes = True
+        stopped = route.run(cancel=cancel, callback=callback)
+        if not np.isfinite(route.best_length):
+            return None
+        ends = np.array([s_cell, g_cell])
+        routes = coarse.alternatives(route.best_length, route.best_path, route.routes)
+        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(routes), f,
+                                                   settings.corridor_cells, ends)
+        a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
+        if not coarse.joined(sub, a, b):
+            return None
+        sg = GridGraph(sub)
+        left = settings.time_budget - (time.perf_counter() - t0)
+        fine = settings.replace(iterations=settings.refine_iterations,
+                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
+        field = None
+        if settings.algorithm == 'pfaco':
+            field = padded_repulsion(sg, eta_rep=settings.eta_rep,
+                                     repulsion_range=settings.repulsion_range, world=obstacles)
+        colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
+                        scratch=Scratch(sg.mask.size))
+        t_fine = time.perf_counter() - t0
+        n = len(route.history)
+
+        def renumbered(h):
+            return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
+        colony.stopped_by = colony.run(
+            cancel=cancel, callback=None if callback is None else
+            (lambda h: callback(renumbered(h)))) or stopped
+        colony.history = route.history + [renumbered(h) for h in colony.history]
+        colony.ant_steps += route.ant_steps
+        colony.first_path_time += t_fine
+        if np.isfinite(colony.best_length):
+            colony.best_path = self.graph.flat_indices(sg.cells(colony.best_path) + lo)
+        return colony
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:
@@ -248,8 +342,5 @@ def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) ->
     """
     if len(centres) == 1:                 # same cell: straight across it
         centres = centres[:0]
-    pts = np.vstack([start, centres, goal])
-    keep = np.ones(len(pts), dtype=bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12
-    pts = pts[keep]
+    pts = drop_zero_segments(np.vstack([start, centres, goal]))
     return pts if len(pts) >= 2 else np.vstack([start, goal])

@@ -45,7 +45,7 @@ from typing import Any, Callable, Deque, Optional
 import numpy as np
 
 from .planner import Planner
-from .smoothing import path_length
+from .polyline import path_length
 from .world import World
 
 

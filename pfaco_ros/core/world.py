@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from functools import cached_property
 import math
 import os
-from typing import Any, Optional, Sequence
+from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy import ndimage
@@ -295,7 +295,7 @@ OCTOMAP_SUFFIXES = ('.bt', '.ot')
 def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
                     robot_radius: float = 0.0, occupied_threshold: int = 65,
                     allow_unknown: bool = True, allow_unknown_3d: bool = False,
-                    resolution: Optional[float] = None) -> World:
+                    resolution: Optional[float] = None, frame_id: str = 'map') -> World:
     """Load a world file: this project's YAML, a map_server map or an OctoMap file.
 
     The format is told by the file (``docs/world_format.md``): ``.bt`` / ``.ot`` are
@@ -319,8 +319,11 @@ def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
         OctoMap files: plan through unknown voxels (default False: never leave the
         scanned space).
     resolution : float, optional
-        OctoMap files: the voxel edge [m], a whole multiple of the tree's resolution
-        (rounded down to one); default the tree's resolution.
+        OctoMap files: the voxel edge [m], rounded down to the tree's resolution times a
+        power of two; default the tree's resolution.
+    frame_id : str
+        Frame of map_server and OctoMap worlds, which name none (a YAML world file has its
+        own ``frame_id``, default ``map``).
 
     Raises
     ------
@@ -335,13 +338,14 @@ def load_world_file(path: str, *, max_cells: int = DEFAULT_MAX_CELLS,
     if str(path).lower().endswith(OCTOMAP_SUFFIXES):
         from .octomap_file import load_octomap
         return load_octomap(path, resolution=resolution, allow_unknown=allow_unknown_3d,
-                            robot_radius=robot_radius, max_cells=max_cells)
+                            robot_radius=robot_radius, frame_id=frame_id,
+                            max_cells=max_cells)
     doc = load_yaml(path)
     if isinstance(doc, dict) and 'image' in doc:
         from .map_server import load_map_server
         return load_map_server(path, doc, occupied_threshold=occupied_threshold,
                                allow_unknown=allow_unknown, robot_radius=robot_radius,
-                               max_cells=max_cells)
+                               frame_id=frame_id, max_cells=max_cells)
     try:
         return world_from_dict(doc, name=os.path.basename(path), max_cells=max_cells)
     except WorldTooLargeError as exc:
@@ -404,20 +408,56 @@ def _opt_point(value: Any, ndim: int, key: str) -> Optional[np.ndarray]:
 
 
 def _check_geometry(bounds_min, bounds_max, resolution, robot_radius):
-    lo = _vector(bounds_min, 'bounds.min')
-    hi = _vector(bounds_max, 'bounds.max')
-    if lo.size != hi.size:
-        raise WorldError(f'bounds.min has {lo.size} coordinates but bounds.max has {hi.size}')
-    if np.any(hi <= lo):
-        raise WorldError(f'bounds.max {hi.tolist()} must exceed bounds.min {lo.tolist()} '
-                         'on every axis')
-    res = _number(resolution, 'resolution')
-    if res <= 0:
-        raise WorldError(f"'resolution' must be positive, got {res}")
+    lo, hi, res = check_bounds(_vector(bounds_min, 'bounds.min'),
+                               _vector(bounds_max, 'bounds.max'),
+                               _number(resolution, 'resolution'))
     radius = _number(robot_radius, 'robot_radius')
     if radius < 0:
         raise WorldError(f"'robot_radius' must not be negative, got {radius}")
     return lo, hi, res, radius
+
+
+def check_bounds(bounds_min: Sequence[float], bounds_max: Sequence[float], resolution: float,
+                 *, names: Tuple[str, str] = ('bounds.min', 'bounds.max'),
+                 ndim: Optional[int] = None) -> Tuple[np.ndarray, np.ndarray, float]:
+    """Return the corners and resolution of a grid's volume, or say what is wrong.
+
+    The one rule for every grid volume (world files, clouds, markers, the node's
+    ``bounds_min``/``bounds_max``/``resolution`` parameters); with :func:`grid_shape`
+    for its cell count.
+
+    Parameters
+    ----------
+    bounds_min, bounds_max : array_like, shape (ndim,)
+        Corners of the volume [m].
+    resolution : float
+        Cell edge [m].
+    names : tuple of str
+        How the caller calls the two corners, for the messages.
+    ndim : int, optional
+        The number of coordinates both corners must have.
+
+    Raises
+    ------
+    WorldError
+        Wrong number of coordinates, a NaN or infinite corner, a corner not below the
+        other on every axis, or a resolution that is not a positive number.
+    """
+    a, b = names
+    lo, hi = np.asarray(bounds_min, dtype=float), np.asarray(bounds_max, dtype=float)
+    if ndim is not None and (lo.size != ndim or hi.size != ndim):
+        raise WorldError(f'{a} and {b} need {ndim} values [x, y, z], got {lo.size} and '
+                         f'{hi.size}')
+    if lo.size != hi.size:
+        raise WorldError(f'{a} has {lo.size} coordinates but {b} has {hi.size}')
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise WorldError(f'{a} and {b} must be finite, got {lo.tolist()} and {hi.tolist()}')
+    if np.any(hi <= lo):
+        raise WorldError(f'{b} {hi.tolist()} must exceed {a} {lo.tolist()} on every axis')
+    res = float(resolution)
+    if not math.isfinite(res) or res <= 0:
+        raise WorldError(f'resolution must be positive, got {res}')
+    return lo, hi, res
 
 
 def grid_shape(lo: np.ndarray, hi: np.ndarray, res: float,
