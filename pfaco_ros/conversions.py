@@ -43,6 +43,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
 from .core.occupancy import occupancy_to_world
 from .core.result import IterationStats, PlanResult
+from .core.scheduler import WorldState
 from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape, too_large, World
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
@@ -561,6 +562,60 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
             stopped_by=str(stopped or ''))
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def world_status(*, name: str, hardware_id: str, state: WorldState,
+                 setup_time: float) -> DiagnosticStatus:
+    """Return the ``/diagnostics`` status of a world the node has prepared (OK)."""
+    world = state.world
+    return DiagnosticStatus(
+        level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
+        message=f'{world.ndim}D world from {state.label}',
+        values=[KeyValue(key=k, value=str(v)) for k, v in (
+            ('source', state.label), ('version', state.version), ('frame_id', world.frame_id),
+            ('cells', 'x'.join(map(str, world.shape))), ('free_cells', world.free_count),
+            ('resolution_m', world.resolution), ('robot_radius_m', world.robot_radius),
+            ('summary', state.summary), ('setup_time_s', f'{setup_time:.4f}'))])
+
+
+def input_status(*, name: str, hardware_id: str, topic: str,
+                 error: PlanningError) -> DiagnosticStatus:
+    """Return the ``/diagnostics`` status of a refused input (ERROR, with its code)."""
+    return DiagnosticStatus(level=DiagnosticStatus.ERROR, name=name, hardware_id=hardware_id,
+                            message=f'{topic} refused: {error.code}: {error}',
+                            values=[KeyValue(key='topic', value=topic),
+                                    KeyValue(key='error_code', value=error.code)])
+
+
+def anytime_status(*, name: str, hardware_id: str, kind: str,
+                   values: Dict[str, object]) -> DiagnosticStatus:
+    """Return the status of an anytime path on ``plan``: ``kind`` 'first' or 'improvement'.
+
+    The plan's own status (``<node>: plan``, ``anytime`` = 'final') follows the last.
+    """
+    kv = {**{k: str(v) for k, v in values.items()}, 'anytime': kind}
+    return DiagnosticStatus(level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
+                            message=f"{kind} path of {kv.get('length_m', '?')} m (anytime)",
+                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def flight_status(*, name: str, hardware_id: str, event: str,
+                  values: Dict[str, object]) -> DiagnosticStatus:
+    """Return the status of a flight-loop event (WARN for a blocked plan, else OK)."""
+    kv = {**{k: str(v) for k, v in values.items()}, 'event': str(event)}
+    level = DiagnosticStatus.WARN if event == 'blocked' else DiagnosticStatus.OK
+    return DiagnosticStatus(level=level, name=name, hardware_id=hardware_id,
+                            message=f"goal {kv.get('flight_goal', '?')}: {event}",
+                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+
+
+def input_warning_status(*, name: str, hardware_id: str, topic: str, text: str,
+                         values: Dict[str, str]) -> DiagnosticStatus:
+    """Return the WARN status of an input that cannot arrive (QoS, lost messages)."""
+    return DiagnosticStatus(level=DiagnosticStatus.WARN, name=name, hardware_id=hardware_id,
+                            message=text,
+                            values=[KeyValue(key='topic', value=topic)] + [
+                                KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
 
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:

@@ -13,7 +13,7 @@ With the parameter ``lifecycle:=true`` the node offers the standard lifecycle se
 * finalized: the planner thread has stopped; nothing is planned.
 
 ``configure`` loads ``world_file``, ``activate`` opens planning, ``deactivate`` cancels the
-running plan (``CANCELLED``), ``cleanup`` drops the world (and the start, and the marker
+running plan (``CANCELLED``) and clears the active goal, ``cleanup`` drops the world (and the start, and the marker
 set), ``shutdown`` stops the planner thread. ``autostart:=true`` (the default) configures
 and activates the node at start. With ``lifecycle:=false`` (the default) the node is always
 active, offers none of these services and behaves as it always did.
@@ -155,7 +155,7 @@ class ManagedPlanner(LifecycleNode):
         return self._entered('active')
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Stop planning: the running plan is cancelled, waiting ones answered NOT_ACTIVE."""
+        """Stop planning: cancel the running plan and the active goal; waiting: NOT_ACTIVE."""
         self._cancel_plans('deactivate')
         return self._entered('inactive')
 

@@ -18,7 +18,7 @@ from test_world_files import DEPOT, GEB079, GEB_GOAL, GEB_START
 def plan_ok(h, start, goal):
     """Return the path of one plan_path call, checking that it succeeded."""
     t = Session(h, with_world=False)
-    h.peer.wait_for(lambda: h.node._prepared, 30, 'the world file')
+    h.peer.wait_for(lambda: h.node.scheduler.prepared, 30, 'the world file')
     pts, s = t.call(t.request(start, goal))
     assert s['_level'] in (DiagnosticStatus.OK, DiagnosticStatus.WARN), s
     assert len(pts) >= 2 and s['error_code'] == 'NONE', s
@@ -44,7 +44,7 @@ def test_a_map_server_world_file_is_in_the_nodes_map_frame(harness):
     h = harness({**SMALL, 'smooth': False, 'world_file': DEPOT, 'map_frame': 'world',
                  'planner': 'astar'})
     t = Session(h, with_world=False)
-    h.peer.wait_for(lambda: h.node._prepared, 30, 'the world file')
+    h.peer.wait_for(lambda: h.node.scheduler.prepared, 30, 'the world file')
     frame = {'frame': 'world'}
     pts, s = t.call(t.request([2.0, 2.0], [28.0, 13.0], start_kw=frame, goal_kw=frame))
     assert len(pts) >= 2 and s['error_code'] == 'NONE', s
