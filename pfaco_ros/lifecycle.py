@@ -14,9 +14,10 @@ With the parameter ``lifecycle:=true`` the node offers the standard lifecycle se
 
 ``configure`` loads ``world_file``, ``activate`` opens planning, ``deactivate`` cancels the
 running plan (``CANCELLED``) and clears the active goal, ``cleanup`` drops the world (and
-the start, and the marker set), ``shutdown`` stops the planner thread. ``autostart:=true`` (the default) configures
-and activates the node at start. With ``lifecycle:=false`` (the default) the node is always
-active, offers none of these services and behaves as it always did.
+the start, and the marker set), ``shutdown`` stops the planner thread.
+``autostart:=true`` (the default) configures and activates the node at start. With
+``lifecycle:=false`` (the default) the node is always active, offers none of these services
+and behaves as it always did.
 """
 
 from __future__ import annotations
