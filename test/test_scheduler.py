@@ -152,23 +152,16 @@ def test_stop_releases_every_waiting_call_and_cancels_the_running_one():
     assert s.submit_goal('late') is None and s.submit_call('late').done.is_set()
 
 
-def test_cancel_running_names_its_reason():
+@pytest.mark.parametrize('reason, verdict', [(CancelReason.GOAL, Verdict.PREEMPTED),
+                                             (CancelReason.DEACTIVATE, Verdict.DEACTIVATED)])
+def test_cancel_running_names_its_reason(reason, verdict):
     s = Scheduler()
     _prepared(s)
     s.submit_goal('goal')
     job = _run(s).job
-    s.cancel_running(CancelReason.GOAL)
-    assert s.cancelled() and s.settle(job) is Verdict.PREEMPTED
-
-
-def test_a_deactivation_wins_over_a_later_goal_and_is_its_own_verdict():
-    s = Scheduler()
-    _prepared(s)
-    s.submit_goal('goal 1')
-    job = _run(s).job
-    s.cancel_running(CancelReason.DEACTIVATE)
-    s.submit_goal('goal 2')                       # a goal after the deactivation
-    assert s.settle(job) is Verdict.DEACTIVATED
+    s.cancel_running(reason)
+    s.submit_goal('a later goal')                 # the first reason stands
+    assert s.cancelled() and s.settle(job) is verdict
 
 
 def test_drop_world_forgets_the_world_the_start_and_the_active_goal():
