@@ -5,10 +5,10 @@ With the parameter ``lifecycle:=true`` the node offers the standard lifecycle se
 ``~/get_available_transitions``, ``~/get_transition_graph``) and the
 ``~/transition_event`` topic, as Nav2's servers do, and what it does depends on its state:
 
-* unconfigured: no world; world inputs (``map``, ``obstacles``, ``obstacle_markers``) and
-  ``start_pose`` are refused, plans are answered ``NOT_ACTIVE``;
-* inactive (configured): ``world_file`` is loaded and world inputs are taken, but plans are
-  answered ``NOT_ACTIVE``;
+* unconfigured: no world; world inputs (``map``, ``obstacles``, ``obstacle_markers``),
+  ``start_pose`` and ``goal_pose`` are refused, plans are answered ``NOT_ACTIVE``;
+* inactive (configured): ``world_file`` is loaded and world inputs are taken, but goals are
+  refused and plans answered ``NOT_ACTIVE``;
 * active: everything, as without ``lifecycle``;
 * finalized: the planner thread has stopped; nothing is planned.
 
@@ -36,6 +36,9 @@ from .core.errors import PlanningError
 
 #: Inputs that need a configured node (inactive or active): they make or place a world.
 CONFIGURED_INPUTS = ('map', 'obstacles', 'obstacle_markers', 'start_pose')
+#: Inputs that need an active node: a goal (refused at once, so that it never becomes the
+#: flight loop's active goal) and ``'plan'``, a request about to be planned.
+ACTIVE_INPUTS = ('goal_pose', 'plan')
 
 
 class NotActiveError(PlanningError):
@@ -127,17 +130,17 @@ class ManagedPlanner(LifecycleNode):
     def _refusal(self, what: str) -> Optional[NotActiveError]:
         """Return why the input or request ``what`` is refused in this state, or None.
 
-        ``what`` is an input topic (see :data:`CONFIGURED_INPUTS`) or ``'plan'`` (a goal
-        or a plan_path call about to be planned).
+        ``what`` is an input topic or ``'plan'`` (a request about to be planned); see
+        :data:`CONFIGURED_INPUTS` and :data:`ACTIVE_INPUTS`; other inputs (``odom``) are
+        always taken.
         """
         if not self._managed:
             return None
         state_id, label = self._state_machine.current_state
         if state_id == State.PRIMARY_STATE_ACTIVE:
             return None
-        if what != 'plan' and what not in CONFIGURED_INPUTS:
-            return None
-        if state_id == State.PRIMARY_STATE_INACTIVE and what != 'plan':
+        if what not in ACTIVE_INPUTS and (what not in CONFIGURED_INPUTS
+                                          or state_id == State.PRIMARY_STATE_INACTIVE):
             return None
         how = {State.PRIMARY_STATE_UNCONFIGURED: 'configure and activate it',
                State.PRIMARY_STATE_INACTIVE: 'activate it'}.get(

@@ -109,8 +109,9 @@ def test_every_transition_from_unconfigured_to_finalized(harness):
     assert first['source'] == 'world_file paper_city.yaml'
     _refused_call(h, world.start, world.goal, 'inactive')
     h.peer.goal_pub.publish(_pose(h, world.goal))
-    s = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 10, 'topic goal')
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic='goal_pose'), 10, 'goal')
     assert s['error_code'] == 'NOT_ACTIVE' and 'is inactive' in s['_message']
+    assert h.node.scheduler.active is None, 'a refused goal is not the active goal'
 
     # activate: plans as an unmanaged node does.
     assert life.change(Transition.TRANSITION_ACTIVATE)
