@@ -43,6 +43,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .core.errors import InvalidPoseError, PlanningError, WorldError, WorldTooLargeError
 from .core.occupancy import occupancy_to_world
 from .core.result import IterationStats, PlanResult
+from .core.runner import format_point  # noqa: F401 - statuses and tests use it from here
 from .core.scheduler import WorldState
 from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape, too_large, World
 
@@ -124,11 +125,6 @@ def point_to_pose(point: Sequence[float], frame_id: str, stamp: Time) -> PoseSta
     msg.header.stamp = stamp
     msg.pose.position = Point(x=p[0], y=p[1], z=p[2])
     return msg
-
-
-def format_point(point: Sequence[float]) -> str:
-    """Format a point [m] the way diagnostics report it."""
-    return ' '.join(f'{float(v):.3f}' for v in point)
 
 
 def format_stamp(stamp: Time) -> str:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import functools
-import math
 import os
 import threading
 import time
@@ -28,31 +27,29 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_policy_name_from_kind,
-                       qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
-from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
+from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import conversions as conv
-from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningError,
-                          SettingsError)
-from .core.goal_tolerance import resolve_goal, resolve_start, with_leg
+from .core.errors import NoMapError, PlanningError, SettingsError
+from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
+from .core.runner import (AnytimeGate, failure_text, job_values, plan_text, resolve_endpoints,
+                          verdict_error)
 from .core.scheduler import (CancelReason, FlightEvent, Job, Scheduler, Source, Task, TaskKind,
                              Verdict, WorldSource, WorldState)
 from .core.warmup import warm_up
 from .core.world import load_world_file, World
 from .lifecycle import ManagedPlanner
 from .parameters import all_specs, NodeConfig
+from .qos import latched, publisher, reliable, subscribe
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
 #: holds one (blocked on an event, using no CPU), so this many minus one calls can wait
@@ -66,12 +63,6 @@ EXECUTOR_THREADS = 16
 MAX_WORLD_RERUNS = 2
 
 
-class NoMapError(PlanningError):
-    """There is no world to plan in yet."""
-
-    code = 'NO_MAP'
-
-
 @dataclass(frozen=True)
 class _Request:
     """What a job plans: the messages of a goal_pose or plan_path request."""
@@ -81,30 +72,6 @@ class _Request:
     tolerance: float
     received: str = ''
     """When the node's callback took the request (``sec.nanosec``, the node's clock)."""
-
-
-def _latched() -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _reliable(depth: int) -> QoSProfile:
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-def _describe(qos: QoSProfile) -> str:
-    """Return a QoS as a user would set it: 'reliable, transient_local, depth 1'."""
-    return (f'{qos.reliability.name.lower()}, {qos.durability.name.lower()}, '
-            f'depth {qos.depth}')
-
-
-def _overrides() -> QoSOverridingOptions:
-    return QoSOverridingOptions(policy_kinds=(QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
-                                              QoSPolicyKind.RELIABILITY,
-                                              QoSPolicyKind.DURABILITY))
 
 
 def _default_world() -> str:
@@ -162,32 +129,27 @@ class PlannerNode(ManagedPlanner):
         # (tens of ms to seconds), in order with the start poses.
         self._poses = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
-        self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, _latched())
+        self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
         # is repaired fragment by fragment instead of lost whole (README, QoS).
         self._obstacles_sub = self._input(PointCloud2, 'obstacles', self._on_obstacles,
-                                          _reliable(1))
+                                          reliable(1))
         self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
-                                        self._on_obstacle_markers, _reliable(10))
-        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start, _reliable(10),
-                                      self._poses)
-        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, _reliable(10),
+                                        self._on_obstacle_markers, reliable(10))
+        self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start,
+                                      reliable(10), self._poses)
+        self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, reliable(10),
                                      self._poses)
         # Best effort matches every publisher (PX4 / MAVROS odometry is best effort).
         self._odom_sub = self._input(Odometry, 'odom', self._on_odom, qos_profile_sensor_data,
                                      self._poses)
-        self._plan_pub = self.create_publisher(Path, 'plan', _latched(),
-                                               qos_overriding_options=_overrides())
-        self._convergence_pub = self.create_publisher(Float64MultiArray, '~/convergence',
-                                                      _reliable(100),
-                                                      qos_overriding_options=_overrides())
-        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
-                                                      _reliable(10),
-                                                      qos_overriding_options=_overrides())
-        self._markers_pub = self.create_publisher(MarkerArray, '~/markers', _latched(),
-                                                  qos_overriding_options=_overrides())
+        self._plan_pub = publisher(self, Path, 'plan', latched())
+        self._convergence_pub = publisher(self, Float64MultiArray, '~/convergence',
+                                          reliable(100))
+        self._diagnostics_pub = publisher(self, DiagnosticArray, '/diagnostics', reliable(10))
+        self._markers_pub = publisher(self, MarkerArray, '~/markers', latched())
         self._service = self.create_service(GetPlan, 'plan_path', self._on_plan_path,
-                                            qos_profile=_reliable(100),
+                                            qos_profile=reliable(100),
                                             callback_group=self._calls)
         self._cancel_service = self.create_service(Trigger, '~/cancel', self._on_cancel,
                                                    callback_group=self._topics)
@@ -203,29 +165,8 @@ class PlannerNode(ManagedPlanner):
     def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile,
                group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
-        events = SubscriptionEventCallbacks(
-            incompatible_qos=lambda info: self._on_incompatible_qos(topic, qos, info),
-            message_lost=lambda info: self._on_message_lost(topic, qos, info))
-        kwargs = dict(callback_group=group or self._topics, qos_overriding_options=_overrides())
-        try:
-            return self.create_subscription(msg_type, topic, callback, qos,
-                                            event_callbacks=events, **kwargs)
-        except UnsupportedEventTypeError:  # an RMW without message_lost: keep the rest
-            events.message_lost = None
-            return self.create_subscription(msg_type, topic, callback, qos,
-                                            event_callbacks=events, **kwargs)
-
-    def _on_incompatible_qos(self, topic: str, qos: QoSProfile, info) -> None:
-        policy = qos_policy_name_from_kind(info.last_policy_kind)
-        self._input_warning(topic, f'a publisher offers QoS incompatible with this '
-                            f'subscription ({policy}): nothing it sends arrives; publish with '
-                            f'{_describe(qos)}, or override qos_overrides.'
-                            f'{self.resolve_topic_name(topic)}.subscription.*', policy=policy)
-
-    def _on_message_lost(self, topic: str, qos: QoSProfile, info) -> None:
-        self._input_warning(topic, f'{info.total_count_change} message(s) lost '
-                            f'({info.total_count} in all): publish with {_describe(qos)}',
-                            policy='message_lost')
+        return subscribe(self, msg_type, topic, callback, qos, group=group or self._topics,
+                         warn=self._input_warning)
 
     def _input_warning(self, topic: str, text: str, **values: str) -> None:
         """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
@@ -564,51 +505,33 @@ class PlannerNode(ManagedPlanner):
                 self.get_logger().info(f"plan {values['plan_id']}: the world changed, "
                                        f'planning again on the new one as plan {job.id}')
             return
-        if verdict is Verdict.PREEMPTED:
-            result, error = None, PlanningCancelledError('preempted by a newer goal')
-        elif verdict is Verdict.SHUTDOWN:
-            result, error = None, PlanningCancelledError('the node is shutting down')
-        elif verdict is Verdict.DEACTIVATED:
-            result, error = None, PlanningCancelledError('the node was deactivated (lifecycle)')
+        if (ended := verdict_error(verdict)) is not None:
+            result, error = None, ended
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
               values: Dict[str, object], goal_q) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
         ndim = planner.world.ndim
-        goal = conv.pose_to_point(job.request.goal, map_frame=cfg.map_frame, ndim=ndim,
-                                  what='goal')
-        if job.request.start is not None:
-            start = conv.pose_to_point(job.request.start, map_frame=cfg.map_frame, ndim=ndim,
-                                       what='start')
-        elif planner.world.start is not None:
-            start = planner.world.start
-        else:
-            raise InvalidPoseError('no start: publish start_pose first (this world has '
-                                   'no default start)')
-        values['start'], values['goal'] = conv.format_point(start), conv.format_point(goal)
-        leg = None
-        if job.source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
-            start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
-        tolerance = job.request.tolerance
-        if not math.isfinite(tolerance) or tolerance < 0.0:
-            raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
-        target, moved = resolve_goal(planner, start, goal, tolerance)
-        if moved > 0.0:
-            values['goal_moved_m'] = f'{moved:.4f}'
-            values['goal_used'] = conv.format_point(target)
+        request = job.request
+        goal = conv.pose_to_point(request.goal, map_frame=cfg.map_frame, ndim=ndim, what='goal')
+        start = (None if request.start is None else
+                 conv.pose_to_point(request.start, map_frame=cfg.map_frame, ndim=ndim,
+                                    what='start'))
+        ends = resolve_endpoints(planner, start, goal, request.tolerance, source=job.source,
+                                 values=values)
         plan_id = job.id
         warm = self._scheduler.warm_start(job, planner.world)
         values['warm_start'] = str(warm is not None).lower()
-        anytime = (self._anytime(job, state, cfg, goal_q, leg)
+        anytime = (self._anytime(job, state, cfg, goal_q, ends.leg)
                    if cfg.anytime and not job.periodic else None)
         result = planner.plan(
-            start, target, planner=cfg.planner, settings=cfg.settings,
+            ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
             cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
-        return result if leg is None else with_leg(result, leg)
+        return result if ends.leg is None else with_leg(result, ends.leg)
 
     def _anytime(self, job: Job, state: WorldState, cfg: NodeConfig, goal_q,
                  leg) -> Callable:
@@ -617,17 +540,12 @@ class PlannerNode(ManagedPlanner):
         A published path is what the vehicle flies: it becomes the active plan (and is
         monitored) until a better one comes.
         """
-        t0 = time.monotonic()
-        sent: List[float] = []
+        gate = AnytimeGate(cfg.anytime_period, leg)
 
         def improved(path) -> None:
-            if leg is not None:
-                path = np.vstack([leg, path])
-            now = time.monotonic()
-            if sent and now - sent[-1] < cfg.anytime_period:
+            if (passed := gate.offer(path)) is None:
                 return
-            kind = 'improvement' if sent else 'first'
-            sent.append(now)
+            path, kind, elapsed = passed
             self._scheduler.take_plan(job, path, state.version)
             self._publish(self._plan_pub, conv.path_to_msg(
                 path, frame_id=cfg.map_frame, stamp=self._now(), goal_orientation=goal_q,
@@ -635,17 +553,13 @@ class PlannerNode(ManagedPlanner):
             self._publish_status(conv.anytime_status(
                 name=f'{self._status_name}: anytime', hardware_id='pfaco_ros', kind=kind,
                 values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
-                        'elapsed_s': f'{now - t0:.4f}'}))
+                        'elapsed_s': f'{elapsed:.4f}'}))
         return improved
 
     def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
         """Return the key-values that tie a plan status to its request."""
-        values = {'plan_id': job.id, 'source': job.source, 'planner': cfg.planner,
-                  'goal_stamp': conv.format_stamp(job.request.goal.header.stamp),
-                  'goal_received': job.request.received, 'world_reruns': job.reruns}
-        if job.goal:
-            values['flight_goal'] = job.goal
-        return values
+        return job_values(job, planner=cfg.planner, received=job.request.received,
+                          goal_stamp=conv.format_stamp(job.request.goal.header.stamp))
 
     def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
                 result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
@@ -676,14 +590,10 @@ class PlannerNode(ManagedPlanner):
                                                        stamp=stamp,
                                                        resolution=state.world.resolution)))
             if not quiet:
-                self.get_logger().info(
-                    f'plan {job.id} ({job.source}): {result.length:.3f} m, {len(result.path)} '
-                    f'poses, {result.iterations} iterations, convergence iteration '
-                    f'{result.convergence_iteration()}, {result.planning_time:.3f} s'
-                    + (f' (stopped by {result.stopped_by})' if result.stopped_by else ''))
+                self.get_logger().info(plan_text(job, result))
         elif not quiet:
             assert error is not None
-            text = f'plan {job.id} ({job.source}) failed: {error.code}: {error}'
+            text = failure_text(job, error)
             # Two call sites: rclpy refuses one call site with two severities.
             if error.code == 'CANCELLED':
                 # Throttled: a goal stream (RViz, a 50 Hz storm) would flood /rosout;

@@ -78,3 +78,9 @@ class InvalidPoseError(PlanningError, ValueError):
     """A start or goal is not a finite point of the world's dimension."""
 
     code = 'INVALID_POSE'
+
+
+class NoMapError(PlanningError):
+    """There is no world to plan in yet (or it could not be prepared)."""
+
+    code = 'NO_MAP'

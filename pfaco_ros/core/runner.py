@@ -1,0 +1,142 @@
+"""What one planning job does between the scheduler and the planner (ROS-free).
+
+The node converts a request's messages to core points and hands them here; this module
+resolves the start, the goal within its tolerance and the replan leg
+(:func:`resolve_endpoints`), names the key-values that tie a status to its request
+(:func:`job_values`), turns the scheduler's verdict on a returned run into the answer's
+error (:func:`verdict_error`), rate-limits anytime paths (:class:`AnytimeGate`) and words
+the log lines of a plan. The node only publishes what it is given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from .errors import InvalidPoseError, PlanningCancelledError, PlanningError
+from .goal_tolerance import resolve_goal, resolve_start
+from .planner import Planner
+from .result import PlanResult
+from .scheduler import Job, Source, Verdict
+
+#: The answer's error for each verdict that ends a run without its own result.
+_VERDICT_ERRORS = {
+    Verdict.PREEMPTED: 'preempted by a newer goal',
+    Verdict.SHUTDOWN: 'the node is shutting down',
+    Verdict.DEACTIVATED: 'the node was deactivated (lifecycle)',
+}
+
+
+@dataclass
+class Endpoints:
+    """Where a job plans from and to, and what a status says about it."""
+
+    start: np.ndarray
+    """The start the colony uses [m] (the snapped vehicle position for a replan)."""
+    target: np.ndarray
+    """The goal the colony uses [m] (moved to a free cell within tolerance)."""
+    leg: Optional[np.ndarray]
+    """Points from the vehicle to ``start`` to put before the path (replans), or None."""
+    values: Dict[str, object] = field(default_factory=dict)
+    """Status key-values: ``start``, ``goal`` and, if the goal moved, ``goal_moved_m``
+    and ``goal_used``."""
+
+
+def format_point(point: Sequence[float]) -> str:
+    """Format a point [m] the way diagnostics report it: '1.000 2.000 3.000'."""
+    return ' '.join(f'{float(v):.3f}' for v in point)
+
+
+def resolve_endpoints(planner: Planner, start: Optional[np.ndarray], goal: np.ndarray,
+                      tolerance: float, *, source: Source,
+                      values: Optional[Dict[str, object]] = None) -> Endpoints:
+    """Return the start and goal a job plans between; raise the core's domain errors.
+
+    ``start`` None takes the world's default start. A replan starts from the vehicle,
+    which may graze an inflated cell: the nearest free cell within two cells is used and
+    the leg to it is kept. The goal moves to the nearest usable free cell within
+    ``tolerance`` [m] (finite, >= 0). ``values`` (the status key-values, also returned
+    as ``Endpoints.values``) is filled as the checks pass, so that a failure's status
+    still says where the job planned from and to.
+    """
+    if start is None:
+        if planner.world.start is None:
+            raise InvalidPoseError('no start: publish start_pose first (this world has '
+                                   'no default start)')
+        start = planner.world.start
+    values = {} if values is None else values
+    values['start'], values['goal'] = format_point(start), format_point(goal)
+    leg = None
+    if source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
+        start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
+    if not math.isfinite(tolerance) or tolerance < 0.0:
+        raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
+    target, moved = resolve_goal(planner, start, goal, tolerance)
+    if moved > 0.0:
+        values['goal_moved_m'] = f'{moved:.4f}'
+        values['goal_used'] = format_point(target)
+    return Endpoints(start=start, target=target, leg=leg, values=values)
+
+
+def job_values(job: Job, *, planner: str, goal_stamp: str,
+               received: str) -> Dict[str, object]:
+    """Return the key-values that tie a plan status to its request."""
+    values: Dict[str, object] = {'plan_id': job.id, 'source': job.source, 'planner': planner,
+                                 'goal_stamp': goal_stamp, 'goal_received': received,
+                                 'world_reruns': job.reruns}
+    if job.goal:
+        values['flight_goal'] = job.goal
+    return values
+
+
+def verdict_error(verdict: Verdict) -> Optional[PlanningCancelledError]:
+    """Return the error that answers a run the scheduler ended, or None to keep its own."""
+    text = _VERDICT_ERRORS.get(verdict)
+    return PlanningCancelledError(text) if text is not None else None
+
+
+class AnytimeGate:
+    """Rate-limit the anytime paths of one run: the first, then at most one per period.
+
+    A path that passes is what the vehicle flies (the node publishes it on ``plan``);
+    a replan's leg from the vehicle is put in front of it.
+    """
+
+    def __init__(self, period: float, leg: Optional[np.ndarray] = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._period = period
+        self._leg = leg
+        self._clock = clock
+        self._t0 = clock()
+        self._sent: List[float] = []
+
+    def offer(self, path: np.ndarray):
+        """Return ``(path, kind, elapsed [s])`` to publish, or None if it comes too soon.
+
+        ``kind`` is 'first' or 'improvement'.
+        """
+        if self._leg is not None:
+            path = np.vstack([self._leg, path])
+        now = self._clock()
+        if self._sent and now - self._sent[-1] < self._period:
+            return None
+        kind = 'improvement' if self._sent else 'first'
+        self._sent.append(now)
+        return path, kind, now - self._t0
+
+
+def plan_text(job: Job, result: PlanResult) -> str:
+    """Return the log line of a finished plan."""
+    return (f'plan {job.id} ({job.source}): {result.length:.3f} m, {len(result.path)} '
+            f'poses, {result.iterations} iterations, convergence iteration '
+            f'{result.convergence_iteration()}, {result.planning_time:.3f} s'
+            + (f' (stopped by {result.stopped_by})' if result.stopped_by else ''))
+
+
+def failure_text(job: Job, error: PlanningError) -> str:
+    """Return the log line of a plan that failed."""
+    return f'plan {job.id} ({job.source}) failed: {error.code}: {error}'
