@@ -20,10 +20,9 @@ from dataclasses import dataclass
 import functools
 import os
 import threading
-import time
-from typing import Any, Callable, Dict, List, Optional
+from typing import Any, Callable, Dict, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
@@ -33,23 +32,17 @@ from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from . import conversions as conv
-from .core.errors import NoMapError, PlanningError, SettingsError
-from .core.goal_tolerance import with_leg
-from .core.planner import Planner
-from .core.polyline import path_length
-from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, failure_text, job_values, plan_text, resolve_endpoints,
-                          verdict_error)
-from .core.scheduler import (CancelReason, FlightEvent, Job, Scheduler, Source, Task, TaskKind,
-                             Verdict, WorldSource, WorldState)
-from .core.warmup import warm_up
+from .core.errors import PlanningError, SettingsError
+from .core.scheduler import CancelReason, FlightEvent, Scheduler, WorldSource
 from .core.world import load_world_file, World
 from .lifecycle import ManagedPlanner
+from .outputs import Outputs
 from .parameters import all_specs, NodeConfig
 from .qos import latched, publisher, reliable, subscribe
+from .worker import PlanWorker
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
 #: holds one (blocked on an event, using no CPU), so this many minus one calls can wait
@@ -95,11 +88,11 @@ def _guarded(what: str) -> Callable:
             try:
                 refusal = self._refusal(what)
                 if refusal is not None:
-                    self._input_error(what, refusal)
+                    self._out.input_error(what, refusal)
                     return
                 method(self, msg)
             except Exception as exc:  # the node must survive any message
-                self._callback_error(what, exc)
+                self._out.callback_error(what, exc)
         return callback
     return decorate
 
@@ -110,7 +103,6 @@ class PlannerNode(ManagedPlanner):
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
         self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
-        self._world_markers: List[Marker] = []
         self._marker_obstacles = conv.MarkerObstacles()
 
         specs = all_specs(_default_world())
@@ -129,6 +121,11 @@ class PlannerNode(ManagedPlanner):
         # (tens of ms to seconds), in order with the start poses.
         self._poses = MutuallyExclusiveCallbackGroup()
         self._calls = ReentrantCallbackGroup()
+        self._out = Outputs(
+            self, plan=publisher(self, Path, 'plan', latched()),
+            convergence=publisher(self, Float64MultiArray, '~/convergence', reliable(100)),
+            diagnostics=publisher(self, DiagnosticArray, '/diagnostics', reliable(10)),
+            markers=publisher(self, MarkerArray, '~/markers', latched()))
         self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
         # is repaired fragment by fragment instead of lost whole (README, QoS).
@@ -143,11 +140,6 @@ class PlannerNode(ManagedPlanner):
         # Best effort matches every publisher (PX4 / MAVROS odometry is best effort).
         self._odom_sub = self._input(Odometry, 'odom', self._on_odom, qos_profile_sensor_data,
                                      self._poses)
-        self._plan_pub = publisher(self, Path, 'plan', latched())
-        self._convergence_pub = publisher(self, Float64MultiArray, '~/convergence',
-                                          reliable(100))
-        self._diagnostics_pub = publisher(self, DiagnosticArray, '/diagnostics', reliable(10))
-        self._markers_pub = publisher(self, MarkerArray, '~/markers', latched())
         self._service = self.create_service(GetPlan, 'plan_path', self._on_plan_path,
                                             qos_profile=reliable(100),
                                             callback_group=self._calls)
@@ -155,7 +147,7 @@ class PlannerNode(ManagedPlanner):
                                                    callback_group=self._topics)
 
         self._start_lifecycle(autostart=self._config.autostart)
-        self._worker = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
+        self._worker = PlanWorker(self, self._scheduler, self._out, self._refusal)
         self._worker.start()
         self.get_logger().info(
             f'planning with {self._config.planner} in frame {self._config.map_frame!r}; '
@@ -166,14 +158,7 @@ class PlannerNode(ManagedPlanner):
                group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         return subscribe(self, msg_type, topic, callback, qos, group=group or self._topics,
-                         warn=self._input_warning)
-
-    def _input_warning(self, topic: str, text: str, **values: str) -> None:
-        """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
-        self.get_logger().warn(f'{topic}: {text}', throttle_duration_sec=1.0)
-        self._publish_status(conv.input_warning_status(
-            name=f'{self._status_name}: input', hardware_id='pfaco_ros',
-            topic=self.resolve_topic_name(topic), text=f'{topic}: {text}', values=values))
+                         warn=self._out.input_warning)
 
     # ------------------------------------------------------------ parameters
     def _parameter_values(self) -> Dict[str, Any]:
@@ -216,7 +201,7 @@ class PlannerNode(ManagedPlanner):
     @property
     def worker_alive(self) -> bool:
         """Return True while the planner thread runs (it ends with :meth:`stop`)."""
-        return self._worker.is_alive()
+        return self._worker.alive
 
     # ---------------------------------------------------------------- worlds
     def _load_world_file(self) -> None:
@@ -234,13 +219,13 @@ class PlannerNode(ManagedPlanner):
                                     resolution=cfg.resolution, frame_id=cfg.map_frame)
             conv.check_frame(world.frame_id, cfg.map_frame, f'world file {cfg.world_file}')
         except PlanningError as exc:
-            self._input_error('world_file', exc)
+            self._out.input_error('world_file', exc)
             return
         except Exception as exc:  # noqa: B902 - whatever a file holds, the node starts
             # The loaders turn every known failure into a WorldError; anything else
             # (out of memory, a library's own exception) still gives one line and NO_MAP.
             from .core.errors import WorldError
-            self._input_error('world_file', WorldError(
+            self._out.input_error('world_file', WorldError(
                 f'{cfg.world_file}: cannot load world file: {type(exc).__name__}: {exc}'))
             return
         self._set_world(world, WorldSource.WORLD_FILE,
@@ -249,8 +234,8 @@ class PlannerNode(ManagedPlanner):
     def _drop_world(self) -> None:
         """Forget the world, its planner, the start, the active goal and the marker set."""
         self._scheduler.drop_world()
+        self._worker.drop_markers()
         with self._lock:
-            self._world_markers = []
             self._marker_obstacles = conv.MarkerObstacles()
 
     def _cancel_plans(self, reason: str) -> None:
@@ -274,7 +259,7 @@ class PlannerNode(ManagedPlanner):
                                        allow_unknown=cfg.allow_unknown,
                                        robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error(WorldSource.MAP, exc)
+            self._out.input_error(WorldSource.MAP, exc)
             return
         self._set_world(world, WorldSource.MAP)
 
@@ -287,7 +272,7 @@ class PlannerNode(ManagedPlanner):
                 bounds_max=cfg.bounds_max, resolution=cfg.resolution,
                 robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error(WorldSource.OBSTACLES, exc)
+            self._out.input_error(WorldSource.OBSTACLES, exc)
             return
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
@@ -304,7 +289,7 @@ class PlannerNode(ManagedPlanner):
                                           robot_radius=cfg.robot_radius,
                                           max_cells=cfg.max_cells)
         except PlanningError as exc:
-            self._input_error(WorldSource.OBSTACLE_MARKERS, exc)
+            self._out.input_error(WorldSource.OBSTACLE_MARKERS, exc)
             return
         self._marker_obstacles = obstacles
         summary = f'{len(world.boxes)} boxes'
@@ -326,13 +311,13 @@ class PlannerNode(ManagedPlanner):
         try:
             conv.check_pose(msg, map_frame=self._config.map_frame, what=topic)
         except PlanningError as exc:
-            self._input_error(topic, exc)
+            self._out.input_error(topic, exc)
             return
         self._scheduler.set_start(msg)
         p = msg.pose.position
         reached = self._scheduler.set_position([p.x, p.y, p.z])
         if reached is not None:
-            self._flight_status(FlightEvent.REACHED, reached.number)
+            self._out.flight(FlightEvent.REACHED, reached.number)
 
     def _reach(self) -> float:
         """Return the distance within which the active goal counts as reached [m]."""
@@ -347,7 +332,7 @@ class PlannerNode(ManagedPlanner):
         response.message = (f'goal {cleared.number} cleared' if cleared is not None
                             else 'no active goal')
         if cleared is not None:
-            self._flight_status(FlightEvent.CLEARED, cleared.number)
+            self._out.flight(FlightEvent.CLEARED, cleared.number)
         return response
 
     @_guarded('goal_pose')
@@ -356,22 +341,22 @@ class PlannerNode(ManagedPlanner):
         try:
             conv.check_pose(msg, map_frame=cfg.map_frame, what='goal_pose')
         except PlanningError as exc:
-            self._input_error('goal_pose', exc)
+            self._out.input_error('goal_pose', exc)
             return
         p = msg.pose.position
         job = self._scheduler.submit_goal(_Request(msg, self._scheduler.start,
                                                    cfg.goal_tolerance,
-                                                   conv.format_stamp(self._now())),
+                                                   conv.format_stamp(self._out.now())),
                                           point=[p.x, p.y, p.z], reach=self._reach())
         if job is not None:
-            self._flight_status(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
+            self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
 
     def _on_plan_path(self, request: GetPlan.Request,
                       response: GetPlan.Response) -> GetPlan.Response:
         try:
             return self._serve_plan_path(request, response)
         except Exception as exc:  # an exception here would end the node: answer instead
-            self._callback_error('plan_path', exc)
+            self._out.callback_error('plan_path', exc)
             response.plan = Path()
             return response
 
@@ -383,310 +368,31 @@ class PlannerNode(ManagedPlanner):
             _Request(request.goal, request.start, float(request.tolerance)),
             point=[goal.x, goal.y, goal.z] if track else None, reach=self._reach())
         if job.goal:
-            self._flight_status(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
+            self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
         # Wait on this call's own event (set by the worker); the executor's other
         # threads keep serving topics and other calls meanwhile.
         while not job.done.wait(0.5):
-            if self._scheduler.stopped or not self._worker.is_alive():
+            if self._scheduler.stopped or not self._worker.alive:
                 break
-        response.plan = job.response or self._empty_path()
+        response.plan = job.response or self._out.empty_path(self._config.map_frame)
         return response
-
-    # ---------------------------------------------------------------- worker
-    def _work(self) -> None:
-        warmed = False
-        while (task := self._scheduler.next_task()) is not None:
-            try:
-                if task.kind is TaskKind.PREPARE:
-                    self._prepare(task.state, task.planner)
-                    if not warmed:
-                        self._warm_up()
-                        warmed = True
-                elif task.kind is TaskKind.MONITOR:
-                    self._monitor(task)
-                else:
-                    self._run(task.job, task.state, task.planner)
-            except Exception as exc:  # the worker must survive any bug
-                self._internal_error(task.job, task.state, exc)
-
-    def _monitor(self, task: Task) -> None:
-        """Check the rest of the active plan against the new world (fcl)."""
-        if self._scheduler.monitor(task) is FlightEvent.BLOCKED:
-            self._flight_status(FlightEvent.BLOCKED, task.goal, world=task.state.key)
-            if self.context.ok():
-                self.get_logger().info(f'goal {task.goal}: the plan is blocked in world '
-                                       f'{task.state.key}: replanning from the vehicle')
 
     def _replan_request(self, request: _Request, position) -> _Request:
         """Return the request of a replan: from the vehicle to the active goal."""
-        start = conv.point_to_pose(position, self._config.map_frame, self._now())
+        start = conv.point_to_pose(position, self._config.map_frame, self._out.now())
         return _Request(request.goal, start, request.tolerance, request.received)
-
-    def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
-                        exc: Exception) -> None:
-        """Report a bug met by the worker and answer the job; never raise."""
-        self._scheduler.release()
-        try:
-            if self.context.ok():
-                self.get_logger().error(f'internal error in the planner thread: {exc!r}')
-            if job is not None:
-                self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'),
-                             values=self._job_values(job, self._config))
-        except Exception:  # reporting failed too: at least release a waiting call
-            pass
-        finally:
-            if job is not None:
-                job.done.set()
-
-    def _prepare(self, state: WorldState, planner: Optional[Planner]) -> None:
-        """Build the planner (move graph, components, fcl) and markers of a new world.
-
-        ``planner`` is the prepared one when the world's obstacles did not change.
-        """
-        t0 = time.perf_counter()
-        if planner is not None:
-            self._scheduler.set_prepared(state, planner)
-            self._publish_status(conv.world_status(
-                name=f'{self._status_name}: world', hardware_id='pfaco_ros', state=state,
-                setup_time=time.perf_counter() - t0))
-            return
-        try:
-            planner = Planner(state.world)
-        except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
-            with self._lock:
-                self._world_markers = []
-            self._scheduler.set_prepared(state, None)
-            self._input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
-            return
-        markers = conv.world_markers(state.world, stamp=self._now())
-        with self._lock:
-            self._world_markers = markers
-        self._scheduler.set_prepared(state, planner)
-        self._publish(self._markers_pub, conv.marker_array(markers, []))
-        self._publish_status(conv.world_status(
-            name=f'{self._status_name}: world', hardware_id='pfaco_ros', state=state,
-            setup_time=time.perf_counter() - t0))
-
-    def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) the kernels before the first real plan."""
-        cfg = self._config
-        t0 = time.perf_counter()
-        try:
-            warm_up((cfg.planner,), settings=cfg.settings, smooth=cfg.smooth,
-                    cancel=lambda: self._scheduler.stopped)
-        except (PlanningError, TypeError, ValueError) as exc:
-            self.get_logger().debug(f'warm-up plan failed: {exc}')
-        self.get_logger().debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
-
-    def _run(self, job: Job, state: Optional[WorldState],
-             planner: Optional[Planner]) -> None:
-        """Run one job on the prepared world; answer it unless the scheduler reruns it."""
-        cfg = self._config
-        values = self._job_values(job, cfg)
-        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
-        values['plan_started'] = conv.format_stamp(self._now())
-        result: Optional[PlanResult] = None
-        error: Optional[PlanningError] = None
-        goal_q = None
-        try:
-            if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
-                raise refusal
-            if planner is None or state is None:
-                raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
-                                 'set world_file')
-            values['world'] = state.key
-            goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
-            result = self._plan(job, state, planner, cfg, values, goal_q)
-        except PlanningError as exc:
-            error = exc
-        verdict = self._scheduler.settle(job)
-        if verdict is Verdict.RERUN:
-            if self.context.ok():
-                self.get_logger().info(f"plan {values['plan_id']}: the world changed, "
-                                       f'planning again on the new one as plan {job.id}')
-            return
-        if (ended := verdict_error(verdict)) is not None:
-            result, error = None, ended
-        self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
-
-    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object], goal_q) -> PlanResult:
-        """Convert the request to core points and plan; raise the core's domain errors."""
-        ndim = planner.world.ndim
-        request = job.request
-        goal = conv.pose_to_point(request.goal, map_frame=cfg.map_frame, ndim=ndim, what='goal')
-        start = (None if request.start is None else
-                 conv.pose_to_point(request.start, map_frame=cfg.map_frame, ndim=ndim,
-                                    what='start'))
-        ends = resolve_endpoints(planner, start, goal, request.tolerance, source=job.source,
-                                 values=values)
-        plan_id = job.id
-        warm = self._scheduler.warm_start(job, planner.world)
-        values['warm_start'] = str(warm is not None).lower()
-        anytime = (self._anytime(job, state, cfg, goal_q, ends.leg)
-                   if cfg.anytime and not job.periodic else None)
-        result = planner.plan(
-            ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
-            seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
-            callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
-            improved=anytime)
-        return result if ends.leg is None else with_leg(result, ends.leg)
-
-    def _anytime(self, job: Job, state: WorldState, cfg: NodeConfig, goal_q,
-                 leg) -> Callable:
-        """Return the sink of anytime paths: publish them on plan, rate-limited.
-
-        A published path is what the vehicle flies: it becomes the active plan (and is
-        monitored) until a better one comes.
-        """
-        gate = AnytimeGate(cfg.anytime_period, leg)
-
-        def improved(path) -> None:
-            if (passed := gate.offer(path)) is None:
-                return
-            path, kind, elapsed = passed
-            self._scheduler.take_plan(job, path, state.version)
-            self._publish(self._plan_pub, conv.path_to_msg(
-                path, frame_id=cfg.map_frame, stamp=self._now(), goal_orientation=goal_q,
-                pitch=cfg.path_orientation == 'yaw_pitch'))
-            self._publish_status(conv.anytime_status(
-                name=f'{self._status_name}: anytime', hardware_id='pfaco_ros', kind=kind,
-                values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
-                        'elapsed_s': f'{elapsed:.4f}'}))
-        return improved
-
-    def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
-        """Return the key-values that tie a plan status to its request."""
-        return job_values(job, planner=cfg.planner, received=job.request.received,
-                          goal_stamp=conv.format_stamp(job.request.goal.header.stamp))
-
-    def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
-                result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
-                goal_q=None) -> None:
-        """Answer a job: response or plan topic, markers, diagnostics and the log."""
-        cfg = self._config
-        stamp = self._now()
-        path_msg = self._empty_path()
-        # After SIGINT the context is gone and /rosout with it: stay quiet then.
-        quiet = not self.context.ok()
-        event = None
-        if result is not None:
-            event = self._scheduler.take_plan(job, result.path, state.version, result.warm,
-                                              state.world)
-            if event is not None:
-                values['flight'] = event
-            if cfg.anytime:
-                values['anytime'] = 'final'
-            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
-                                        goal_orientation=goal_q,
-                                        pitch=cfg.path_orientation == 'yaw_pitch')
-        if event is FlightEvent.KEPT:
-            pass                      # a periodic replan not shorter enough: not flown
-        elif result is not None:
-            self._publish(self._plan_pub, path_msg)
-            self._publish(self._markers_pub, conv.marker_array(
-                self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
-                                                       stamp=stamp,
-                                                       resolution=state.world.resolution)))
-            if not quiet:
-                self.get_logger().info(plan_text(job, result))
-        elif not quiet:
-            assert error is not None
-            text = failure_text(job, error)
-            # Two call sites: rclpy refuses one call site with two severities.
-            if error.code == 'CANCELLED':
-                # Throttled: a goal stream (RViz, a 50 Hz storm) would flood /rosout;
-                # every preemption still has its /diagnostics status.
-                self.get_logger().warn(text, throttle_duration_sec=1.0)
-            else:
-                self.get_logger().error(text)
-        if job.source is Source.SERVICE:
-            job.response = path_msg
-            job.done.set()
-        self._publish_status(conv.plan_status(name=f'{self._status_name}: plan',
-                                              hardware_id='pfaco_ros', values=values,
-                                              result=result, error=error))
-
-    def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
-        self._publish(self._convergence_pub, conv.convergence_msg(plan_id, stats))
-        # A new world is checked against the flown plan now, not after this run.
-        try:
-            while (task := self._scheduler.side_task()) is not None:
-                if task.kind is TaskKind.PREPARE:
-                    self._prepare(task.state, task.planner)
-                else:
-                    self._monitor(task)
-        except Exception as exc:  # the running plan must not die of it
-            if self.context.ok():
-                self.get_logger().error(f'plan monitoring failed: {exc!r}')
-        if self.context.ok():
-            self.get_logger().debug(f'plan {plan_id}: iteration {stats.iteration}, best '
-                                    f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',
-                                    throttle_duration_sec=1.0)
-
-    # --------------------------------------------------------------- helpers
-    @property
-    def _status_name(self) -> str:
-        """Return the node as /diagnostics names it: 'uav1/planner_node' in /uav1."""
-        return self.get_fully_qualified_name().lstrip('/')
-
-    def _now(self):
-        return self.get_clock().now().to_msg()
-
-    def _empty_path(self) -> Path:
-        msg = Path()
-        msg.header.frame_id = self._config.map_frame
-        msg.header.stamp = self._now()
-        return msg
-
-    def _publish(self, publisher, msg) -> None:
-        """Publish, unless the node is going down (then a closed context is expected)."""
-        if not self.context.ok():
-            return
-        try:
-            publisher.publish(msg)
-        except Exception as exc:  # rclpy raises several types when shut down
-            if self.context.ok():
-                self.get_logger().error(f'cannot publish on {publisher.topic_name}: {exc!r}')
-
-    def _publish_status(self, status: DiagnosticStatus) -> None:
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self._now()
-        self._publish(self._diagnostics_pub, msg)
-
-    def _callback_error(self, what: str, exc: Exception) -> None:
-        """Report a bug met by a callback as a refused input; never raise."""
-        try:
-            self._input_error(what, PlanningError(f'internal error: {exc!r}'))
-        except Exception:  # reporting failed too (e.g. shutting down): stay up
-            pass
-
-    def _flight_status(self, event: FlightEvent, goal: int, **values: object) -> None:
-        self._publish_status(conv.flight_status(name=f'{self._status_name}: flight',
-                                                hardware_id='pfaco_ros', event=event,
-                                                values={'flight_goal': goal, **values}))
-
-    def _input_error(self, topic: str, exc: PlanningError) -> None:
-        """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
-        self.get_logger().error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
-        self._publish_status(conv.input_status(name=f'{self._status_name}: input',
-                                               hardware_id='pfaco_ros', topic=str(topic),
-                                               error=exc))
 
     # -------------------------------------------------------------- shutdown
     def stop(self, timeout: float = 5.0) -> None:
         """Cancel the running plan, answer waiting calls with an empty path, join the worker."""
         self._scheduler.stop()
-        if self._worker.is_alive() and self._worker is not threading.current_thread():
-            self._worker.join(timeout)
-            if self._worker.is_alive() and self.context.ok():
-                self.get_logger().warn(f'the planner thread did not stop within {timeout} s')
+        if not self._worker.join(timeout) and self.context.ok():
+            self.get_logger().warn(f'the planner thread did not stop within {timeout} s')
 
     def planning_stopped(self) -> bool:
         """Return True if no plan runs: the worker has ended, or it only warms up/prepares."""
         # No lock: the forced exit asks this, and must not wait on a thread that is stuck.
-        return not self._worker.is_alive() or self._scheduler.running is None
+        return not self._worker.alive or self._scheduler.running is None
 
     def destroy_node(self) -> None:
         """Stop and join the worker, then destroy the node."""

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros import conversions as conv
 from pfaco_ros import node as node_module
+from pfaco_ros.core import runner
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL
@@ -46,7 +47,7 @@ def test_a_bug_in_any_callback_is_reported_and_the_node_stays_up(harness, monkey
         t.serving(f'a bug in the {topic} callback')
     # The planner thread: the call gets an empty path and an ERROR status.
     with monkeypatch.context() as m:
-        m.setattr(node_module, 'resolve_goal', _boom)
+        m.setattr(runner, 'resolve_goal', _boom)
         pts, s = t.call(t.request(t.start, t.goal))
     assert len(pts) == 0 and s['error_code'] == 'UNKNOWN' and 'injected' in s['_message']
     assert s['_level'] == DiagnosticStatus.ERROR

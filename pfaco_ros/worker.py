@@ -1,0 +1,300 @@
+"""The planner thread: runs what the scheduler hands out and publishes the answers.
+
+One thread per node (``pfaco-planner``). It prepares new worlds (move graph, components,
+fcl, markers), warms the kernels up once, runs jobs and checks the flown plan against
+new worlds. What a job does apart from messages is in :mod:`pfaco_ros.core.runner`;
+what runs when is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here
+is reported on the job (code ``UNKNOWN``) and the thread goes on.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable, Dict, List, Optional
+
+from rclpy.node import Node
+from visualization_msgs.msg import Marker
+
+from . import conversions as conv
+from .core.errors import NoMapError, PlanningError
+from .core.goal_tolerance import with_leg
+from .core.planner import Planner
+from .core.polyline import path_length
+from .core.result import IterationStats, PlanResult
+from .core.runner import (AnytimeGate, failure_text, job_values, plan_text, resolve_endpoints,
+                          verdict_error)
+from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
+                             WorldState)
+from .core.warmup import warm_up
+from .outputs import HARDWARE_ID, Outputs
+from .parameters import NodeConfig
+
+
+class PlanWorker:
+    """The node's planner thread.
+
+    ``node.config`` is read at the start of each job (parameters apply from the next
+    plan); ``refusal('plan')`` says whether the node takes plans now (lifecycle).
+    """
+
+    def __init__(self, node: Node, scheduler: Scheduler, outputs: Outputs,
+                 refusal: Callable[[str], Optional[PlanningError]]) -> None:
+        self._node = node
+        self._scheduler = scheduler
+        self._out = outputs
+        self._refusal = refusal
+        self._lock = threading.Lock()
+        self._world_markers: List[Marker] = []
+        self._thread = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
+
+    def start(self) -> None:
+        """Start the thread."""
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        """Return True while the thread runs (it ends when the scheduler stops)."""
+        return self._thread.is_alive()
+
+    def join(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for the thread to end; False if it is still running.
+
+        Called from the thread itself it returns True at once (it cannot wait for itself).
+        """
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+            return not self._thread.is_alive()
+        return True
+
+    def drop_markers(self) -> None:
+        """Forget the world's markers (the world was dropped)."""
+        with self._lock:
+            self._world_markers = []
+
+    def _work(self) -> None:
+        """Run the scheduler's tasks until it stops."""
+        warmed = False
+        while (task := self._scheduler.next_task()) is not None:
+            try:
+                if task.kind is TaskKind.PREPARE:
+                    self._prepare(task.state, task.planner)
+                    if not warmed:
+                        self._warm_up()
+                        warmed = True
+                elif task.kind is TaskKind.MONITOR:
+                    self._monitor(task)
+                else:
+                    self._run(task.job, task.state, task.planner)
+            except Exception as exc:  # the worker must survive any bug
+                self._internal_error(task.job, task.state, exc)
+
+    def _monitor(self, task: Task) -> None:
+        """Check the rest of the active plan against the new world (fcl)."""
+        if self._scheduler.monitor(task) is FlightEvent.BLOCKED:
+            self._out.flight(FlightEvent.BLOCKED, task.goal, world=task.state.key)
+            if self._out.ok():
+                self._out.log.info(f'goal {task.goal}: the plan is blocked in world '
+                                   f'{task.state.key}: replanning from the vehicle')
+
+    def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
+                        exc: Exception) -> None:
+        """Report a bug met by the worker and answer the job; never raise."""
+        self._scheduler.release()
+        try:
+            if self._out.ok():
+                self._out.log.error(f'internal error in the planner thread: {exc!r}')
+            if job is not None:
+                self._finish(job, state, error=PlanningError(f'internal error: {exc!r}'),
+                             values=self._job_values(job, self._node.config))
+        except Exception:  # reporting failed too: at least release a waiting call
+            pass
+        finally:
+            if job is not None:
+                job.done.set()
+
+    def _prepare(self, state: WorldState, planner: Optional[Planner]) -> None:
+        """Build the planner (move graph, components, fcl) and markers of a new world.
+
+        ``planner`` is the prepared one when the world's obstacles did not change.
+        """
+        t0 = time.perf_counter()
+        if planner is not None:
+            self._scheduler.set_prepared(state, planner)
+            self._out.status(conv.world_status(
+                name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
+                setup_time=time.perf_counter() - t0))
+            return
+        try:
+            planner = Planner(state.world)
+        except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
+            with self._lock:
+                self._world_markers = []
+            self._scheduler.set_prepared(state, None)
+            self._out.input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
+            return
+        markers = conv.world_markers(state.world, stamp=self._out.now())
+        with self._lock:
+            self._world_markers = markers
+        self._scheduler.set_prepared(state, planner)
+        self._out.publish(self._out.markers, conv.marker_array(markers, []))
+        self._out.status(conv.world_status(
+            name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
+            setup_time=time.perf_counter() - t0))
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels before the first real plan."""
+        cfg = self._node.config
+        t0 = time.perf_counter()
+        try:
+            warm_up((cfg.planner,), settings=cfg.settings, smooth=cfg.smooth,
+                    cancel=lambda: self._scheduler.stopped)
+        except (PlanningError, TypeError, ValueError) as exc:
+            self._out.log.debug(f'warm-up plan failed: {exc}')
+        self._out.log.debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
+
+    def _run(self, job: Job, state: Optional[WorldState],
+             planner: Optional[Planner]) -> None:
+        """Run one job on the prepared world; answer it unless the scheduler reruns it."""
+        cfg = self._node.config
+        values = self._job_values(job, cfg)
+        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
+        values['plan_started'] = conv.format_stamp(self._out.now())
+        result: Optional[PlanResult] = None
+        error: Optional[PlanningError] = None
+        goal_q = None
+        try:
+            if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
+                raise refusal
+            if planner is None or state is None:
+                raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
+                                 'set world_file')
+            values['world'] = state.key
+            goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
+            result = self._plan(job, state, planner, cfg, values, goal_q)
+        except PlanningError as exc:
+            error = exc
+        verdict = self._scheduler.settle(job)
+        if verdict is Verdict.RERUN:
+            if self._out.ok():
+                self._out.log.info(f"plan {values['plan_id']}: the world changed, "
+                                   f'planning again on the new one as plan {job.id}')
+            return
+        if (ended := verdict_error(verdict)) is not None:
+            result, error = None, ended
+        self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
+
+    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
+              values: Dict[str, object], goal_q) -> PlanResult:
+        """Convert the request to core points and plan; raise the core's domain errors."""
+        ndim = planner.world.ndim
+        request = job.request
+        goal = conv.pose_to_point(request.goal, map_frame=cfg.map_frame, ndim=ndim, what='goal')
+        start = (None if request.start is None else
+                 conv.pose_to_point(request.start, map_frame=cfg.map_frame, ndim=ndim,
+                                    what='start'))
+        ends = resolve_endpoints(planner, start, goal, request.tolerance, source=job.source,
+                                 values=values)
+        plan_id = job.id
+        warm = self._scheduler.warm_start(job, planner.world)
+        values['warm_start'] = str(warm is not None).lower()
+        anytime = (self._anytime(job, state, cfg, goal_q, ends.leg)
+                   if cfg.anytime and not job.periodic else None)
+        result = planner.plan(
+            ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
+            seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
+            cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
+            callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
+            improved=anytime)
+        return result if ends.leg is None else with_leg(result, ends.leg)
+
+    def _anytime(self, job: Job, state: WorldState, cfg: NodeConfig, goal_q,
+                 leg) -> Callable:
+        """Return the sink of anytime paths: publish them on plan, rate-limited.
+
+        A published path is what the vehicle flies: it becomes the active plan (and is
+        monitored) until a better one comes.
+        """
+        gate = AnytimeGate(cfg.anytime_period, leg)
+
+        def improved(path) -> None:
+            if (passed := gate.offer(path)) is None:
+                return
+            path, kind, elapsed = passed
+            self._scheduler.take_plan(job, path, state.version)
+            self._out.publish(self._out.plan, conv.path_to_msg(
+                path, frame_id=cfg.map_frame, stamp=self._out.now(), goal_orientation=goal_q,
+                pitch=cfg.path_orientation == 'yaw_pitch'))
+            self._out.status(conv.anytime_status(
+                name=self._out.name('anytime'), hardware_id=HARDWARE_ID, kind=kind,
+                values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
+                        'elapsed_s': f'{elapsed:.4f}'}))
+        return improved
+
+    def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
+        """Return the key-values that tie a plan status to its request."""
+        return job_values(job, planner=cfg.planner, received=job.request.received,
+                          goal_stamp=conv.format_stamp(job.request.goal.header.stamp))
+
+    def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
+                result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
+                goal_q=None) -> None:
+        """Answer a job: response or plan topic, markers, diagnostics and the log."""
+        cfg = self._node.config
+        stamp = self._out.now()
+        path_msg = self._out.empty_path(cfg.map_frame)
+        # After SIGINT the context is gone and /rosout with it: stay quiet then.
+        quiet = not self._out.ok()
+        event = None
+        if result is not None:
+            event = self._scheduler.take_plan(job, result.path, state.version, result.warm,
+                                              state.world)
+            if event is not None:
+                values['flight'] = event
+            if cfg.anytime:
+                values['anytime'] = 'final'
+            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
+                                        goal_orientation=goal_q,
+                                        pitch=cfg.path_orientation == 'yaw_pitch')
+        if event is FlightEvent.KEPT:
+            pass                      # a periodic replan not shorter enough: not flown
+        elif result is not None:
+            self._out.publish(self._out.plan, path_msg)
+            self._out.publish(self._out.markers, conv.marker_array(
+                self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
+                                                       stamp=stamp,
+                                                       resolution=state.world.resolution)))
+            if not quiet:
+                self._out.log.info(plan_text(job, result))
+        elif not quiet:
+            assert error is not None
+            text = failure_text(job, error)
+            # Two call sites: rclpy refuses one call site with two severities.
+            if error.code == 'CANCELLED':
+                # Throttled: a goal stream (RViz, a 50 Hz storm) would flood /rosout;
+                # every preemption still has its /diagnostics status.
+                self._out.log.warn(text, throttle_duration_sec=1.0)
+            else:
+                self._out.log.error(text)
+        if job.source is Source.SERVICE:
+            job.response = path_msg
+            job.done.set()
+        self._out.status(conv.plan_status(name=self._out.name('plan'), hardware_id=HARDWARE_ID,
+                                          values=values, result=result, error=error))
+
+    def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
+        self._out.publish(self._out.convergence, conv.convergence_msg(plan_id, stats))
+        # A new world is checked against the flown plan now, not after this run.
+        try:
+            while (task := self._scheduler.side_task()) is not None:
+                if task.kind is TaskKind.PREPARE:
+                    self._prepare(task.state, task.planner)
+                else:
+                    self._monitor(task)
+        except Exception as exc:  # the running plan must not die of it
+            if self._out.ok():
+                self._out.log.error(f'plan monitoring failed: {exc!r}')
+        if self._out.ok():
+            self._out.log.debug(f'plan {plan_id}: iteration {stats.iteration}, best '
+                                f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',
+                                throttle_duration_sec=1.0)
