@@ -36,7 +36,9 @@ import sys
 import time
 from typing import List, Optional
 
-from benchlib import command_line, machine_markdown, PAPER_WORLD, REPO, Table, write_markdown
+from _machine import command_line, machine_markdown, REPO
+from _planning import PAPER_WORLD
+from _tables import Table, write_markdown
 import numpy as np
 from soak import Client, node_executable, NodeProcess
 

@@ -31,7 +31,9 @@ import time
 import traceback
 from typing import List
 
-import benchlib as bl
+import _machine as mc
+import _planning as pl
+import _tables as tb
 import numpy as np
 
 from pfaco_ros.core.errors import PlanningError
@@ -46,7 +48,7 @@ PLANNER_NAMES = {'pfaco': 'PFACO', 'aco': 'ACO', 'astar': 'A*'}
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--data-dir', default=str(bl.MOVINGAI_DIR),
+    p.add_argument('--data-dir', default=str(pl.MOVINGAI_DIR),
                    help='folder with 2d/ and 3d/ (default: %(default)s)')
     p.add_argument('--maps', nargs='*', default=None,
                    help='only maps whose file name contains one of these (default: all)')
@@ -102,7 +104,7 @@ def run_map(map_file, scen_file, dims, args, planners, bar) -> dict:
     P = Planner(world)
     prep = time.perf_counter() - t0
     count = args.n2d if dims == 2 else args.n3d
-    chosen = bl.select_scenarios(load_scenarios(str(scen_file)), count)
+    chosen = pl.select_scenarios(load_scenarios(str(scen_file)), count)
     rows = []
     for k, sc in enumerate(chosen):
         start = np.asarray(sc.start, dtype=float)
@@ -124,7 +126,7 @@ def run_map(map_file, scen_file, dims, args, planners, bar) -> dict:
                 r = P.plan(start, goal, planner=planner, settings=settings,
                            seed=args.seed0 + k, time_budget=args.time_budget)
                 row[planner] = {'length': r.cell_length, 'time': r.planning_time,
-                                'colony': bl.colony_time(r), 'iterations': r.iterations,
+                                'colony': pl.colony_time(r), 'iterations': r.iterations,
                                 'stopped_by': r.stopped_by, 'error': None}
             except Exception as exc:  # noqa: B902 -- a crash is a result here, not an abort
                 kind = '' if isinstance(exc, PlanningError) else 'CRASH '
@@ -147,8 +149,8 @@ def run_map(map_file, scen_file, dims, args, planners, bar) -> dict:
     return info
 
 
-def summary_table(results, planners, args) -> bl.Table:
-    t = bl.Table(['map', 'size', 'free cells', 'planner', 'scenarios', 'success',
+def summary_table(results, planners, args) -> tb.Table:
+    t = tb.Table(['map', 'size', 'free cells', 'planner', 'scenarios', 'success',
                   'median length / optimal', 'max length / optimal', 'median time [s]',
                   'max time [s]'], title='Per map (length = cell-path length, time = planning '
                                          'time incl. field)')
@@ -160,9 +162,9 @@ def summary_table(results, planners, args) -> bl.Table:
         ok = sum(r['astar_ok'] for r in rows)
         t.add(res['map'], size, res['free'], f'A* (= optimal: {ok}/{len(rows)})', len(rows),
               f'{sum(r["astar"]["error"] is None for r in rows)}/{len(rows)}',
-              bl.fmt(bl.median(a_len), 4), bl.fmt(max(bl.finite(a_len), default=float('nan')), 4),
-              bl.fmt(bl.median([r['astar']['time'] for r in rows]), 4),
-              bl.fmt(max(bl.finite([r['astar']['time'] for r in rows]), default=float('nan')),
+              tb.fmt(tb.median(a_len), 4), tb.fmt(max(tb.finite(a_len), default=float('nan')), 4),
+              tb.fmt(tb.median([r['astar']['time'] for r in rows]), 4),
+              tb.fmt(max(tb.finite([r['astar']['time'] for r in rows]), default=float('nan')),
                      4))
         pooled['astar'].extend(rows)
         for p in planners:
@@ -170,30 +172,30 @@ def summary_table(results, planners, args) -> bl.Table:
             ratios = [r[p]['ratio'] for r in rows]
             times = [r[p]['time'] for r in rows]
             t.add('', '', '', PLANNER_NAMES[p], len(rows), f'{succ}/{len(rows)}',
-                  bl.fmt(bl.median(ratios), 4),
-                  bl.fmt(max(bl.finite(ratios), default=float('nan')), 4),
-                  bl.fmt(bl.median(times), 3),
-                  bl.fmt(max(bl.finite(times), default=float('nan')), 3))
+                  tb.fmt(tb.median(ratios), 4),
+                  tb.fmt(max(tb.finite(ratios), default=float('nan')), 4),
+                  tb.fmt(tb.median(times), 3),
+                  tb.fmt(max(tb.finite(times), default=float('nan')), 3))
             pooled[p].extend(rows)
     for p in planners:
         rows = pooled[p]
         ratios = [r[p]['ratio'] for r in rows]
         succ = sum(r[p]['error'] is None for r in rows)
         t.add('all maps', '', '', PLANNER_NAMES[p], len(rows), f'{succ}/{len(rows)}',
-              bl.fmt(bl.median(ratios), 4),
-              bl.fmt(max(bl.finite(ratios), default=float('nan')), 4),
-              bl.fmt(bl.median([r[p]['time'] for r in rows]), 3),
-              bl.fmt(max(bl.finite([r[p]['time'] for r in rows]), default=float('nan')), 3))
+              tb.fmt(tb.median(ratios), 4),
+              tb.fmt(max(tb.finite(ratios), default=float('nan')), 4),
+              tb.fmt(tb.median([r[p]['time'] for r in rows]), 3),
+              tb.fmt(max(tb.finite([r[p]['time'] for r in rows]), default=float('nan')), 3))
     t.note('Target (issue 3): PFACO 100% success and median length / optimal ≤ 1.05.')
     return t
 
 
-def detail_table(results, planners) -> bl.Table:
+def detail_table(results, planners) -> tb.Table:
     heads = ['map', '#', 'bucket', 'start', 'goal', 'optimal', 'A*']
     for p in planners:
         heads += [f'{PLANNER_NAMES[p]} length', f'{PLANNER_NAMES[p]} ratio',
                   f'{PLANNER_NAMES[p]} time [s]', f'{PLANNER_NAMES[p]} iterations']
-    t = bl.Table(heads, title='Every scenario')
+    t = tb.Table(heads, title='Every scenario')
     for res in results:
         for r in res['rows']:
             cells = [res['map'], r['index'], r['bucket'], str(tuple(r['start'])),
@@ -224,10 +226,10 @@ def main(argv=None) -> int:
     # Compile the kernels first, so the first timed scenario is fair.
     warm_up()
     print(f'{len(maps)} maps, {total} scenarios; planners A* + {", ".join(planners)}; '
-          + '; '.join(f'{PLANNER_NAMES[p]}: {bl.settings_diff(colony_settings(args, p))}'
+          + '; '.join(f'{PLANNER_NAMES[p]}: {pl.settings_diff(colony_settings(args, p))}'
                       for p in planners)
           + (f'; time budget {args.time_budget} s' if args.time_budget else ''))
-    bar = bl.progress(total=total, desc='scenarios')
+    bar = tb.progress(total=total, desc='scenarios')
     results = []
     for map_file, scen_file, dims in maps:
         results.append(run_map(map_file, scen_file, dims, args, planners, bar))
@@ -246,15 +248,15 @@ def main(argv=None) -> int:
               f'{r["astar"]["length"]!r} vs optimal {r["optimal"]!r} '
               f'({r["astar"]["error"] or "length differs"})')
     if args.out_md:
-        sets = '\n'.join(f'- {PLANNER_NAMES[p]}: `{bl.settings_summary(colony_settings(args, p))}`'
+        sets = '\n'.join(f'- {PLANNER_NAMES[p]}: `{pl.settings_summary(colony_settings(args, p))}`'
                          for p in planners)
-        prep = bl.Table(['map', 'size', 'free cells', 'load + Planner(world) [s]'],
+        prep = tb.Table(['map', 'size', 'free cells', 'load + Planner(world) [s]'],
                         title='Preparation')
         for res in results:
             prep.add(res['map'], 'x'.join(str(n) for n in res['shape']), res['free'],
                      f'{res["prep"]:.3f}')
         sections = [
-            f'Generated by `{bl.command_line()}`.',
+            f'Generated by `{mc.command_line()}`.',
             f'Scenarios: {args.n2d} per 2D map, {args.n3d} per 3D map, spread evenly over the '
             'difficulty buckets (first unused scenario of each chosen bucket). Lengths are '
             'cell-path lengths in cells; the optimum is the published one. Time budget per '
@@ -263,8 +265,8 @@ def main(argv=None) -> int:
             summary.markdown(2), prep.markdown(2), '## Settings\n\n' + sets,
             '<details><summary>Every scenario</summary>\n\n' + detail.markdown(2)
             + '\n\n</details>',
-            bl.machine_markdown()]
-        bl.write_markdown(args.out_md, 'Moving AI benchmark (generated)', sections)
+            mc.machine_markdown()]
+        tb.write_markdown(args.out_md, 'Moving AI benchmark (generated)', sections)
         print('markdown:', args.out_md)
     if mismatches:
         print(f'FAILED: A* differs from the published optimum in {len(mismatches)} scenarios')

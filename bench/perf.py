@@ -44,7 +44,10 @@ import sys
 import time
 from typing import Dict, List
 
-import benchlib as bl
+import _machine as mc
+import _ompl as om
+import _planning as pl
+import _tables as tb
 import numpy as np
 
 from pfaco_ros.core.errors import PlanningError
@@ -62,13 +65,13 @@ def parse_args(argv=None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--sections', default=','.join(SECTIONS),
                    help='comma list of %s (default: all)' % ', '.join(SECTIONS))
-    p.add_argument('--world', default=str(bl.PAPER_WORLD), help='paper world file')
+    p.add_argument('--world', default=str(pl.PAPER_WORLD), help='paper world file')
     p.add_argument('--runs', type=int, default=5, help='PFACO runs at the paper budget')
     p.add_argument('--ants', type=int, default=50, help='paper budget: ants (default 50)')
     p.add_argument('--iterations', type=int, default=50, help='paper budget: iterations')
     p.add_argument('--seed0', type=int, default=0, help='first seed')
     p.add_argument('--ompl-seeds', type=int, default=5, help='OMPL runs per planner')
-    p.add_argument('--ompl-planners', default=','.join(bl.OMPL_PLANNERS))
+    p.add_argument('--ompl-planners', default=','.join(om.OMPL_PLANNERS))
     p.add_argument('--ladder', type=float, nargs='+',
                    default=[0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0],
                    help='OMPL time limits tried in turn [s]')
@@ -87,7 +90,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--iterations-list', type=int, nargs='+', default=[10, 25, 50, 100, 200])
     p.add_argument('--repeats', type=int, default=3, help='repeats per point of the ant and '
                    'iteration scans (median)')
-    p.add_argument('--complex-map', default=str(bl.MOVINGAI_DIR / '3d' / 'Complex.3dmap'))
+    p.add_argument('--complex-map', default=str(pl.MOVINGAI_DIR / '3d' / 'Complex.3dmap'))
     p.add_argument('--complex-scenarios', type=int, default=5)
     p.add_argument('--complex-time-budget', type=float, default=None,
                    help='colony time budget per Complex scenario [s] (default: none)')
@@ -120,23 +123,23 @@ def paper_settings(args) -> Settings:
 
 
 # -------------------------------------------------------------------- paper
-def section_paper(P: Planner, args, shared: dict) -> List[bl.Table]:
+def section_paper(P: Planner, args, shared: dict) -> List[tb.Table]:
     """PFACO at the paper budget: colony time, first path, ant-steps/s; ACO and A* beside."""
     w = P.world
     start, goal = w.start, w.goal
     rec: Dict[str, list] = {k: [] for k in ('colony', 'first', 'plan', 'steps', 'rate',
                                             'setup', 'smooth_total', 'smooth_len', 'cell')}
     aco = {'colony': [], 'first': [], 'rate': []}
-    bar = bl.progress(total=2 * args.runs, desc='paper budget')
+    bar = tb.progress(total=2 * args.runs, desc='paper budget')
     for k in range(args.runs):
         seed = args.seed0 + k
         r = P.plan(start, goal, planner='pfaco', settings=paper_settings(args), seed=seed)
-        rec['colony'].append(bl.colony_time(r))
+        rec['colony'].append(pl.colony_time(r))
         rec['first'].append(r.first_path_time)
         rec['plan'].append(r.planning_time)
         rec['steps'].append(r.ant_steps)
         rec['rate'].append(r.ant_steps / r.planning_time)
-        rec['setup'].append(r.planning_time - bl.colony_time(r))
+        rec['setup'].append(r.planning_time - pl.colony_time(r))
         rec['cell'].append(r.cell_length)
         rs = P.plan(start, goal, planner='pfaco', settings=paper_settings(args), seed=seed,
                     smooth=True)
@@ -146,23 +149,23 @@ def section_paper(P: Planner, args, shared: dict) -> List[bl.Table]:
         ra = P.plan(start, goal, planner='aco',
                     settings=PAPER_ACO.replace(ants=args.ants, iterations=args.iterations),
                     seed=seed)
-        aco['colony'].append(bl.colony_time(ra))
+        aco['colony'].append(pl.colony_time(ra))
         aco['first'].append(ra.first_path_time)
         aco['rate'].append(ra.ant_steps / ra.planning_time)
         bar.update()
     bar.close()
     astar = [P.plan(start, goal, planner='astar') for _ in range(max(args.runs, 3))]
     shared['pfaco'] = rec
-    t = bl.Table(['measure', 'median', 'min', 'max', 'target (issue 6)', 'verdict'],
+    t = tb.Table(['measure', 'median', 'min', 'max', 'target (issue 6)', 'verdict'],
                  title=f'PFACO at the paper budget on {w.name} ({args.ants} ants x '
                        f'{args.iterations} iterations, {args.runs} runs)')
 
     def row(name, values, scale=1.0, digits=3, target=None):
-        a = bl.finite(values) * scale
+        a = tb.finite(values) * scale
         med = float(np.median(a)) if a.size else float('nan')
         verdict = '—' if target is None else ('PASS' if med <= target * scale else 'FAIL')
-        t.add(name, bl.fmt(med, digits), bl.fmt(float(a.min()) if a.size else None, digits),
-              bl.fmt(float(a.max()) if a.size else None, digits),
+        t.add(name, tb.fmt(med, digits), tb.fmt(float(a.min()) if a.size else None, digits),
+              tb.fmt(float(a.max()) if a.size else None, digits),
               '—' if target is None else f'≤ {target * scale:g}', verdict)
 
     row('colony wall time [s] (paper: 11.45 s)', rec['colony'], target=0.3)
@@ -183,42 +186,42 @@ def section_paper(P: Planner, args, shared: dict) -> List[bl.Table]:
 
 
 # --------------------------------------------------------------------- ompl
-def section_ompl(P: Planner, args, shared: dict) -> List[bl.Table]:
+def section_ompl(P: Planner, args, shared: dict) -> List[tb.Table]:
     """Time-to-equal-quality against PFACO's smoothed path."""
     if 'pfaco' not in shared:
         section_paper(P, args, shared)
     rec = shared['pfaco']
-    target = bl.median(rec['smooth_len']) * (1.0 + args.quality_tol)
-    t_pf = bl.median(rec['smooth_total'])
+    target = tb.median(rec['smooth_len']) * (1.0 + args.quality_tol)
+    t_pf = tb.median(rec['smooth_total'])
     w = P.world
-    t = bl.Table(['method', 'runs reaching ≤ target', 'median time to equal quality [s]',
+    t = tb.Table(['method', 'runs reaching ≤ target', 'median time to equal quality [s]',
                   'ratio to PFACO', 'median first solution [s]', 'notes'],
                  title=f'Time to equal quality on {w.name}: a path ≤ {target:.4f} m '
                        "(PFACO's median smoothed length)")
     t.add('PFACO + smoothing', f'{len(rec["smooth_len"])}/{len(rec["smooth_len"])}',
-          bl.fmt(t_pf, 3), '1.00', bl.fmt(bl.median(rec['first']), 4),
+          tb.fmt(t_pf, 3), '1.00', tb.fmt(tb.median(rec['first']), 4),
           f'{args.ants} ants x {args.iterations} iterations, planning time incl. smoothing')
     a = [P.plan(w.start, w.goal, planner='astar', smooth=True, seed=args.seed0)
          for _ in range(3)]
-    a_time, a_len = bl.median([x.planning_time for x in a]), a[0].length
+    a_time, a_len = tb.median([x.planning_time for x in a]), a[0].length
     reached = a_len <= target
-    t.add('A* + smoothing', f'{int(reached)}/1', bl.fmt(a_time if reached else None, 3),
-          bl.fmt(a_time / t_pf if reached else None, 2), bl.fmt(a_time, 4),
+    t.add('A* + smoothing', f'{int(reached)}/1', tb.fmt(a_time if reached else None, 3),
+          tb.fmt(a_time / t_pf if reached else None, 2), tb.fmt(a_time, 4),
           f'smoothed length {a_len:.4f} m' + ('' if reached else ': never reaches the target'))
-    note = bl.ompl_available()
+    note = om.ompl_available()
     if note:
         print(note)
         t.note(note)
         return [t]
     ladder = sorted(x for x in args.ladder if x <= args.ompl_max_time + 1e-12)
     planners = [x for x in args.ompl_planners.split(',') if x]
-    bar = bl.progress(total=len(planners) * args.ompl_seeds * (len(ladder) + 1), desc='OMPL')
+    bar = tb.progress(total=len(planners) * args.ompl_seeds * (len(ladder) + 1), desc='OMPL')
     for planner in planners:
         simp, raw, first = [], [], []
         for k in range(args.ompl_seeds):
             seed = args.seed0 + k + 1
             bar.set_postfix_str(f'{planner} seed {seed} raw')
-            r = bl.ompl_plan(P, w.start, w.goal, planner=planner, seed=seed,
+            r = om.ompl_plan(P, w.start, w.goal, planner=planner, seed=seed,
                              time_limit=args.ompl_max_time, target=target, simplify=False,
                              poll=True)
             raw.append(r['time_to_target'])
@@ -227,7 +230,7 @@ def section_ompl(P: Planner, args, shared: dict) -> List[bl.Table]:
             found = float('nan')
             for limit in ladder:
                 bar.set_postfix_str(f'{planner} seed {seed} {limit:g} s')
-                r = bl.ompl_plan(P, w.start, w.goal, planner=planner, seed=seed,
+                r = om.ompl_plan(P, w.start, w.goal, planner=planner, seed=seed,
                                  time_limit=limit)
                 bar.update()
                 if r['success'] and r['length'] <= target:
@@ -235,14 +238,14 @@ def section_ompl(P: Planner, args, shared: dict) -> List[bl.Table]:
                     bar.update(len(ladder) - ladder.index(limit) - 1)
                     break
             simp.append(found)
-        n_s, n_r = len(bl.finite(simp)), len(bl.finite(raw))
-        m_s, m_r = bl.median(simp), bl.median(raw)
-        t.add(f'OMPL {planner} + simplify', f'{n_s}/{args.ompl_seeds}', bl.fmt(m_s, 3),
-              bl.fmt(m_s / t_pf, 2), bl.fmt(bl.median(first), 4),
+        n_s, n_r = len(tb.finite(simp)), len(tb.finite(raw))
+        m_s, m_r = tb.median(simp), tb.median(raw)
+        t.add(f'OMPL {planner} + simplify', f'{n_s}/{args.ompl_seeds}', tb.fmt(m_s, 3),
+              tb.fmt(m_s / t_pf, 2), tb.fmt(tb.median(first), 4),
               f'first of the limits {", ".join(f"{x:g}" for x in ladder)} s whose simplified '
               'path reaches the target; time = solve + simplify')
-        t.add(f'OMPL {planner} raw', f'{n_r}/{args.ompl_seeds}', bl.fmt(m_r, 3),
-              bl.fmt(m_r / t_pf, 2), bl.fmt(bl.median(first), 4),
+        t.add(f'OMPL {planner} raw', f'{n_r}/{args.ompl_seeds}', tb.fmt(m_r, 3),
+              tb.fmt(m_r / t_pf, 2), tb.fmt(tb.median(first), 4),
               f'best cost polled every planner iteration, up to {args.ompl_max_time:g} s')
     bar.close()
     t.note('Medians over the runs that reached the target. OMPL checks states and motions '
@@ -293,7 +296,7 @@ def tiled_box_world(cells: float, *, tile: int, density: float, seed: int):
 
 def _scaling_child(cells: float, args) -> dict:
     """One world size, measured in a fresh (forked) process."""
-    with bl.PeakMemory() as mem:
+    with mc.PeakMemory() as mem:
         t0 = time.perf_counter()
         world, start, goal = tiled_box_world(cells, tile=args.tile, density=args.density,
                                              seed=args.seed0)
@@ -311,22 +314,22 @@ def _scaling_child(cells: float, args) -> dict:
     return {'cells': world.size, 'shape': world.shape, 'boxes': len(world.boxes),
             'free': world.free_count, 'build': build, 'prep': prep, 'build_peak': build_peak,
             'prep_peak': prep_peak, 'plan_peak': plan_peak, 'reset': mem.reset,
-            'setup': r.planning_time - bl.colony_time(r), 'colony': bl.colony_time(r),
+            'setup': r.planning_time - pl.colony_time(r), 'colony': pl.colony_time(r),
             'first_iter': float(per_it[0]) if per_it.size else float('nan'),
             'median_iter': float(np.median(per_it[1:])) if per_it.size > 1 else float('nan'),
             'mean_iter': float(el[-1] / el.size) if el.size else float('nan'),
             'cell_length': r.cell_length, 'steps': r.ant_steps}
 
 
-def section_scaling(P: Planner, args, shared: dict) -> List[bl.Table]:
+def section_scaling(P: Planner, args, shared: dict) -> List[tb.Table]:
     sizes = sorted(args.sizes)
     res = []
-    for cells in bl.progress(sizes, desc='world sizes'):
+    for cells in tb.progress(sizes, desc='world sizes'):
         try:
             res.append(run_child(_scaling_child, cells, args))
         except RuntimeError as exc:
             print(f'scaling {cells:g} cells failed:\n{exc}')
-    t = bl.Table(['cells', 'grid', 'boxes', 'World.from_boxes [s]', 'Planner(world) [s]',
+    t = tb.Table(['cells', 'grid', 'boxes', 'World.from_boxes [s]', 'Planner(world) [s]',
                   'peak after build + prep [MiB]', 'peak after plan [MiB]', 'field + setup [s]',
                   'first iteration [ms]', 'median iteration [ms]', 'cell length'],
                  title=f'World size (random boxes, {args.density:.0%} of each '
@@ -334,10 +337,10 @@ def section_scaling(P: Planner, args, shared: dict) -> List[bl.Table]:
                        f'{args.scale_iterations} iterations, fixed start-goal)')
     for r in res:
         t.add(f'{r["cells"]:.2e}', 'x'.join(map(str, r['shape'])), r['boxes'],
-              bl.fmt(r['build'], 3), bl.fmt(r['prep'], 3), bl.fmt(r['prep_peak'] / MIB, 1),
-              bl.fmt(r['plan_peak'] / MIB, 1), bl.fmt(r['setup'], 3),
-              bl.fmt(r['first_iter'] * 1e3, 2), bl.fmt(r['median_iter'] * 1e3, 2),
-              bl.fmt(r['cell_length'], 3))
+              tb.fmt(r['build'], 3), tb.fmt(r['prep'], 3), tb.fmt(r['prep_peak'] / MIB, 1),
+              tb.fmt(r['plan_peak'] / MIB, 1), tb.fmt(r['setup'], 3),
+              tb.fmt(r['first_iter'] * 1e3, 2), tb.fmt(r['median_iter'] * 1e3, 2),
+              tb.fmt(r['cell_length'], 3))
     t.note("Peak memory: the resident set size reached above the forked process's size at "
            'the start of the measurement (VmHWM after a reset through /proc/self/clear_refs). '
            'field + setup: planning time minus colony time (snapping, potential field, '
@@ -346,19 +349,19 @@ def section_scaling(P: Planner, args, shared: dict) -> List[bl.Table]:
         t.note('WARNING: the peak could not be reset; memory figures include the parent.')
     tables = [t]
     cells = [r['cells'] for r in res]
-    e = bl.Table(['quantity', 'exponent (log-log slope vs cells)', 'target (issue 6)'],
+    e = tb.Table(['quantity', 'exponent (log-log slope vs cells)', 'target (issue 6)'],
                  title='Measured exponents: world size')
-    e.add('World.from_boxes time', bl.fmt(bl.log_slope(cells, [r['build'] for r in res]), 2),
+    e.add('World.from_boxes time', tb.fmt(tb.log_slope(cells, [r['build'] for r in res]), 2),
           '—')
-    e.add('Planner(world) time', bl.fmt(bl.log_slope(cells, [r['prep'] for r in res]), 2),
+    e.add('Planner(world) time', tb.fmt(tb.log_slope(cells, [r['prep'] for r in res]), 2),
           '1 (linear); 10^7 cells ≤ 5 s')
-    e.add('peak memory after prep', bl.fmt(bl.log_slope(cells, [r['prep_peak'] for r in res]),
+    e.add('peak memory after prep', tb.fmt(tb.log_slope(cells, [r['prep_peak'] for r in res]),
                                            2), '10^7 cells ≤ 2 GiB')
-    e.add('field + setup per plan', bl.fmt(bl.log_slope(cells, [r['setup'] for r in res]), 2),
+    e.add('field + setup per plan', tb.fmt(tb.log_slope(cells, [r['setup'] for r in res]), 2),
           '—')
-    e.add('median iteration time', bl.fmt(bl.log_slope(cells, [r['median_iter'] for r in res]),
+    e.add('median iteration time', tb.fmt(tb.log_slope(cells, [r['median_iter'] for r in res]),
                                           2), '0 (independent of size)')
-    e.add('first iteration time', bl.fmt(bl.log_slope(cells, [r['first_iter'] for r in res]),
+    e.add('first iteration time', tb.fmt(tb.log_slope(cells, [r['first_iter'] for r in res]),
                                          2), '—')
     big = [r for r in res if r['cells'] >= 9.5e6]
     if big:
@@ -372,40 +375,40 @@ def section_scaling(P: Planner, args, shared: dict) -> List[bl.Table]:
     return tables
 
 
-def scan_budget(P: Planner, args) -> List[bl.Table]:
+def scan_budget(P: Planner, args) -> List[tb.Table]:
     """Colony time on paper_city against the number of ants and of iterations."""
     w = P.world
     points = [('ants', a, args.iterations) for a in args.ants_list]
     points += [('iterations', args.ants, n) for n in args.iterations_list]
-    bar = bl.progress(total=len(points) * args.repeats, desc='ants / iterations')
+    bar = tb.progress(total=len(points) * args.repeats, desc='ants / iterations')
     out = {'ants': [], 'iterations': []}
     for kind, ants, its in points:
         times, steps = [], []
         for k in range(args.repeats):
             r = P.plan(w.start, w.goal, planner='pfaco', seed=args.seed0 + k,
                        settings=Settings().replace(ants=ants, iterations=its))
-            times.append(bl.colony_time(r))
+            times.append(pl.colony_time(r))
             steps.append(r.ant_steps)
             bar.update()
-        out[kind].append((ants, its, bl.median(times), bl.median(steps)))
+        out[kind].append((ants, its, tb.median(times), tb.median(steps)))
     bar.close()
-    t = bl.Table(['scan', 'ants', 'iterations', 'colony time [s] (median)',
+    t = tb.Table(['scan', 'ants', 'iterations', 'colony time [s] (median)',
                   'per ant-iteration [µs]', 'ant steps (median)'],
                  title=f'Colony time against ants and iterations ({w.name}, '
                        f'{args.repeats} seeds per point)')
     for kind in ('ants', 'iterations'):
         for ants, its, tm, st in out[kind]:
-            t.add(kind, ants, its, bl.fmt(tm, 4), bl.fmt(tm / (ants * its) * 1e6, 1),
-                  bl.fmt(st, 0))
-    e = bl.Table(['quantity', 'exponent (log-log slope)'], title='Measured exponents: budget')
-    e.add('colony time vs ants', bl.fmt(bl.log_slope([x[0] for x in out['ants']],
+            t.add(kind, ants, its, tb.fmt(tm, 4), tb.fmt(tm / (ants * its) * 1e6, 1),
+                  tb.fmt(st, 0))
+    e = tb.Table(['quantity', 'exponent (log-log slope)'], title='Measured exponents: budget')
+    e.add('colony time vs ants', tb.fmt(tb.log_slope([x[0] for x in out['ants']],
                                                      [x[2] for x in out['ants']]), 2))
-    e.add('colony time vs iterations', bl.fmt(bl.log_slope([x[1] for x in out['iterations']],
+    e.add('colony time vs iterations', tb.fmt(tb.log_slope([x[1] for x in out['iterations']],
                                                            [x[2] for x in out['iterations']]),
                                               2))
-    e.add('ant steps vs ants', bl.fmt(bl.log_slope([x[0] for x in out['ants']],
+    e.add('ant steps vs ants', tb.fmt(tb.log_slope([x[0] for x in out['ants']],
                                                    [x[3] for x in out['ants']]), 2))
-    e.add('ant steps vs iterations', bl.fmt(bl.log_slope([x[1] for x in out['iterations']],
+    e.add('ant steps vs iterations', tb.fmt(tb.log_slope([x[1] for x in out['iterations']],
                                                          [x[3] for x in out['iterations']]),
                                             2))
     return [t, e]
@@ -414,7 +417,7 @@ def scan_budget(P: Planner, args) -> List[bl.Table]:
 # ------------------------------------------------------------------ complex
 def _complex_child(args) -> dict:
     scen_file = args.complex_map + '.3dscen'
-    with bl.PeakMemory() as mem:
+    with mc.PeakMemory() as mem:
         t0 = time.perf_counter()
         world = load_any(args.complex_map)
         load = time.perf_counter() - t0
@@ -422,7 +425,7 @@ def _complex_child(args) -> dict:
         P = Planner(world)
         prep = time.perf_counter() - t0
         prep_peak = mem.sample()
-        chosen = bl.select_scenarios(load_scenarios(scen_file), args.complex_scenarios)
+        chosen = pl.select_scenarios(load_scenarios(scen_file), args.complex_scenarios)
         rows = []
         for k, sc in enumerate(chosen):
             s, g = np.asarray(sc.start, float), np.asarray(sc.goal, float)
@@ -433,7 +436,7 @@ def _complex_child(args) -> dict:
                 r = P.plan(s, g, planner='pfaco', settings=paper_settings(args),
                            seed=args.seed0 + k, time_budget=args.complex_time_budget)
                 row.update(length=r.cell_length, plan=r.planning_time,
-                           colony=bl.colony_time(r), setup=r.planning_time - bl.colony_time(r),
+                           colony=pl.colony_time(r), setup=r.planning_time - pl.colony_time(r),
                            first=r.first_path_time, iterations=r.iterations,
                            stopped=r.stopped_by, error=None, peak=mem.sample())
             except PlanningError as exc:
@@ -447,38 +450,38 @@ def _complex_child(args) -> dict:
             'boxes': P.checker.box_count}
 
 
-def section_complex(P: Planner, args, shared: dict) -> List[bl.Table]:
+def section_complex(P: Planner, args, shared: dict) -> List[tb.Table]:
     if not os.path.exists(args.complex_map):
-        t = bl.Table(['skipped'], title='Moving AI Complex')
+        t = tb.Table(['skipped'], title='Moving AI Complex')
         t.add(f'{args.complex_map} not found')
         return [t]
     print(f'Complex: loading and running {args.complex_scenarios} scenarios in a child '
           'process ...')
     r = run_child(_complex_child, args)
-    t = bl.Table(['measure', 'value'], title=f'Moving AI {os.path.basename(args.complex_map)}')
+    t = tb.Table(['measure', 'value'], title=f'Moving AI {os.path.basename(args.complex_map)}')
     t.add('grid', 'x'.join(map(str, r['shape'])))
     t.add('free voxels', r['free'])
     t.add('fcl boxes (merged voxel runs)', r['boxes'])
-    t.add('load_3dmap [s]', bl.fmt(r['load'], 3))
-    t.add('Planner(world) [s]', bl.fmt(r['prep'], 3))
-    t.add('peak memory after load + prep [MiB]', bl.fmt(r['prep_peak'] / MIB, 1))
-    t.add('peak memory incl. the plans [MiB]', bl.fmt(r['peak'] / MIB, 1))
-    s = bl.Table(['#', 'bucket', 'optimal', 'A* [s]', 'PFACO length / optimal',
+    t.add('load_3dmap [s]', tb.fmt(r['load'], 3))
+    t.add('Planner(world) [s]', tb.fmt(r['prep'], 3))
+    t.add('peak memory after load + prep [MiB]', tb.fmt(r['prep_peak'] / MIB, 1))
+    t.add('peak memory incl. the plans [MiB]', tb.fmt(r['peak'] / MIB, 1))
+    s = tb.Table(['#', 'bucket', 'optimal', 'A* [s]', 'PFACO length / optimal',
                   'field + setup [s]', 'colony [s]', 'first path [s]', 'iterations'],
                  title=f'Complex: PFACO {args.ants} ants x {args.iterations} iterations'
                        + (f', budget {args.complex_time_budget} s'
                           if args.complex_time_budget else ''))
     for k, x in enumerate(r['rows']):
         stop = f' ({x["stopped"]})' if x['stopped'] else ''
-        s.add(k, x['bucket'], f'{x["optimal"]:.3f}', bl.fmt(x['astar_time'], 3),
-              x['error'] or bl.fmt(x['length'] / x['optimal'], 4), bl.fmt(x['setup'], 3),
-              bl.fmt(x['colony'], 3), bl.fmt(x['first'], 3), f'{x["iterations"]}{stop}')
+        s.add(k, x['bucket'], f'{x["optimal"]:.3f}', tb.fmt(x['astar_time'], 3),
+              x['error'] or tb.fmt(x['length'] / x['optimal'], 4), tb.fmt(x['setup'], 3),
+              tb.fmt(x['colony'], 3), tb.fmt(x['first'], 3), f'{x["iterations"]}{stop}')
     return [t, s]
 
 
 # --------------------------------------------------------------------- node
-def section_node(P: Planner, args, shared: dict) -> List[bl.Table]:
-    t = bl.Table(['conversion', 'size', 'median [ms]', 'min [ms]', 'target', 'verdict'],
+def section_node(P: Planner, args, shared: dict) -> List[tb.Table]:
+    t = tb.Table(['conversion', 'size', 'median [ms]', 'min [ms]', 'target', 'verdict'],
                  title='Node overhead: message conversions (pfaco_ros.conversions)')
     try:
         from pfaco_ros import conversions as conv
@@ -501,9 +504,9 @@ def section_node(P: Planner, args, shared: dict) -> List[bl.Table]:
         except Exception as exc:  # noqa: B902 -- the API is young: report, do not abort
             t.add(name, size, f'failed: {type(exc).__name__}: {exc}'[:120], '—', '—', '—')
             return None
-        med = bl.median(times) * 1e3
+        med = tb.median(times) * 1e3
         verdict = '—' if target_ms is None else ('PASS' if med <= target_ms else 'FAIL')
-        t.add(name, size, bl.fmt(med, 2), bl.fmt(min(times) * 1e3, 2),
+        t.add(name, size, tb.fmt(med, 2), tb.fmt(min(times) * 1e3, 2),
               '—' if target_ms is None else f'≤ {target_ms:g} ms', verdict)
         return med
 
@@ -551,7 +554,7 @@ def section_node(P: Planner, args, shared: dict) -> List[bl.Table]:
     return [t]
 
 
-def _publish_path(conv, path, stamp, t: bl.Table, reps: int) -> None:
+def _publish_path(conv, path, stamp, t: tb.Table, reps: int) -> None:
     """Time rclpy's publish() of a 1000-pose Path (RELIABLE, TRANSIENT_LOCAL, depth 1)."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     try:
@@ -579,7 +582,7 @@ def _publish_path(conv, path, stamp, t: bl.Table, reps: int) -> None:
             pub.publish(msg)
             times.append(time.perf_counter() - t0)
         t.add('publish nav_msgs/Path (rclpy, no subscriber)', '1000 poses',
-              bl.fmt(bl.median(times) * 1e3, 2), bl.fmt(min(times) * 1e3, 2), '—', '—')
+              tb.fmt(tb.median(times) * 1e3, 2), tb.fmt(min(times) * 1e3, 2), '—', '—')
     except Exception as exc:  # noqa: B902 -- DDS may be unavailable here: report it
         t.add(f'publish failed: {type(exc).__name__}: {exc}'[:120], '—', '—', '—', '—', '—')
     finally:
@@ -595,16 +598,16 @@ def _publish_path(conv, path, stamp, t: bl.Table, reps: int) -> None:
 def run_child(fn, *args):
     """Run a measurement in a forked process (own peak memory); collect garbage first."""
     gc.collect()
-    return bl.run_in_child(fn, *args, timeout=3600)
+    return mc.run_in_child(fn, *args, timeout=3600)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     world = load_world_file(args.world)
     P = Planner(world)
-    bl.warm_up(P)
+    pl.warm_up(P)
     print(f'sections: {", ".join(args.sections)}; PFACO settings: '
-          f'{bl.settings_diff(paper_settings(args))}')
+          f'{pl.settings_diff(paper_settings(args))}')
     shared: dict = {}
     funcs = {'paper': section_paper, 'ompl': section_ompl, 'scaling': section_scaling,
              'complex': section_complex, 'node': section_node}
@@ -620,10 +623,10 @@ def main(argv=None) -> int:
         md.append(f'## {name}\n\n' + '\n\n'.join(tab.markdown(3) for tab in tables))
     print(f'\ntotal {time.perf_counter() - t_start:.1f} s')
     if args.out_md:
-        head = (f'Generated by `{bl.command_line()}`. PFACO settings: '
-                f'`{bl.settings_summary(paper_settings(args))}`.')
-        bl.write_markdown(args.out_md, 'Performance (generated)',
-                          [head] + md + [bl.machine_markdown()])
+        head = (f'Generated by `{mc.command_line()}`. PFACO settings: '
+                f'`{pl.settings_summary(paper_settings(args))}`.')
+        tb.write_markdown(args.out_md, 'Performance (generated)',
+                          [head] + md + [mc.machine_markdown()])
         print('markdown:', args.out_md)
     return 0
 

@@ -32,12 +32,15 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import sys
 import tempfile
 import time
 from typing import Dict, List, Tuple
 
-import benchlib as bl
+import _machine as mc
+import _planning as pl
+import _tables as tb
 import numpy as np
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.movingai import load_any, load_scenarios
@@ -47,7 +50,7 @@ from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import load_world_file, World
 from scipy import ndimage
 
-SHARED = bl.REPO.parents[1] / 'shared' / 'benchmarks'
+SHARED = mc.REPO.parents[1] / 'shared' / 'benchmarks'
 MAPS = ('depot', 'tb3_sandbox', 'warehouse', 'geb079', 'simple', 'complex')
 #: robot_radius of the 2D maps [m] (issue 10: a small robot on a Nav2 map).
 ROBOT_RADIUS_2D = 0.2
@@ -132,8 +135,8 @@ def warehouse_files(folder: str) -> str:
 
     occ = warehouse_grid()
     img = np.where(occ.T[::-1], 0, 254).astype(np.uint8)     # row 0 at the top
-    Image.fromarray(img).save(str(bl.Path(folder) / 'warehouse.pgm'))
-    path = bl.Path(folder) / 'warehouse.yaml'
+    Image.fromarray(img).save(str(Path(folder) / 'warehouse.pgm'))
+    path = Path(folder) / 'warehouse.yaml'
     path.write_text('image: warehouse.pgm\nmode: trinary\nresolution: 0.03\n'
                     'origin: [0.0, 0.0, 0]\nnegate: 0\noccupied_thresh: 0.65\n'
                     'free_thresh: 0.25\n', encoding='utf-8')
@@ -209,7 +212,7 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
     """Plan every pair with A* and each preset; return per-method records."""
     out: Dict[str, list] = {'astar': []}
     out.update({p: [] for p in presets})
-    bar = bl.progress(total=len(pairs) * (1 + len(presets)), desc=planner.world.name)
+    bar = tb.progress(total=len(pairs) * (1 + len(presets)), desc=planner.world.name)
     for k, (a, b) in enumerate(pairs):
         ref = planner.plan(a, b, planner='astar', smooth=True, time_budget=NODE_BUDGET)
         opt = ref.grid_length
@@ -274,12 +277,12 @@ def node_pairs(yaml_path: str, pairs, seed: int) -> list:
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:
     """Plan Moving AI 3D scenarios: first plan (field included), ratio to the optimum."""
-    path = bl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'
+    path = pl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'
     t0 = time.perf_counter()
     world = load_any(str(path))
     planner = Planner(world)
     prep = time.perf_counter() - t0
-    scen = bl.select_scenarios(load_scenarios(str(path) + '.3dscen'), args.scenarios)
+    scen = pl.select_scenarios(load_scenarios(str(path) + '.3dscen'), args.scenarios)
     out: Dict[str, list] = {'astar': []}
     out.update({p: [] for p in args.presets})
     first = {}
@@ -297,19 +300,19 @@ def run_movingai(name: str, args) -> Tuple[dict, dict]:
             out[name_p].append(dict(ok=True, time=r.planning_time, smooth=np.nan,
                                     raw=r.cell_length / opt, stop=r.stopped_by))
     info = {'cells': world.size, 'prep': prep, 'first': first,
-            'peak_mib': bl.rss_bytes('VmHWM') / 2 ** 20}
+            'peak_mib': mc.rss_bytes('VmHWM') / 2 ** 20}
     return out, info
 
 
 def _ratio(vals, fn) -> str:
-    v = bl.finite(vals)
-    return bl.fmt(float(fn(v)), 4) if v.size else '—'
+    v = tb.finite(vals)
+    return tb.fmt(float(fn(v)), 4) if v.size else '—'
 
 
 def table(name: str, kind: str, world: World, records: Dict[str, list], extra: str = ''
-          ) -> bl.Table:
+          ) -> tb.Table:
     t_med, t_max, s_max, r_med, r_max = TARGETS[kind]
-    t = bl.Table(['method', 'success', 'time median [s]', 'time max [s]', 'smoothed / opt '
+    t = tb.Table(['method', 'success', 'time median [s]', 'time max [s]', 'smoothed / opt '
                   'median', 'smoothed / opt max', 'grid / opt median', 'grid / opt max',
                   'cut short'],
                  title=f'{name}: {"x".join(map(str, world.shape))} cells at '
@@ -319,8 +322,8 @@ def table(name: str, kind: str, world: World, records: Dict[str, list], extra: s
             continue
         times = [r['time'] for r in recs]
         ok = sum(r['ok'] for r in recs)
-        t.add(method, f'{ok}/{len(recs)}', bl.fmt(bl.median(times), 3),
-              bl.fmt(max(times), 3), _ratio([r['smooth'] for r in recs], np.median),
+        t.add(method, f'{ok}/{len(recs)}', tb.fmt(tb.median(times), 3),
+              tb.fmt(max(times), 3), _ratio([r['smooth'] for r in recs], np.median),
               _ratio([r['smooth'] for r in recs], np.max),
               _ratio([r['raw'] for r in recs], np.median),
               _ratio([r['raw'] for r in recs], np.max),
@@ -337,14 +340,14 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     print(f'kernels compiled or loaded in {warm_up():.2f} s')
     rng = np.random.default_rng(args.seed)
-    tables: List[bl.Table] = []
+    tables: List[tb.Table] = []
     tmp = tempfile.mkdtemp(prefix='realmaps-')
     t_start = time.perf_counter()
     for name in args.maps:
         t0 = time.perf_counter()
         if name in ('simple', 'complex'):
             records, info = run_movingai(name, args)
-            world = load_any(str(bl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'))
+            world = load_any(str(pl.MOVINGAI_DIR / '3d' / f'{name.capitalize()}.3dmap'))
             first = ', '.join(f'{k} {v:.2f} s' for k, v in info['first'].items())
             tab = table(name, 'movingai', world, records,
                         f'; load + prepare {info["prep"]:.2f} s; first plan incl. load: '
@@ -352,13 +355,13 @@ def main(argv=None) -> int:
             tab.note('Moving AI: ratios are the cell-path length to the published optimum.')
         else:
             if name == 'geb079':
-                world, free = _octomap(str(bl.Path(args.data) / 'octomap' / 'geb079.bt'), 0.25)
+                world, free = _octomap(str(Path(args.data) / 'octomap' / 'geb079.bt'), 0.25)
                 kind, n, dist = 'octomap', args.octomap_pairs, 10.0
                 # Corridor pairs: both ends well inside the observed free space.
                 free = ndimage.binary_erosion(free, iterations=1)
             else:
                 yaml_path = (warehouse_files(tmp) if name == 'warehouse' else
-                             str(bl.Path(args.data) / 'nav2' / f'{name}.yaml'))
+                             str(Path(args.data) / 'nav2' / f'{name}.yaml'))
                 world, free = _map_server(yaml_path, ROBOT_RADIUS_2D)
                 kind, n, dist = '2d', args.pairs, 5.0
             t1 = time.perf_counter()
@@ -381,12 +384,12 @@ def main(argv=None) -> int:
         tables.append(tab)
     print(f'\ntotal {time.perf_counter() - t_start:.1f} s')
     if args.out_md:
-        head = (f'Generated by `{bl.command_line()}`. Wall time of `Planner.plan` (smoothing '
+        head = (f'Generated by `{mc.command_line()}`. Wall time of `Planner.plan` (smoothing '
                 f"on, budget {NODE_BUDGET} s, as the node's defaults); opt = A* grid length "
                 'on the same graph. Presets: ' + '; '.join(
-                    f'{p}: {bl.settings_diff(PRESETS[p])}' for p in args.presets) + '.')
-        bl.write_markdown(args.out_md, 'Real maps (generated)',
-                          [head] + [tab.markdown(3) for tab in tables] + [bl.machine_markdown()])
+                    f'{p}: {pl.settings_diff(PRESETS[p])}' for p in args.presets) + '.')
+        tb.write_markdown(args.out_md, 'Real maps (generated)',
+                          [head] + [tab.markdown(3) for tab in tables] + [mc.machine_markdown()])
         print('markdown:', args.out_md)
     return 0
 

@@ -30,7 +30,10 @@ import sys
 from typing import Dict, List
 import warnings
 
-import benchlib as bl
+import _machine as mc
+import _ompl as om
+import _planning as pl
+import _tables as tb
 import numpy as np
 
 from pfaco_ros.core.errors import PlanningError
@@ -42,7 +45,7 @@ from pfaco_ros.core.world import load_world_file
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--world', default=str(bl.PAPER_WORLD),
+    p.add_argument('--world', default=str(pl.PAPER_WORLD),
                    help='world file (default: %(default)s)')
     p.add_argument('--seeds', type=int, default=20, help='colony runs per variant (default 20)')
     p.add_argument('--seed0', type=int, default=0, help='first seed (runs use seed0 .. seed0+N-1)')
@@ -57,7 +60,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="OMPL time limits [s]; 'auto' = PFACO's median colony time "
                         '(default: auto 2)')
     p.add_argument('--ompl-seeds', type=int, default=5, help='OMPL runs per planner and time')
-    p.add_argument('--ompl-planners', default=','.join(bl.OMPL_PLANNERS),
+    p.add_argument('--ompl-planners', default=','.join(om.OMPL_PLANNERS),
                    help='comma list of OMPL geometric planners (default %(default)s)')
     p.add_argument('--no-ompl', action='store_true', help='skip the OMPL rows')
     p.add_argument('--near', type=float, default=1.05,
@@ -104,7 +107,7 @@ def run_colonies(P: Planner, start, goal, runs: List[tuple], args) -> Dict[str, 
     """Run every variant for every seed; return per-variant lists of measurements."""
     boxes = P.world.obstacle_boxes()
     out = {}
-    bar = bl.progress(total=len(runs) * args.seeds, desc='colonies')
+    bar = tb.progress(total=len(runs) * args.seeds, desc='colonies')
     for label, algo, settings in runs:
         rec = {k: [] for k in ('cell', 'grid', 'smooth', 'cost_grid', 'cost_smooth', 'conv',
                                'colony', 'total', 'first', 'steps', 'curve', 'iter_best',
@@ -124,13 +127,13 @@ def run_colonies(P: Planner, start, goal, runs: List[tuple], args) -> Dict[str, 
             rec['cell'].append(r.cell_length)
             rec['grid'].append(r.grid_length)
             rec['smooth'].append(r.length if not args.no_smooth else float('nan'))
-            rec['cost_grid'].append(bl.path_cost(r.grid_path, boxes, eta=args.cost_eta,
+            rec['cost_grid'].append(pl.path_cost(r.grid_path, boxes, eta=args.cost_eta,
                                                  rho0=args.cost_rho0))
-            rec['cost_smooth'].append(bl.path_cost(r.path, boxes, eta=args.cost_eta,
+            rec['cost_smooth'].append(pl.path_cost(r.path, boxes, eta=args.cost_eta,
                                                    rho0=args.cost_rho0)
                                       if not args.no_smooth else float('nan'))
             rec['conv'].append(r.convergence_iteration(0.01))
-            rec['colony'].append(bl.colony_time(r))
+            rec['colony'].append(pl.colony_time(r))
             rec['total'].append(r.planning_time)
             rec['first'].append(r.first_path_time)
             rec['steps'].append(r.ant_steps)
@@ -170,11 +173,11 @@ def run_astar(P: Planner, start, goal, args) -> dict:
               for _ in range(args.astar_repeats)]
     r, s = raw[0], smooth[0]
     return {'cell': r.cell_length, 'grid': r.grid_length, 'smooth': s.length,
-            'cost_grid': bl.path_cost(r.grid_path, boxes, eta=args.cost_eta,
+            'cost_grid': pl.path_cost(r.grid_path, boxes, eta=args.cost_eta,
                                       rho0=args.cost_rho0),
-            'cost_smooth': bl.path_cost(s.path, boxes, eta=args.cost_eta, rho0=args.cost_rho0),
-            'time': bl.median([x.planning_time for x in raw]),
-            'time_smooth': bl.median([x.planning_time for x in smooth]),
+            'cost_smooth': pl.path_cost(s.path, boxes, eta=args.cost_eta, rho0=args.cost_rho0),
+            'time': tb.median([x.planning_time for x in raw]),
+            'time_smooth': tb.median([x.planning_time for x in smooth]),
             'grid_path': r.grid_path, 'path': s.path}
 
 
@@ -182,13 +185,13 @@ def run_ompl(P: Planner, start, goal, times: List[float], args) -> List[dict]:
     """OMPL runs: one dict per (planner, time limit) with the list of run results."""
     planners = [x for x in args.ompl_planners.split(',') if x]
     rows = []
-    bar = bl.progress(total=len(planners) * len(times) * args.ompl_seeds, desc='OMPL')
+    bar = tb.progress(total=len(planners) * len(times) * args.ompl_seeds, desc='OMPL')
     for planner in planners:
         for t in times:
             runs = []
             for k in range(args.ompl_seeds):
                 bar.set_postfix_str(f'{planner} {t:.3g} s seed {args.seed0 + k}')
-                runs.append(bl.ompl_plan(P, start, goal, planner=planner, time_limit=t,
+                runs.append(om.ompl_plan(P, start, goal, planner=planner, time_limit=t,
                                          seed=args.seed0 + k + 1))
                 bar.update()
             rows.append({'planner': planner, 'time': t, 'runs': runs})
@@ -196,8 +199,8 @@ def run_ompl(P: Planner, start, goal, times: List[float], args) -> List[dict]:
     return rows
 
 
-def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
-    t = bl.Table(['method', 'success', 'cell length [m]', 'unsmoothed length [m]',
+def build_table(colonies, astar, ompl_rows, args, boxes) -> tb.Table:
+    t = tb.Table(['method', 'success', 'cell length [m]', 'unsmoothed length [m]',
                   'smoothed length [m]', 'cost (unsmoothed)', 'cost (smoothed)',
                   'convergence iteration', f'iteration to ≤ {args.near:g} × A* (runs)',
                   'duration [s]'],
@@ -205,26 +208,26 @@ def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
                        f'{args.iterations} iterations, {args.seeds} seeds (mean ± sd)')
     for label, rec in colonies.items():
         near = [near_iteration(c, args.near * astar['cell']) for c in rec['curve']]
-        t.add(label, f'{len(rec["cell"])}/{args.seeds}', bl.mean_sd(rec['cell']),
-              bl.mean_sd(rec['grid']), bl.mean_sd(rec['smooth']),
-              bl.mean_sd(rec['cost_grid'], 2), bl.mean_sd(rec['cost_smooth'], 2),
-              bl.mean_sd(rec['conv'], 1),
-              f'{bl.mean_sd(near, 1)} ({len(bl.finite(near))}/{len(near)})',
-              bl.mean_sd(rec['colony'], 3))
-    t.add('A* (grid optimum)', '1/1', bl.fmt(astar['cell']), bl.fmt(astar['grid']), '—',
-          bl.fmt(astar['cost_grid'], 2), '—', '—', '—', bl.fmt(astar['time'], 4))
-    t.add('A* + smoothing', '1/1', bl.fmt(astar['cell']), bl.fmt(astar['grid']),
-          bl.fmt(astar['smooth']), bl.fmt(astar['cost_grid'], 2),
-          bl.fmt(astar['cost_smooth'], 2), '—', '—', bl.fmt(astar['time_smooth'], 4))
+        t.add(label, f'{len(rec["cell"])}/{args.seeds}', tb.mean_sd(rec['cell']),
+              tb.mean_sd(rec['grid']), tb.mean_sd(rec['smooth']),
+              tb.mean_sd(rec['cost_grid'], 2), tb.mean_sd(rec['cost_smooth'], 2),
+              tb.mean_sd(rec['conv'], 1),
+              f'{tb.mean_sd(near, 1)} ({len(tb.finite(near))}/{len(near)})',
+              tb.mean_sd(rec['colony'], 3))
+    t.add('A* (grid optimum)', '1/1', tb.fmt(astar['cell']), tb.fmt(astar['grid']), '—',
+          tb.fmt(astar['cost_grid'], 2), '—', '—', '—', tb.fmt(astar['time'], 4))
+    t.add('A* + smoothing', '1/1', tb.fmt(astar['cell']), tb.fmt(astar['grid']),
+          tb.fmt(astar['smooth']), tb.fmt(astar['cost_grid'], 2),
+          tb.fmt(astar['cost_smooth'], 2), '—', '—', tb.fmt(astar['time_smooth'], 4))
     for row in ompl_rows:
         runs = row['runs']
         ok = [r for r in runs if r['success']]
-        costs = [bl.path_cost(r['path'], boxes, eta=args.cost_eta, rho0=args.cost_rho0)
+        costs = [pl.path_cost(r['path'], boxes, eta=args.cost_eta, rho0=args.cost_rho0)
                  for r in ok]
         t.add(f'OMPL {row["planner"]} @ {row["time"]:.3g} s', f'{len(ok)}/{len(runs)}', '—',
-              bl.mean_sd([r['raw_length'] for r in ok]), bl.mean_sd([r['length'] for r in ok]),
-              '—', bl.mean_sd(costs, 2), '—', '—',
-              bl.mean_sd([r['solve_time'] for r in runs], 3))
+              tb.mean_sd([r['raw_length'] for r in ok]), tb.mean_sd([r['length'] for r in ok]),
+              '—', tb.mean_sd(costs, 2), '—', '—',
+              tb.mean_sd([r['solve_time'] for r in runs], 3))
     t.note('cell length: the path through cell centres (comparable to A* and the Moving AI '
            'optima); unsmoothed: the grid path with the exact start and goal joined (for OMPL: '
            'the raw solution); smoothed: after fcl-checked shortcutting (OMPL: '
@@ -239,34 +242,34 @@ def build_table(colonies, astar, ompl_rows, args, boxes) -> bl.Table:
     return t
 
 
-def build_timing_table(colonies, astar, ompl_rows) -> bl.Table:
-    t = bl.Table(['method', 'colony / solve [s] (median)', 'total incl. field + smoothing [s]',
+def build_timing_table(colonies, astar, ompl_rows) -> tb.Table:
+    t = tb.Table(['method', 'colony / solve [s] (median)', 'total incl. field + smoothing [s]',
                   'first complete path [ms]', 'ant steps (median)'],
                  title='Timing (medians; noisy on a shared machine)')
     for label, rec in colonies.items():
-        t.add(label, bl.fmt(bl.median(rec['colony']), 3), bl.fmt(bl.median(rec['total']), 3),
-              bl.fmt(bl.median(rec['first']) * 1e3, 1), bl.fmt(bl.median(rec['steps']), 0))
-    t.add('A*', bl.fmt(astar['time'], 4), bl.fmt(astar['time_smooth'], 4), '—', '—')
+        t.add(label, tb.fmt(tb.median(rec['colony']), 3), tb.fmt(tb.median(rec['total']), 3),
+              tb.fmt(tb.median(rec['first']) * 1e3, 1), tb.fmt(tb.median(rec['steps']), 0))
+    t.add('A*', tb.fmt(astar['time'], 4), tb.fmt(astar['time_smooth'], 4), '—', '—')
     for row in ompl_rows:
         runs = row['runs']
         t.add(f'OMPL {row["planner"]} @ {row["time"]:.3g} s',
-              bl.fmt(bl.median([r['solve_time'] for r in runs]), 3),
-              bl.fmt(bl.median([r['solve_time'] + r['simplify_time'] for r in runs]), 3),
+              tb.fmt(tb.median([r['solve_time'] for r in runs]), 3),
+              tb.fmt(tb.median([r['solve_time'] + r['simplify_time'] for r in runs]), 3),
               '—', '—')
     return t
 
 
-def paper_table() -> bl.Table:
-    t = bl.Table(['method', 'path length', 'cost', 'duration [s]'],
+def paper_table() -> tb.Table:
+    t = tb.Table(['method', 'path length', 'cost', 'duration [s]'],
                  title="The paper's Table I (MATLAB R2016a, Core i7; its cost is undefined)")
-    for name, (length, cost, dur) in bl.PAPER_TABLE_I.items():
+    for name, (length, cost, dur) in pl.PAPER_TABLE_I.items():
         t.add(name, f'{length:.3f}', f'{cost:.3f}', f'{dur:.2f}')
     return t
 
 
-def targets(colonies, astar, ompl_rows, args) -> bl.Table:
+def targets(colonies, astar, ompl_rows, args) -> tb.Table:
     """Evaluate the quality targets of issue 3 on this run."""
-    t = bl.Table(['target (issue 3)', 'measured', 'verdict'], title='Quality targets')
+    t = tb.Table(['target (issue 3)', 'measured', 'verdict'], title='Quality targets')
     opt = astar['cell']
     aco = next((r for k, r in colonies.items() if r['algo'] == 'aco'), None)
     pf_label = next((k for k in colonies if k.startswith('PFACO (Settings')), None)
@@ -294,15 +297,15 @@ def targets(colonies, astar, ompl_rows, args) -> bl.Table:
         t.add('PFACO convergence iteration ≥ 30% earlier than ACO (paper: ~40%)',
               f'{c_pf:.1f} vs {c_aco:.1f}: {early * 100:.1f}% earlier',
               verdict(early >= 0.30 if math.isfinite(early) else None))
-    sm = bl.finite(pf['smooth'])
+    sm = tb.finite(pf['smooth'])
     if sm.size:
         m_s = float(np.mean(sm))
         t.add('smoothed PFACO no longer than the grid optimum', f'{m_s:.4f} vs {opt:.4f} m',
               verdict(m_s <= opt))
         longest = sorted(ompl_rows, key=lambda r: -r['time'])[:1]
         two = [r for r in ompl_rows if abs(r['time'] - 2.0) < 1e-9] or longest
-        best = [(float(np.mean(bl.finite([x['length'] for x in r['runs']]))), r)
-                for r in two if bl.finite([x['length'] for x in r['runs']]).size]
+        best = [(float(np.mean(tb.finite([x['length'] for x in r['runs']]))), r)
+                for r in two if tb.finite([x['length'] for x in r['runs']]).size]
         if best:
             b, row = min(best, key=lambda x: x[0])
             when = f'{row["time"]:.3g}'
@@ -314,12 +317,12 @@ def targets(colonies, astar, ompl_rows, args) -> bl.Table:
     return t
 
 
-def comparisons(colonies) -> bl.Table:
+def comparisons(colonies) -> tb.Table:
     """Every PFACO variant against every ACO variant: length gain and earlier convergence."""
-    t = bl.Table(['PFACO variant', 'ACO variant', 'mean cell length', 'shorter by',
+    t = tb.Table(['PFACO variant', 'ACO variant', 'mean cell length', 'shorter by',
                   'convergence iteration', 'earlier by'],
                  title='PFACO against each ACO baseline (same budget)')
-    for pl, pf in colonies.items():
+    for pn, pf in colonies.items():
         if pf['algo'] != 'pfaco' or not pf['cell']:
             continue
         for al, ac in colonies.items():
@@ -327,7 +330,7 @@ def comparisons(colonies) -> bl.Table:
                 continue
             lp, la = float(np.mean(pf['cell'])), float(np.mean(ac['cell']))
             cp, ca = float(np.mean(pf['conv'])), float(np.mean(ac['conv']))
-            t.add(pl, al, f'{lp:.2f} vs {la:.2f} m', f'{(1 - lp / la) * 100:.1f}%',
+            t.add(pn, al, f'{lp:.2f} vs {la:.2f} m', f'{(1 - lp / la) * 100:.1f}%',
                   f'{cp:.1f} vs {ca:.1f}', f'{(1 - cp / ca) * 100:.1f}%' if ca > 0 else '—')
     return t
 
@@ -437,7 +440,7 @@ def main(argv=None) -> int:
     print(f'world {world.name}: {world.shape} cells of {world.resolution} m, '
           f'{world.free_count} free, robot_radius {world.robot_radius} m, '
           f'start {start.tolist()} goal {goal.tolist()}; prepared in {P.setup_time:.3f} s')
-    bl.warm_up(P)
+    pl.warm_up(P)
     runs = variants([v for v in args.variants.split(',') if v], args.ants, args.iterations)
     colonies = run_colonies(P, start, goal, runs, args)
     astar = run_astar(P, start, goal, args)
@@ -446,10 +449,10 @@ def main(argv=None) -> int:
     if args.no_ompl:
         ompl_note = 'OMPL rows skipped (--no-ompl).'
     else:
-        ompl_note = bl.ompl_available()
+        ompl_note = om.ompl_available()
     if ompl_note is None:
         pf = next((r for k, r in colonies.items() if k.startswith('PFACO (Settings')), None)
-        auto = bl.median(pf['colony']) if pf else float('nan')
+        auto = tb.median(pf['colony']) if pf else float('nan')
         times = []
         for x in args.ompl_time:
             v = auto if x == 'auto' else float(x)
@@ -468,7 +471,7 @@ def main(argv=None) -> int:
         print()
         print(tab.text())
     print()
-    print(bl.cost_definition(args.cost_eta, args.cost_rho0))
+    print(pl.cost_definition(args.cost_eta, args.cost_rho0))
     failures = [f'{label}: {f}' for label, rec in colonies.items() for f in rec['failures']]
     for f in failures:
         print('FAILED run:', f)
@@ -484,7 +487,7 @@ def main(argv=None) -> int:
         print('figures:', ', '.join(figs))
     if args.out_md:
         md_dir = os.path.dirname(os.path.abspath(args.out_md))
-        settings_lines = '\n'.join(f'- {label}: `{bl.settings_summary(rec["settings"])}`'
+        settings_lines = '\n'.join(f'- {label}: `{pl.settings_summary(rec["settings"])}`'
                                    for label, rec in colonies.items())
         ompl_md = ('OMPL: ' + ompl_note) if ompl_note else (
             'OMPL 2.0.1 (Python bindings): `RealVectorStateSpace` on the world bounds, '
@@ -495,13 +498,13 @@ def main(argv=None) -> int:
             f'with `RNG.setSeed(seed)`; {args.ompl_seeds} seeds per planner and time. Its '
             'collision checks are Python callbacks, which slows OMPL compared with C++.')
         sections = [
-            f'Generated by `{bl.command_line()}`.',
+            f'Generated by `{mc.command_line()}`.',
             f'World `{world.name}`: {world.shape} cells of {world.resolution} m, '
             f'robot_radius {world.robot_radius} m, start {start.tolist()}, goal '
             f'{goal.tolist()}. Seeds {args.seed0}..{args.seed0 + args.seeds - 1}.',
             table.markdown(2), timing.markdown(2), ptab.markdown(2), goals.markdown(2),
             pairs.markdown(2),
-            '## Definitions\n\n' + bl.cost_definition(args.cost_eta, args.cost_rho0) + '\n\n'
+            '## Definitions\n\n' + pl.cost_definition(args.cost_eta, args.cost_rho0) + '\n\n'
             + ompl_md,
             '## Settings\n\n' + settings_lines,
         ]
@@ -510,8 +513,8 @@ def main(argv=None) -> int:
         if figs:
             sections.append('## Figures\n\n' + '\n\n'.join(
                 f'![{os.path.basename(f)}]({os.path.relpath(f, md_dir)})' for f in figs))
-        sections.append(bl.machine_markdown())
-        bl.write_markdown(args.out_md, 'Reproduction of the paper (generated)', sections)
+        sections.append(mc.machine_markdown())
+        tb.write_markdown(args.out_md, 'Reproduction of the paper (generated)', sections)
         print('markdown:', args.out_md)
     return 0
 

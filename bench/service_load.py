@@ -26,7 +26,9 @@ import threading
 import time
 from typing import List, Optional
 
-from benchlib import command_line, PAPER_WORLD, Table
+from _machine import command_line
+from _planning import PAPER_WORLD
+from _tables import Table
 import numpy as np
 from soak import Client, node_executable, NodeProcess
 

@@ -46,7 +46,8 @@ import threading
 import time
 from typing import Dict, List, Optional
 
-from benchlib import command_line, progress, Table
+from _machine import command_line
+from _tables import progress, Table
 from soak import node_executable
 
 KINDS = ('SIGINT python', 'SIGTERM python', 'SIGINT bash &', 'SIGTERM bash &')

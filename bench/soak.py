@@ -40,7 +40,8 @@ import threading
 import time
 from typing import Dict, List, Optional, Tuple
 
-from benchlib import command_line, fmt_time, machine_description, progress, Table
+from _machine import command_line, machine_description
+from _tables import fmt_time, progress, Table
 import numpy as np
 
 DIAGNOSTICS_DEPTH = 1000

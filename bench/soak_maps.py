@@ -32,7 +32,7 @@ import sys
 import time
 from typing import Dict, List, Optional
 
-from benchlib import fmt_time, progress, Table
+from _tables import fmt_time, progress, Table
 import numpy as np
 from soak import add_soak_arguments, Client, node_executable, node_sample, NodeProcess, report
 

@@ -33,7 +33,8 @@ import threading
 import time
 from typing import List, Optional
 
-from benchlib import command_line, progress, Table
+from _machine import command_line
+from _tables import progress, Table
 import numpy as np
 from soak import Client, node_executable, NodeProcess, reachable_points
 

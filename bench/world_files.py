@@ -30,7 +30,8 @@ import tempfile
 import threading
 import time
 
-import benchlib as bl
+import _machine as mc
+import _tables as tb
 
 from pfaco_ros.core.movingai import load_any
 from pfaco_ros.core.world import load_world_file
@@ -46,9 +47,9 @@ REAL = [('nav2/depot.yaml', {'robot_radius': 0.3}),
         ('octomap/geb079.bt', {'resolution': 0.32, 'robot_radius': 0.3})]
 
 
-def real_maps(repeat: int) -> bl.Table:
+def real_maps(repeat: int) -> tb.Table:
     """Time the loads of the real maps in test/data."""
-    t = bl.Table(['file', 'options', 'cells', 'voxel [m]', 'load [s]'], 'Real maps')
+    t = tb.Table(['file', 'options', 'cells', 'voxel [m]', 'load [s]'], 'Real maps')
     for name, kw in REAL:
         times = []
         for _ in range(repeat):
@@ -81,9 +82,9 @@ def _timed(load, path, timeout):
     return out['seconds'], out['result']
 
 
-def matrix(timeout: float) -> bl.Table:
+def matrix(timeout: float) -> tb.Table:
     """Time every case of the unreadable-file matrix."""
-    t = bl.Table(['loader', 'case', 'time [ms]', 'result'], 'Unreadable files')
+    t = tb.Table(['loader', 'case', 'time [ms]', 'result'], 'Unreadable files')
     groups = [('world.yaml', load_world_file, cases.YAML_CASES),
               ('world.bt', load_world_file, cases.OCTOMAP_CASES),
               ('x.map', load_any, cases.MOVINGAI_CASES)]
@@ -98,9 +99,9 @@ def matrix(timeout: float) -> bl.Table:
     return t
 
 
-def node_starts(timeout: float) -> bl.Table:
+def node_starts(timeout: float) -> tb.Table:
     """Start the installed planner_node on unreadable world files."""
-    t = bl.Table(['world_file', 'refused line [s]', 'node up [s]', 'traceback', 'exit'],
+    t = tb.Table(['world_file', 'refused line [s]', 'node up [s]', 'traceback', 'exit'],
                  'planner_node with an unreadable world_file')
     node = ROOT / 'install' / 'pfaco_ros' / 'lib' / 'pfaco_ros' / 'planner_node'
     if not node.exists():
@@ -145,7 +146,7 @@ def main() -> int:
     p.add_argument('--repeat', type=int, default=3, help='loads per real map (median)')
     p.add_argument('--timeout', type=float, default=10.0, help='blocked after [s]')
     args = p.parse_args()
-    print(bl.machine_markdown())
+    print(mc.machine_markdown())
     for table in (real_maps(args.repeat), matrix(args.timeout), node_starts(30.0)):
         print()
         print(table.text())
