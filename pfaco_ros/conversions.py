@@ -116,6 +116,19 @@ def check_pose(msg: PoseStamped, *, map_frame: str, what: str) -> np.ndarray:
     return _quaternion(msg.pose.orientation, what)
 
 
+def request_points(goal: PoseStamped, start: Optional[PoseStamped], *, map_frame: str,
+                   ndim: int, default_start: Optional[np.ndarray]
+                   ) -> Tuple[np.ndarray, np.ndarray]:
+    """Return a request's start and goal [m]; no start pose: the world's default start."""
+    goal_point = pose_to_point(goal, map_frame=map_frame, ndim=ndim, what='goal')
+    if start is not None:
+        return pose_to_point(start, map_frame=map_frame, ndim=ndim, what='start'), goal_point
+    if default_start is None:
+        raise InvalidPoseError('no start: publish start_pose first (this world has no '
+                               'default start)')
+    return np.asarray(default_start, dtype=float), goal_point
+
+
 def point_to_pose(point: Sequence[float], frame_id: str, stamp: Time) -> PoseStamped:
     """Return a PoseStamped at ``point`` [m] (2 or 3 coordinates) with no rotation."""
     p = [float(v) for v in point] + [0.0] * (3 - len(point))

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import functools
-import math
 import os
 import threading
 import time
@@ -42,8 +41,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from . import conversions as conv
-from .core.errors import (InvalidPoseError, PlanningCancelledError, PlanningError,
-                          SettingsError)
+from .core.errors import PlanningCancelledError, PlanningError, SettingsError
 from .core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
@@ -554,25 +552,14 @@ class PlannerNode(Node):
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
               values: Dict[str, object], goal_q) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
-        ndim = planner.world.ndim
-        goal = conv.pose_to_point(job.request.goal, map_frame=cfg.map_frame, ndim=ndim,
-                                  what='goal')
-        if job.request.start is not None:
-            start = conv.pose_to_point(job.request.start, map_frame=cfg.map_frame, ndim=ndim,
-                                       what='start')
-        elif planner.world.start is not None:
-            start = planner.world.start
-        else:
-            raise InvalidPoseError('no start: publish start_pose first (this world has '
-                                   'no default start)')
+        start, goal = conv.request_points(job.request.goal, job.request.start,
+                                          map_frame=cfg.map_frame, ndim=planner.world.ndim,
+                                          default_start=planner.world.start)
         values['start'], values['goal'] = conv.format_point(start), conv.format_point(goal)
         leg = None
         if job.source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
             start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
-        tolerance = job.request.tolerance
-        if not math.isfinite(tolerance) or tolerance < 0.0:
-            raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
-        target, moved = resolve_goal(planner, start, goal, tolerance)
+        target, moved = resolve_goal(planner, start, goal, job.request.tolerance)
         if moved > 0.0:
             values['goal_moved_m'] = f'{moved:.4f}'
             values['goal_used'] = conv.format_point(target)

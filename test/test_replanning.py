@@ -3,8 +3,8 @@
 import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros.core.colony import Colony
-from pfaco_ros.core.errors import StartOccupiedError
-from pfaco_ros.core.goal_tolerance import resolve_start, with_leg
+from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
+from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
@@ -111,3 +111,25 @@ def test_a_replan_from_a_vehicle_in_a_grazed_cell_starts_at_the_nearest_free_cen
     assert resolve_start(planner, free, 2.0)[1] is None, 'a free cell: plan from the vehicle'
     with pytest.raises(StartOccupiedError):
         resolve_start(planner, [3.6, 1.5], 2.0)   # the vehicle itself is too close
+
+
+def test_a_tolerance_that_is_not_a_finite_number_at_least_0_is_refused():
+    planner = Planner(_world())
+    for bad in (-1.0, float('nan'), float('inf')):
+        with pytest.raises(InvalidPoseError, match='tolerance must be a finite number'):
+            resolve_goal(planner, START, GOAL, bad)
+
+
+def test_request_points_take_the_default_start_without_a_start_pose():
+    from messages import pose
+    from pfaco_ros import conversions as conv
+    start, goal = conv.request_points(pose(GOAL), None, map_frame='map', ndim=3,
+                                      default_start=np.array(START))
+    assert_allclose(start, START)
+    assert_allclose(goal, GOAL)
+    start, goal = conv.request_points(pose(GOAL), pose([2.0, 2.0, 1.0]), map_frame='map',
+                                      ndim=2, default_start=None)
+    assert_allclose(start, [2.0, 2.0])
+    assert_allclose(goal, GOAL[:2])
+    with pytest.raises(InvalidPoseError, match='no start'):
+        conv.request_points(pose(GOAL), None, map_frame='map', ndim=3, default_start=None)

@@ -10,11 +10,12 @@ reachable from the start. ROS-free, like the core it builds on.
 from __future__ import annotations
 
 from dataclasses import replace
+import math
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import GoalOccupiedError, NoPathError, StartOccupiedError
+from .errors import GoalOccupiedError, InvalidPoseError, NoPathError, StartOccupiedError
 from .planner import Planner
 from .polyline import path_length
 from .result import PlanResult
@@ -24,10 +25,13 @@ def resolve_goal(planner: Planner, start: Sequence[float], goal: Sequence[float]
                  tolerance: float) -> Tuple[np.ndarray, float]:
     """Return the goal to plan to and how far it was moved [m].
 
-    The start is checked first (its errors win). A goal outside the map is refused
-    whatever the tolerance. Raises the core's domain errors (``GoalOccupiedError``,
-    ``NoPathError``, ...) when no usable goal lies within ``tolerance``.
+    The tolerance must be a finite number >= 0 (``InvalidPoseError``); then the start is
+    checked (its errors win). A goal outside the map is refused whatever the tolerance.
+    Raises the core's domain errors (``GoalOccupiedError``, ``NoPathError``, ...) when
+    no usable goal lies within ``tolerance``.
     """
+    if not math.isfinite(tolerance) or tolerance < 0.0:
+        raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
     start_cell = planner.snap(start, is_goal=False)
     goal = planner.world.check_point(goal, 'goal')
     planner.world.endpoint_cell(goal, is_goal=True)
