@@ -187,14 +187,11 @@ class PlanWorker:
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
               values: Dict[str, object], goal_q) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
-        ndim = planner.world.ndim
-        request = job.request
-        goal = conv.pose_to_point(request.goal, map_frame=cfg.map_frame, ndim=ndim, what='goal')
-        start = (None if request.start is None else
-                 conv.pose_to_point(request.start, map_frame=cfg.map_frame, ndim=ndim,
-                                    what='start'))
-        ends = resolve_endpoints(planner, start, goal, request.tolerance, source=job.source,
-                                 values=values)
+        start, goal = conv.request_points(job.request.goal, job.request.start,
+                                          map_frame=cfg.map_frame, ndim=planner.world.ndim,
+                                          default_start=planner.world.start)
+        ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
+                                 source=job.source, values=values)
         plan_id = job.id
         warm = self._scheduler.warm_start(job, planner.world)
         values['warm_start'] = str(warm is not None).lower()

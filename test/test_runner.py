@@ -29,15 +29,6 @@ def test_endpoints_fill_the_status_values_even_when_the_goal_is_refused():
     assert_allclose(ends.start, [0.5, 0.5])
 
 
-def test_endpoints_refuse_a_missing_start_and_a_bad_tolerance():
-    with pytest.raises(InvalidPoseError, match='no start'):
-        resolve_endpoints(PLANNER, None, np.array([8.5, 0.5]), 0.0, source=Source.SERVICE)
-    for tolerance in (-1.0, float('nan'), float('inf')):
-        with pytest.raises(InvalidPoseError, match='tolerance'):
-            resolve_endpoints(PLANNER, np.array([0.5, 0.5]), np.array([8.5, 0.5]), tolerance,
-                              source=Source.SERVICE)
-
-
 def test_only_a_replan_starts_beside_a_grazed_cell_with_its_leg():
     # Cell (3, 1) is inflated by the wall at x = 3.8; the vehicle at x = 3.2 is clear.
     world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[10.0, 4.0], resolution=1.0,

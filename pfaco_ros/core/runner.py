@@ -11,13 +11,12 @@ the log lines of a plan. The node only publishes what it is given.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-import math
 import time
 from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import InvalidPoseError, PlanningCancelledError, PlanningError
+from .errors import PlanningCancelledError, PlanningError
 from .goal_tolerance import resolve_goal, resolve_start
 from .planner import Planner
 from .result import PlanResult
@@ -51,30 +50,23 @@ def format_point(point: Sequence[float]) -> str:
     return ' '.join(f'{float(v):.3f}' for v in point)
 
 
-def resolve_endpoints(planner: Planner, start: Optional[np.ndarray], goal: np.ndarray,
+def resolve_endpoints(planner: Planner, start: np.ndarray, goal: np.ndarray,
                       tolerance: float, *, source: Source,
                       values: Optional[Dict[str, object]] = None) -> Endpoints:
     """Return the start and goal a job plans between; raise the core's domain errors.
 
-    ``start`` None takes the world's default start. A replan starts from the vehicle,
-    which may graze an inflated cell: the nearest free cell within two cells is used and
-    the leg to it is kept. The goal moves to the nearest usable free cell within
-    ``tolerance`` [m] (finite, >= 0). ``values`` (the status key-values, also returned
-    as ``Endpoints.values``) is filled as the checks pass, so that a failure's status
-    still says where the job planned from and to.
+    A replan starts from the vehicle, which may graze an inflated cell: the nearest free
+    cell within two cells is used and the leg to it is kept. The goal moves to the
+    nearest usable free cell within ``tolerance`` [m] (finite, >= 0: checked by
+    :func:`resolve_goal`). ``values`` (the status key-values, also returned as
+    ``Endpoints.values``) is filled as the checks pass, so that a failure's status still
+    says where the job planned from and to.
     """
-    if start is None:
-        if planner.world.start is None:
-            raise InvalidPoseError('no start: publish start_pose first (this world has '
-                                   'no default start)')
-        start = planner.world.start
     values = {} if values is None else values
     values['start'], values['goal'] = format_point(start), format_point(goal)
     leg = None
     if source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
         start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
-    if not math.isfinite(tolerance) or tolerance < 0.0:
-        raise InvalidPoseError(f'tolerance must be a finite number >= 0, got {tolerance}')
     target, moved = resolve_goal(planner, start, goal, tolerance)
     if moved > 0.0:
         values['goal_moved_m'] = f'{moved:.4f}'
