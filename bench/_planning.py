@@ -1,5 +1,6 @@
-"""What the planner benchmarks share: the paper's world and table, the path cost of the
-reproduction table, settings as text, Moving AI scenario picks, warm-up and colony time.
+"""What the planner benchmarks share: paper world and table, path cost, scenario picks.
+
+Also settings as text, the warm-up before timed plans and the colony's own time.
 """
 
 from __future__ import annotations

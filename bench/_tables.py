@@ -5,6 +5,7 @@ Part of bench/ (not the installed package); the scripts run with ``PYTHONPATH=.`
 
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 from typing import Any, List, Optional, Sequence
@@ -103,6 +104,32 @@ class Table:
         if self.notes:
             out += [''] + self.notes
         return '\n'.join(out)
+
+
+def add_output_arguments(p: argparse.ArgumentParser, *, out_md: str, quick: str,
+                         figures: Optional[str] = None) -> None:
+    """Add ``--out-md`` (and ``--fig-dir`` if ``figures``) and ``--quick`` to a parser.
+
+    A smoke run's figures are not results: with ``--quick`` nothing is written unless
+    ``--out-md`` / ``--fig-dir`` is given, so a smoke run never overwrites the tables and
+    figures committed in docs/. Call :func:`output_targets` after parsing.
+    """
+    p.add_argument('--out-md', default=None,
+                   help=f"markdown output ('' to skip; default {out_md}, none with --quick)")
+    if figures is not None:
+        p.add_argument('--fig-dir', default=None,
+                       help=f"figure folder ('' to skip; default {figures}, none with --quick)")
+    p.add_argument('--quick', action='store_true', help=quick)
+    p.set_defaults(out_md_default=out_md, fig_dir_default=figures)
+
+
+def output_targets(args: argparse.Namespace) -> argparse.Namespace:
+    """Resolve ``args.out_md`` (and ``args.fig_dir``): '' means write nothing."""
+    for name in ('out_md', 'fig_dir'):
+        default = getattr(args, name + '_default')
+        if default is not None and getattr(args, name, None) is None:
+            setattr(args, name, '' if args.quick else default)
+    return args
 
 
 def write_markdown(path: str, title: str, sections: Sequence[str]) -> None:

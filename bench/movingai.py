@@ -65,11 +65,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--seed0', type=int, default=0, help='first seed (default 0)')
     p.add_argument('--tolerance', type=float, default=1e-4,
                    help='A* vs published optimum tolerance (default 1e-4)')
-    p.add_argument('--out-md', default='docs/movingai_table.md',
-                   help="markdown output ('' to skip; default %(default)s)")
-    p.add_argument('--quick', action='store_true',
-                   help='smoke run: 2 / 1 scenarios, 10 ants x 5 iterations, 2 s budget')
-    args = p.parse_args(argv)
+    tb.add_output_arguments(p, out_md='docs/movingai_table.md',
+                            quick='smoke run: 2 / 1 scenarios, 10 ants x 5 iterations, 2 s '
+                            'budget')
+    args = tb.output_targets(p.parse_args(argv))
     if args.quick:
         args.n2d = min(args.n2d, 2)
         args.n3d = min(args.n3d, 1)

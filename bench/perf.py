@@ -95,10 +95,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--complex-time-budget', type=float, default=None,
                    help='colony time budget per Complex scenario [s] (default: none)')
     p.add_argument('--node-repeats', type=int, default=5, help='repeats per conversion')
-    p.add_argument('--out-md', default='docs/performance_tables.md',
-                   help="markdown output ('' to skip; default %(default)s)")
-    p.add_argument('--quick', action='store_true', help='smoke run of every section')
-    args = p.parse_args(argv)
+    tb.add_output_arguments(p, out_md='docs/performance_tables.md',
+                            quick='smoke run of every section')
+    args = tb.output_targets(p.parse_args(argv))
     args.sections = [s for s in args.sections.split(',') if s]
     for s in args.sections:
         if s not in SECTIONS:

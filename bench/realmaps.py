@@ -72,14 +72,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--presets', default='default,paper_pfaco')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--data', default=str(SHARED), help='shared benchmark folder')
-    p.add_argument('--out-md', default='docs/performance_realmaps.md',
-                   help="markdown output ('' to skip)")
-    p.add_argument('--quick', action='store_true', help='4 pairs per map, small maps only')
+    tb.add_output_arguments(p, out_md='docs/performance_realmaps.md',
+                            quick='4 pairs per map, small maps only')
     p.add_argument('--node', action='store_true',
                    help='also time plan_path through the installed node on the 2D maps '
                         '(world_file:=the map, robot_radius:=0.2; needs `make build` and '
                         'install/setup.bash sourced)')
-    args = p.parse_args(argv)
+    args = tb.output_targets(p.parse_args(argv))
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
         if m not in MAPS:

@@ -67,12 +67,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='report the first iteration within this factor of A* (default 1.05)')
     p.add_argument('--cost-eta', type=float, default=1.0, help='η of the cost [m] (default 1)')
     p.add_argument('--cost-rho0', type=float, default=1.0, help='ρ0 of the cost [m] (default 1)')
-    p.add_argument('--out-md', default='docs/reproduction_table.md',
-                   help="markdown output ('' to skip; default %(default)s)")
-    p.add_argument('--fig-dir', default='docs', help="figure folder ('' to skip figures)")
-    p.add_argument('--quick', action='store_true',
-                   help='smoke run: 2 seeds, 10 iterations, 1 OMPL seed, OMPL at auto and 0.5 s')
-    args = p.parse_args(argv)
+    tb.add_output_arguments(p, out_md='docs/reproduction_table.md', figures='docs',
+                            quick='smoke run: 2 seeds, 10 iterations, 1 OMPL seed, OMPL at '
+                            'auto and 0.5 s')
+    args = tb.output_targets(p.parse_args(argv))
     if args.quick:
         args.seeds = min(args.seeds, 2)
         args.iterations = min(args.iterations, 10)

@@ -30,7 +30,7 @@ from _machine import command_line
 from _planning import PAPER_WORLD
 from _tables import Table
 import numpy as np
-from soak import Client, node_executable, NodeProcess
+from soak import Client, node_executable, start_session
 
 
 def paper_markers(world, extra: Optional[tuple]):
@@ -59,13 +59,9 @@ OFF_ROUTE = [((9.0, -5.5, 5.0), (9.5, -5.0, 5.5)), ((9.0, 19.0, 5.0), (9.5, 19.5
 def run(args, stream: str, exe: str, world) -> List[float]:
     """Run one node and one load; return the latencies [s] (inf for no answer)."""
     import rclpy
-    from rclpy.context import Context
     from visualization_msgs.msg import MarkerArray
-    node = NodeProcess(exe, ['--ros-args', '--params-file', args.params,
-                             '-p', f'world_file:={PAPER_WORLD}'])
-    ctx = Context()
-    rclpy.init(context=ctx)
-    client = Client(ctx)
+    node, ctx, client = start_session(exe, ['--ros-args', '--params-file', args.params,
+                                            '-p', f'world_file:={PAPER_WORLD}'], Client)
     markers_pub = client.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
     latencies: List[float] = []
     empty = [0]

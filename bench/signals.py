@@ -47,6 +47,7 @@ import time
 from typing import Dict, List, Optional
 
 from _machine import command_line
+from _spinner import Spinner
 from _tables import progress, Table
 from soak import node_executable
 
@@ -137,7 +138,6 @@ class Peer:
     def __init__(self) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
         from nav_msgs.srv import GetPlan
 
@@ -148,15 +148,7 @@ class Peer:
         self.samples = threading.Event()
         self.node.create_subscription(Float64MultiArray, '/planner_node/convergence',
                                       lambda _: self.samples.set(), 100)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._halt.is_set():
-            self.executor.spin_once(timeout_sec=0.1)
+        self._spinner = Spinner(self.context, self.node)
 
     def call(self, start, goal):
         """Send a plan_path call; return an Event set when it is answered."""
@@ -172,8 +164,7 @@ class Peer:
 
     def close(self) -> None:
         import rclpy
-        self._halt.set()
-        self._thread.join(2.0)
+        self._spinner.close(2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 

@@ -38,9 +38,10 @@ import subprocess
 import sys
 import threading
 import time
-from typing import Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Tuple
 
 from _machine import command_line, machine_description
+from _spinner import Spinner
 from _tables import fmt_time, progress, Table
 import numpy as np
 
@@ -117,6 +118,21 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def start_session(exe: str, node_args: List[str], peer: Callable, domain=None):
+    """Start the node and, in a fresh rclpy context, its peer; return (node, context, peer).
+
+    ``peer(context)`` builds the bench's side (a :class:`Client`, ...). Undo in reverse:
+    close the peer, ``rclpy.try_shutdown(context=context)``, ``node.stop()``.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    node = NodeProcess(exe, node_args)
+    context = Context()
+    rclpy.init(context=context, domain_id=domain)
+    return node, context, peer(context)
+
+
 class NodeProcess:
     """The installed planner_node as a child process, its stderr scanned for crashes."""
 
@@ -181,7 +197,6 @@ class Client:
         from geometry_msgs.msg import PoseStamped
         from nav_msgs.msg import OccupancyGrid, Path
         from nav_msgs.srv import GetPlan
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
         self.node = rclpy.create_node('soak_client', context=context)
@@ -199,15 +214,7 @@ class Client:
         self.node.create_subscription(Path, '/plan', self._on_plan, latched)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                       DIAGNOSTICS_DEPTH)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._halt.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.1)
+        self._spinner = Spinner(context, self.node)
 
     def _on_plan(self, msg) -> None:
         from pfaco_ros import conversions as conv
@@ -260,9 +267,7 @@ class Client:
         return conv.format_stamp(stamp)
 
     def close(self) -> None:
-        self._halt.set()
-        self._thread.join(5.0)
-        self.executor.shutdown(timeout_sec=5.0)
+        self._spinner.close(5.0)
         self.node.destroy_node()
 
 
@@ -363,7 +368,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(domain)
 
     import rclpy
-    from rclpy.context import Context
 
     from pfaco_ros.core.planner import Planner
     from pfaco_ros.core.world import load_world_file
@@ -380,10 +384,7 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{args.warmup_rounds} warm-up rounds; node colony {args.ants} ants x '
           f'{args.iterations} iterations, smooth {not args.no_smooth}; ROS_DOMAIN_ID='
           f'{domain}, loopback only; max {args.max_time:.0f} s', flush=True)
-    node = NodeProcess(exe, node_args)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    client = Client(ctx)
+    node, ctx, client = start_session(exe, node_args, Client, domain=domain)
     t_start = time.monotonic()
     samples: List[Dict[str, float]] = []
     exit_code, stop_s = None, 0.0

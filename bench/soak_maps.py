@@ -34,7 +34,7 @@ from typing import Dict, List, Optional
 
 from _tables import fmt_time, progress, Table
 import numpy as np
-from soak import add_soak_arguments, Client, node_executable, node_sample, NodeProcess, report
+from soak import add_soak_arguments, Client, node_executable, node_sample, report, start_session
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,7 +98,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(domain)
 
     import rclpy
-    from rclpy.context import Context
 
     maps = Maps(args)
     exe = node_executable(args.executable)
@@ -108,10 +107,7 @@ def main(argv: Optional[List[str]] = None) -> int:
           f'{args.size} cells of {args.resolution} m, {100 * args.density:.0f} % random '
           f'obstacle cells; node colony 10 ants x 10 iterations, point robot; '
           f'ROS_DOMAIN_ID={domain}, loopback only; max {args.max_time:.0f} s', flush=True)
-    node = NodeProcess(exe, node_args)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    client = Client(ctx)
+    node, ctx, client = start_session(exe, node_args, Client, domain=domain)
     failures: List[str] = []
     world_times: List[float] = []
     setup_times: List[float] = []

@@ -36,7 +36,7 @@ from typing import List, Optional
 from _machine import command_line
 from _tables import progress, Table
 import numpy as np
-from soak import Client, node_executable, NodeProcess, reachable_points
+from soak import Client, node_executable, reachable_points, start_session
 
 
 class TimelineClient(Client):
@@ -117,7 +117,6 @@ def main(argv: Optional[List[str]] = None) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)
 
     import rclpy
-    from rclpy.context import Context
 
     from pfaco_ros import conversions as conv
     from pfaco_ros.core.planner import Planner
@@ -126,12 +125,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     world = load_world_file(default_world_path())
     planner = Planner(world)
-    node = NodeProcess(node_executable(None), [
+    node, ctx, client = start_session(node_executable(None), [
         '--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10',
-        '-p', 'max_planning_time:=10.0'])
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=args.domain)
-    client = TimelineClient(ctx)
+        '-p', 'max_planning_time:=10.0'], TimelineClient, domain=args.domain)
     rng = np.random.default_rng(args.seed)
     batches = []
     try:
