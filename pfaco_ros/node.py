@@ -1,8 +1,10 @@
 """The ROS 2 planner node: ``ros2 run pfaco_ros planner_node``.
 
-Wiring only: messages are converted by :mod:`pfaco_ros.conversions`, what runs when is
-decided by :class:`pfaco_ros.core.scheduler.Scheduler` (ROS-free, with its own unit
-tests), plans run in one worker thread, results go back out as messages. See
+Wiring only: parameters, topics, services and callbacks that convert and hand over.
+Messages are converted by :mod:`pfaco_ros.conversions`, what runs when is decided by
+:class:`pfaco_ros.core.scheduler.Scheduler` (ROS-free, with its own unit tests), plans run
+in the thread of :mod:`pfaco_ros.worker`, results go out through
+:mod:`pfaco_ros.outputs`, QoS profiles are in :mod:`pfaco_ros.qos`. See
 docs/ros_interface.md for the interface and the scheduler's docstring for the policy
 (queues, preemption, world versions and reruns).
 

@@ -54,7 +54,7 @@ def test_a_bug_in_any_callback_is_reported_and_the_node_stays_up(harness, monkey
     t.serving('a bug in the planner thread')
     # The service callback itself: the caller still gets an (empty) answer.
     with monkeypatch.context() as m:
-        m.setattr(h.node, '_serve_plan_path', _boom)
+        m.setattr(h.node.scheduler, 'submit_call', _boom)   # called by the callback
         mark = t.mark()
         future = h.peer.client.call_async(t.request(t.start, t.goal))
         future.goal_stamp = ''
