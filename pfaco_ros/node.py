@@ -78,21 +78,25 @@ def _default_world() -> str:
 
 
 def _guarded(what: str) -> Callable:
-    """Decorate a subscription callback so that a bug it meets cannot stop the node.
+    """Decorate a subscription callback so that neither a refusal nor a bug stops the node.
 
-    rclpy's executor re-raises a callback's exception from ``spin()``, which would end
-    the process; instead the error is reported like a refused input (code ``UNKNOWN``)
-    and the node keeps serving with its previous world, start and plan.
+    A domain error the callback raises (the message is refused, or the node is not
+    active) is reported as a refused input of ``what`` with its code. rclpy's executor
+    re-raises any other exception from ``spin()``, which would end the process; instead
+    it is reported the same way (code ``UNKNOWN``) and the node keeps serving with its
+    previous world, start and plan.
     """
     def decorate(method: Callable) -> Callable:
         @functools.wraps(method)
         def callback(self: 'PlannerNode', msg: Any) -> None:
             try:
-                refusal = self._refusal(what)
-                if refusal is not None:
-                    self._out.input_error(what, refusal)
-                    return
-                method(self, msg)
+                try:
+                    refusal = self._refusal(what)
+                    if refusal is not None:
+                        raise refusal
+                    method(self, msg)
+                except PlanningError as exc:  # refused: the node goes on
+                    self._out.input_error(what, exc)
             except Exception as exc:  # the node must survive any message
                 self._out.callback_error(what, exc)
         return callback
@@ -255,27 +259,18 @@ class PlannerNode(ManagedPlanner):
     @_guarded(WorldSource.MAP)
     def _on_map(self, msg: OccupancyGrid) -> None:
         cfg = self._config
-        try:
-            world = conv.grid_to_world(msg, map_frame=cfg.map_frame,
-                                       occupied_threshold=cfg.occupied_threshold,
-                                       allow_unknown=cfg.allow_unknown,
-                                       robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
-        except PlanningError as exc:
-            self._out.input_error(WorldSource.MAP, exc)
-            return
+        world = conv.grid_to_world(msg, map_frame=cfg.map_frame,
+                                   occupied_threshold=cfg.occupied_threshold,
+                                   allow_unknown=cfg.allow_unknown,
+                                   robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         self._set_world(world, WorldSource.MAP)
 
     @_guarded(WorldSource.OBSTACLES)
     def _on_obstacles(self, msg: PointCloud2) -> None:
         cfg = self._config
-        try:
-            world, summary = conv.cloud_to_world(
-                msg, map_frame=cfg.map_frame, bounds_min=cfg.bounds_min,
-                bounds_max=cfg.bounds_max, resolution=cfg.resolution,
-                robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
-        except PlanningError as exc:
-            self._out.input_error(WorldSource.OBSTACLES, exc)
-            return
+        world, summary = conv.cloud_to_world(
+            msg, map_frame=cfg.map_frame, bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
+            resolution=cfg.resolution, robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
         self._set_world(world, WorldSource.OBSTACLES, summary=str(summary))
@@ -283,16 +278,11 @@ class PlannerNode(ManagedPlanner):
     @_guarded(WorldSource.OBSTACLE_MARKERS)
     def _on_obstacle_markers(self, msg: MarkerArray) -> None:
         cfg = self._config
-        try:
-            obstacles, ignored = self._marker_obstacles.apply(msg, map_frame=cfg.map_frame)
-            world = conv.markers_to_world(obstacles, map_frame=cfg.map_frame,
-                                          bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
-                                          resolution=cfg.resolution,
-                                          robot_radius=cfg.robot_radius,
-                                          max_cells=cfg.max_cells)
-        except PlanningError as exc:
-            self._out.input_error(WorldSource.OBSTACLE_MARKERS, exc)
-            return
+        obstacles, ignored = self._marker_obstacles.apply(msg, map_frame=cfg.map_frame)
+        world = conv.markers_to_world(obstacles, map_frame=cfg.map_frame,
+                                      bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
+                                      resolution=cfg.resolution, robot_radius=cfg.robot_radius,
+                                      max_cells=cfg.max_cells)
         self._marker_obstacles = obstacles
         summary = f'{len(world.boxes)} boxes'
         if ignored:
@@ -310,11 +300,7 @@ class PlannerNode(ManagedPlanner):
 
     def _vehicle_at(self, msg: PoseStamped, topic: str) -> None:
         """Take the vehicle's position: the next start, and the flight loop's position."""
-        try:
-            conv.check_pose(msg, map_frame=self._config.map_frame, what=topic)
-        except PlanningError as exc:
-            self._out.input_error(topic, exc)
-            return
+        conv.check_pose(msg, map_frame=self._config.map_frame, what=topic)
         self._scheduler.set_start(msg)
         p = msg.pose.position
         reached = self._scheduler.set_position([p.x, p.y, p.z])
@@ -340,11 +326,7 @@ class PlannerNode(ManagedPlanner):
     @_guarded('goal_pose')
     def _on_goal(self, msg: PoseStamped) -> None:
         cfg = self._config
-        try:
-            conv.check_pose(msg, map_frame=cfg.map_frame, what='goal_pose')
-        except PlanningError as exc:
-            self._out.input_error('goal_pose', exc)
-            return
+        conv.check_pose(msg, map_frame=cfg.map_frame, what='goal_pose')
         p = msg.pose.position
         job = self._scheduler.submit_goal(_Request(msg, self._scheduler.start,
                                                    cfg.goal_tolerance,
