@@ -18,8 +18,8 @@ backs out, so the colony's work grows with the map, not with the route. With
    corridor, not the map.
 
 Either step falls back to the full-resolution colony when it cannot apply (the
-start or goal block is blocked with no free neighbour, or the corridor does not
-join start and goal). See docs/algorithm.md.
+start or goal block is blocked with no free neighbour, or the corridor, widened by
+:data:`WIDENING`, does not join start and goal). See docs/algorithm.md.
 """
 
 from __future__ import annotations
@@ -97,6 +97,8 @@ def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
 ROUTE_SLACK = 0.2
 #: At most this many distinct coarse routes make the corridor [-].
 MAX_ROUTES = 8
+#: Extra corridor widths [blocks] tried in turn when the corridor does not join the ends.
+WIDENING = (0, 1, 3)
 
 
 def alternatives(best_length: float, best_path: np.ndarray, routes) -> np.ndarray:
@@ -144,6 +146,17 @@ def corridor_world(world: World, route: np.ndarray, f: int, width: int,
                      robot_radius=world.robot_radius, frame_id=world.frame_id,
                      name=f'{world.name} corridor')
     return crop(world.occupied[box] | ~inside), crop(world.occupied[box]), lo
+
+
+def route_tube(route: np.ndarray, f: int, lo: np.ndarray, shape: tuple) -> np.ndarray:
+    """Return the cells (bool, ``shape``) of a crop at ``lo`` that lie in the route's blocks."""
+    tube = np.zeros(shape, dtype=bool)
+    top = np.asarray(shape)
+    for c in route:
+        a = np.clip(c * f - lo, 0, top)
+        b = np.clip((c + 1) * f - lo, 0, top)
+        tube[tuple(slice(i, j) for i, j in zip(a, b))] = True
+    return tube
 
 
 def joined(world: World, a: tuple, b: tuple) -> bool:

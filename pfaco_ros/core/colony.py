@@ -123,6 +123,9 @@ class Colony:
         self.history = []
         self.ant_steps = 0
         self.first_path_time = float('nan')
+        #: Step limit [steps] before any path is known (None: a complete search);
+        #: doubled like the other limit after an iteration in which no ant arrived.
+        self.initial_limit: Optional[int] = None
         #: Keep each iteration's best (length, path) in ``routes`` (coarse to fine).
         self.keep_routes = False
         self.routes = []
@@ -179,6 +182,8 @@ class Colony:
         if np.isfinite(self.best_length) and s.step_limit_factor > 0:
             best_moves = max(self.best_path.size - 1, 1)
             limit = int(np.ceil(s.step_limit_factor * self.limit_boost * best_moves)) + 1
+        elif self.initial_limit is not None:
+            limit = int(np.ceil(self.initial_limit * self.limit_boost))
         else:
             limit = 2 * g.world.free_count + 2
         if s.iterations > 1:

@@ -231,11 +231,16 @@ class Planner:
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
-        routes = coarse.alternatives(route.best_length, route.best_path, route.routes)
-        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(routes), f,
-                                                   settings.corridor_cells, ends)
-        a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
-        if not coarse.joined(sub, a, b):
+        routes = cg.cells(coarse.alternatives(route.best_length, route.best_path,
+                                              route.routes))
+        # Free blocks need not join their free cells (a block is free if any cell is):
+        # a corridor that does not join the ends is widened before giving up.
+        for width in settings.corridor_cells + np.array(coarse.WIDENING):
+            sub, obstacles, lo = coarse.corridor_world(self.world, routes, f, int(width), ends)
+            a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
+            if coarse.joined(sub, a, b):
+                break
+        else:
             return None
         sg = GridGraph(sub)
         left = settings.time_budget - (time.perf_counter() - t0)
@@ -247,6 +252,18 @@ class Planner:
                                      repulsion_range=settings.repulsion_range, world=obstacles)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))
+        if settings.algorithm == 'pfaco':
+            # Eq. (8)'s corridor A, read for the refinement: C on the coarse route's
+            # blocks, 1 elsewhere, so the first fine ants follow the chosen route.
+            inner = colony.tau.reshape(sg.shape)[tuple(slice(1, -1) for _ in sub.shape)]
+            inner[...] = 1.0
+            inner[coarse.route_tube(cg.cells(route.best_path), f, lo, sub.shape)] = \
+                settings.corridor_pheromone
+        if settings.step_limit_factor > 0:
+            # The coarse route bounds the fine one: no complete search of the corridor
+            # for the first ants (a limit too short doubles, as after any failed iteration).
+            colony.initial_limit = int(np.ceil(2.0 * settings.step_limit_factor
+                                               * route.best_length / self.world.resolution))
         t_fine = time.perf_counter() - t0
         n = len(route.history)
 
