@@ -151,8 +151,12 @@ class Planner:
             first = time.perf_counter() - t0
         else:
             settings = settings.replace(algorithm=planner, time_budget=budget)
+            t_search = time.perf_counter()
             colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
             if colony is None:
+                if settings.time_budget > 0:      # what a coarse run left of the budget
+                    left = settings.time_budget - (time.perf_counter() - t_search)
+                    settings = settings.replace(time_budget=max(left, 1e-3))
                 repulsion = self.repulsion(settings) if planner == 'pfaco' else None
                 # The shared work arrays serve one run at a time; a concurrent run
                 # (another thread planning on the same world) gets its own.
@@ -212,8 +216,10 @@ class Planner:
         t0 = time.perf_counter()
         with self._repulsion_lock:
             if f not in self._coarse:
+                if len(self._coarse) >= 4:
+                    self._coarse.pop(next(iter(self._coarse)))
                 cw = coarse.coarse_world(self.world, f)
-                self._coarse = {f: (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})}
+                self._coarse[f] = (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})
             cw, cg, labels, fields = self._coarse[f]
             key = (settings.eta_rep, settings.repulsion_range)
             if settings.algorithm == 'pfaco' and key not in fields:
