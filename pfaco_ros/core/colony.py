@@ -123,6 +123,8 @@ class Colony:
         self.history = []
         self.ant_steps = 0
         self.first_path_time = float('nan')
+        #: Why the last run stopped early: 'cancel', 'timeout' or None (completed).
+        self.stopped_by: Optional[str] = None
         #: Step limit [steps] before any path is known (None: a complete search);
         #: doubled like the other limit after an iteration in which no ant arrived.
         self.initial_limit: Optional[int] = None
@@ -281,7 +283,8 @@ class Colony:
 
         ``cancel`` is polled every iteration (and, while an iteration runs, every
         few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
-        run the same way. Returns 'cancel', 'timeout' or None (completed).
+        run the same way. Returns 'cancel', 'timeout' or None (completed), also kept
+        as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
@@ -299,4 +302,5 @@ class Colony:
                 self.history.append(stats)
                 if callback is not None:
                     callback(stats)
+        self.stopped_by = stop.reason
         return stop.reason

@@ -165,7 +165,7 @@ class Planner:
                 try:
                     colony = Colony(g, s_flat, g_flat, settings, seed=seed,
                                     repulsion=repulsion, scratch=scratch)
-                    colony.stopped_by = colony.run(cancel=cancel, callback=callback)
+                    colony.run(cancel=cancel, callback=callback)
                 finally:
                     if owned:
                         self._scratch.lock.release()
@@ -275,9 +275,9 @@ class Planner:
 
         def renumbered(h):
             return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
-        colony.stopped_by = colony.run(
-            cancel=cancel, callback=None if callback is None else
-            (lambda h: callback(renumbered(h)))) or stopped
+        colony.run(cancel=cancel, callback=None if callback is None else
+                   (lambda h: callback(renumbered(h))))
+        colony.stopped_by = colony.stopped_by or stopped
         colony.history = route.history + [renumbered(h) for h in colony.history]
         colony.ant_steps += route.ant_steps
         colony.first_path_time += t_fine
