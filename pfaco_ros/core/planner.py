@@ -140,6 +140,10 @@ class Planner:
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
         deadline = t0 + budget if budget > 0 else None
+        if smooth:
+            with self._repulsion_lock:            # once per world, before the search's share
+                if self._grid_test is None:
+                    self._grid_test = GridTest(self.world)
         if deadline is not None:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
@@ -154,10 +158,11 @@ class Planner:
             t_search = time.perf_counter()
             colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
             if colony is None:
-                if settings.time_budget > 0:      # what a coarse run left of the budget
+                repulsion = self.repulsion(settings) if planner == 'pfaco' else None
+                if settings.time_budget > 0:
+                    # What a coarse run and the field (computed once per world) left.
                     left = settings.time_budget - (time.perf_counter() - t_search)
                     settings = settings.replace(time_budget=max(left, 1e-3))
-                repulsion = self.repulsion(settings) if planner == 'pfaco' else None
                 # The shared work arrays serve one run at a time; a concurrent run
                 # (another thread planning on the same world) gets its own.
                 owned = self._scratch.lock.acquire(blocking=False)
@@ -180,15 +185,17 @@ class Planner:
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
             nodes = colony.best_path
         centres = g.points(nodes)
+        t_join = time.perf_counter()
         grid = self._join_endpoints(centres, start, goal)
+        # That fcl check of the whole grid path bounds the final check of the smoothed
+        # path (no more segments): the smoother stops early enough to leave time for it.
+        t_join = time.perf_counter() - t_join
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            with self._repulsion_lock:
-                if self._grid_test is None:
-                    self._grid_test = GridTest(self.world)
-            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline,
-                                                grid=self._grid_test)
+            path, complete = smooth_path_within(
+                grid, self.checker, rng=rng, grid=self._grid_test,
+                deadline=None if deadline is None else deadline - t_join)
             if not complete and stopped is None:
                 stopped = 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
@@ -230,6 +237,10 @@ class Planner:
         if cs is None or cgoal is None or cs == cgoal:
             return None
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        if settings.time_budget > 0:              # what preparing the blocks left
+            left = settings.time_budget - (time.perf_counter() - t0)
+            settings = settings.replace(time_budget=max(left, 1e-3))
+            t0 = time.perf_counter()
         route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
                        repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
         route.keep_routes = True
@@ -249,13 +260,13 @@ class Planner:
         else:
             return None
         sg = GridGraph(sub)
-        left = settings.time_budget - (time.perf_counter() - t0)
-        fine = settings.replace(iterations=settings.refine_iterations,
-                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
         field = None
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
                                      repulsion_range=settings.repulsion_range, world=obstacles)
+        left = settings.time_budget - (time.perf_counter() - t0)
+        fine = settings.replace(iterations=settings.refine_iterations,
+                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))
         if settings.algorithm == 'pfaco':
