@@ -63,3 +63,23 @@ def test_a_corridor_that_misses_the_ends_falls_back_to_the_full_colony():
     # No route at all: the start and goal share a block, so the full colony runs.
     r = p.plan((0.51, 0.51), (0.59, 0.59), seed=0)
     assert r.iterations == Settings().iterations and np.allclose(r.path[-1], (0.59, 0.59))
+
+
+def test_coarse_to_fine_paths_are_valid_moves_on_random_maps():
+    """The refined path, mapped back from the corridor's crop, is a path of the full graph."""
+    rng = np.random.default_rng(11)
+    fast = Settings(ants=10, iterations=10, refine_iterations=3)
+    refined = 0
+    for _ in range(4):
+        raw = rng.random((300, 200)) < 0.002
+        p = Planner(_world(ndimage.binary_dilation(raw, iterations=2)))
+        free = np.argwhere(~p.world.occupied & (p.labels == 1))
+        for _ in range(3):
+            a, b = p.world.points_of(free[rng.integers(len(free), size=2)])
+            if np.linalg.norm(b - a) < 6.0:
+                continue
+            r = p.plan(a, b, seed=0, settings=fast, smooth=True)
+            refined += r.iterations == fast.iterations + fast.refine_iterations
+            assert p.checker.path_free(r.grid_path) and p.checker.path_free(r.path)
+            assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
+    assert refined >= 4                  # coarse to fine ran, not only the fallback
