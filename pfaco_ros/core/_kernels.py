@@ -544,3 +544,33 @@ def straighten(g, path, window, stop):
         total += jump_cost
         i = jump
     return out[:n_out].copy(), total
+
+
+# ------------------------------------------------------------ smoothing's grid test
+@numba.njit(cache=True, nogil=True)
+def settle_segment(hit, free, shape, origin, res, a, b):
+    """Sample segment ``a``-``b`` [m] every res/2 and classify it by the samples' cells.
+
+    Returns 0 if a sample's cell is in ``hit``, 1 if every sample's cell is in
+    ``free``, 2 otherwise or if a sample is outside the grid. ``hit`` and ``free``
+    are C-ordered flat masks of a grid of ``shape`` at ``origin`` [m].
+    """
+    ndim = a.size
+    length = 0.0
+    for k in range(ndim):
+        length += (b[k] - a[k]) ** 2
+    n = int(np.ceil(np.sqrt(length) / (0.5 * res))) + 1
+    all_free = True
+    for s in range(n + 1):
+        t = s / n
+        flat = 0
+        for k in range(ndim):
+            i = int(np.floor((a[k] + t * (b[k] - a[k]) - origin[k]) / res))
+            if i < 0 or i >= shape[k]:
+                return 2
+            flat = flat * shape[k] + i
+        if hit[flat]:
+            return 0
+        if not free[flat]:
+            all_free = False
+    return 1 if all_free else 2

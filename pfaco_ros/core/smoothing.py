@@ -27,6 +27,7 @@ import numpy as np
 
 from scipy import ndimage
 
+from ._kernels import settle_segment
 from .collision import CollisionChecker
 from .polyline import drop_zero_segments, path_length
 from .world import World
@@ -64,23 +65,17 @@ class GridTest:
             k = int(np.ceil((world.robot_radius + MARGIN) / res + 0.25)) + 1
             cube = ndimage.generate_binary_structure(world.ndim, world.ndim)
             self.free = ~ndimage.binary_dilation(world.raw, cube, iterations=k - 1)
+            self._hit_flat, self._free_flat = self.hit.reshape(-1), self.free.reshape(-1)
+            self._shape = np.asarray(world.shape, dtype=np.int64)
 
     def settle(self, a: np.ndarray, b: np.ndarray) -> Optional[bool]:
         """Return False (collides), True (free) or None (ask fcl) for segment ``a``-``b``."""
         if self.hit is None:
             return None
         w = self.world
-        n = int(np.ceil(np.linalg.norm(b - a) / (0.5 * w.resolution))) + 1
-        t = np.linspace(0.0, 1.0, n + 1)[:, None]
-        idx = np.floor((a + t * (b - a) - w.origin) / w.resolution).astype(np.int64)
-        if np.any(idx < 0) or np.any(idx >= np.asarray(w.shape)):
-            return None                       # outside the grid: fcl's bounds rule
-        idx = tuple(idx.T)
-        if self.hit[idx].any():
-            return False
-        if self.free[idx].all():
-            return True
-        return None
+        state = settle_segment(self._hit_flat, self._free_flat, self._shape, w.origin,
+                               float(w.resolution), a, b)
+        return None if state == 2 else bool(state)
 
 
 def _free(checker: CollisionChecker, grid: Optional[GridTest], a, b) -> bool:
