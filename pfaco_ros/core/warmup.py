@@ -1,16 +1,19 @@
 """Compile (or load from numba's cache) every kernel before the first real plan.
 
-One tiny plan per planner on a 3 x 3 x 3 world: the kernels' argument types do
-not depend on the world's size or dimension, so this compiles exactly what the
-first real plan would. The node calls it at start-up, the benchmarks before
-anything is timed, and ``make build`` at install time, so that numba's cache of
-the installed package is filled (see docs/performance.md).
+One tiny plan per planner on a 5 x 5 x 5 voxel world: the kernels' argument
+types do not depend on the world's size or dimension, so this compiles exactly
+what the first real plan would (a voxel world, so the smoother's grid test
+too). The node calls it at start-up, the benchmarks before anything is timed,
+and ``make build`` at install time, so that numba's cache of the installed
+package is filled (see docs/performance.md).
 """
 
 from __future__ import annotations
 
 import time
 from typing import Callable, Optional, Sequence
+
+import numpy as np
 
 from .planner import Planner, PLANNERS
 from .settings import Settings
@@ -25,11 +28,13 @@ def warm_up(planners: Sequence[str] = PLANNERS, *, settings: Optional[Settings] 
     """
     t0 = time.perf_counter()
     tiny = (settings or Settings()).replace(ants=2, iterations=2, time_budget=0.0)
-    world = World.from_boxes(bounds_min=[0.0, 0.0, 0.0], bounds_max=[3.0, 3.0, 3.0],
-                             resolution=1.0)
+    # A voxel world (one obstacle voxel), so the smoother's grid test is compiled too.
+    raw = np.zeros((5, 5, 5), dtype=bool)
+    raw[2, 2, 2] = True
+    world = World.from_voxels(raw, origin=[0.0, 0.0, 0.0], resolution=1.0)
     planner = Planner(world)
     for name in planners:
-        planner.plan([0.5, 0.5, 0.5], [2.5, 2.5, 2.5], planner=name, settings=tiny, seed=0,
+        planner.plan([0.5, 0.5, 0.5], [4.5, 4.5, 4.5], planner=name, settings=tiny, seed=0,
                      smooth=smooth, cancel=cancel)
     return time.perf_counter() - t0
 
