@@ -83,3 +83,15 @@ def test_coarse_to_fine_paths_are_valid_moves_on_random_maps():
             assert p.checker.path_free(r.grid_path) and p.checker.path_free(r.path)
             assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
     assert refined >= 4                  # coarse to fine ran, not only the fallback
+
+
+def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
+    raw = np.zeros((120, 80), dtype=bool)
+    raw[60, :] = True
+    raw[60, 36:45] = False
+    p = Planner(_world(raw))
+    r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0)
+    assert r.iterations == Settings().iterations + Settings().refine_iterations
+    assert r.warm.pheromone.shape == p.graph.mask.shape
+    assert p.graph.is_valid_path(r.warm.best_path)
+    assert r.warm.pheromone.max() > 1.0                  # the corridor's τ, in its place

@@ -190,7 +190,7 @@ class Planner:
                         self._scratch.lock.release()
             stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
-            warm_out = colony.warm_start()
+            warm_out = getattr(colony, 'full_warm', None) or colony.warm_start()
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
                     raise PlanningCancelledError('cancelled before any ant reached the goal')
@@ -332,6 +332,13 @@ class Planner:
         colony.first_path_time += t_fine
         if np.isfinite(colony.best_length):
             colony.best_path = self.graph.flat_indices(sg.cells(colony.best_path) + lo)
+        # The warm start of a next run is on this world's grid: the corridor's τ in
+        # its place, 1 elsewhere (a run's own warm_start() is on the corridor's grid).
+        tau = np.ones(self.graph.mask.size)
+        inner = tuple(slice(1, -1) for _ in sub.shape)
+        crop = tuple(slice(i + 1, i + 1 + n) for i, n in zip(lo, sub.shape))
+        tau.reshape(self.graph.shape)[crop] = (colony.tau * colony.scale).reshape(sg.shape)[inner]
+        colony.full_warm = WarmStart(tau, colony.best_path.copy())
         return colony
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
