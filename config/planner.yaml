@@ -3,7 +3,9 @@
 # Every field of pfaco_ros.core.settings.Settings is also a parameter `colony.<field>`
 # (see docs/ros_interface.md); fields left out here keep the tuned defaults of the core.
 # world_file is not set here: its default is the installed config/worlds/paper_city.yaml.
-planner_node:
+# Keyed for a planner_node in any namespace (--ros-args -r __ns:=/uav1): a plain
+# 'planner_node:' key only matches /planner_node.
+/**/planner_node:
   ros__parameters:
     planner: pfaco              # pfaco | aco | astar
     seed: 0                     # -1: a fresh seed for every plan
@@ -20,6 +22,8 @@ planner_node:
     occupied_threshold: 65      # OccupancyGrid value counted as an obstacle (1..100)
     allow_unknown: true         # unknown (-1) map cells are free
     allow_unknown_3d: false     # unknown OctoMap voxels are obstacles (stay in the scan)
+    lifecycle: false            # true: a managed node (~/change_state), plans only when active
+    autostart: true             # with lifecycle: configure and activate at start
     colony:
       ants: 50
       iterations: 50

@@ -32,7 +32,6 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks, UnsupportedEventTypeError
-from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_policy_name_from_kind,
                        qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
@@ -48,10 +47,11 @@ from .core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
-                             WorldSource, WorldState)
+from .core.scheduler import (CancelReason, FlightEvent, Job, Scheduler, Source, Task, TaskKind,
+                             Verdict, WorldSource, WorldState)
 from .core.warmup import warm_up
 from .core.world import load_world_file, World
+from .lifecycle import ManagedPlanner
 from .parameters import all_specs, NodeConfig
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
@@ -126,6 +126,10 @@ def _guarded(what: str) -> Callable:
         @functools.wraps(method)
         def callback(self: 'PlannerNode', msg: Any) -> None:
             try:
+                refusal = self._refusal(what)
+                if refusal is not None:
+                    self._input_error(what, refusal)
+                    return
                 method(self, msg)
             except Exception as exc:  # the node must survive any message
                 self._callback_error(what, exc)
@@ -133,11 +137,11 @@ def _guarded(what: str) -> Callable:
     return decorate
 
 
-class PlannerNode(Node):
+class PlannerNode(ManagedPlanner):
     """PFACO path planner: maps and goals in, collision-free paths out."""
 
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+        self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
         self._world_markers: List[Marker] = []
         self._marker_obstacles = conv.MarkerObstacles()
@@ -151,6 +155,7 @@ class PlannerNode(Node):
         self._scheduler = Scheduler(max_world_reruns=MAX_WORLD_RERUNS,
                                     replan_request=self._replan_request,
                                     flight=self._config.flight)
+        self._init_lifecycle(managed=self._config.lifecycle)
 
         self._topics = MutuallyExclusiveCallbackGroup()
         # Poses apart from worlds: a goal is taken while a map or cloud is converted
@@ -187,7 +192,7 @@ class PlannerNode(Node):
         self._cancel_service = self.create_service(Trigger, '~/cancel', self._on_cancel,
                                                    callback_group=self._topics)
 
-        self._load_world_file()
+        self._start_lifecycle(autostart=self._config.autostart)
         self._worker = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
         self._worker.start()
         self.get_logger().info(
@@ -226,7 +231,7 @@ class PlannerNode(Node):
         """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
         self.get_logger().warn(f'{topic}: {text}', throttle_duration_sec=1.0)
         self._publish_status(conv.input_warning_status(
-            name=f'{self.get_name()}: input', hardware_id='pfaco_ros',
+            name=f'{self._status_name}: input', hardware_id='pfaco_ros',
             topic=self.resolve_topic_name(topic), text=f'{topic}: {text}', values=values))
 
     # ------------------------------------------------------------ parameters
@@ -299,6 +304,18 @@ class PlannerNode(Node):
             return
         self._set_world(world, WorldSource.WORLD_FILE,
                         'world_file ' + os.path.basename(cfg.world_file))
+
+    def _drop_world(self) -> None:
+        """Forget the world, its planner, the start, the active goal and the marker set."""
+        self._scheduler.drop_world()
+        with self._lock:
+            self._world_markers = []
+            self._marker_obstacles = conv.MarkerObstacles()
+
+    def _cancel_plans(self, reason: str) -> None:
+        """Cancel the running plan and clear the active goal (lifecycle deactivate)."""
+        self._scheduler.cancel_running(CancelReason(reason))
+        self._scheduler.clear()
 
     def _set_world(self, world: World, source: WorldSource, label: str = '',
                    summary: str = '') -> None:
@@ -489,7 +506,7 @@ class PlannerNode(Node):
         if planner is not None:
             self._scheduler.set_prepared(state, planner)
             self._publish_status(conv.world_status(
-                name=f'{self.get_name()}: world', hardware_id='pfaco_ros', state=state,
+                name=f'{self._status_name}: world', hardware_id='pfaco_ros', state=state,
                 setup_time=time.perf_counter() - t0))
             return
         try:
@@ -506,7 +523,7 @@ class PlannerNode(Node):
         self._scheduler.set_prepared(state, planner)
         self._publish(self._markers_pub, conv.marker_array(markers, []))
         self._publish_status(conv.world_status(
-            name=f'{self.get_name()}: world', hardware_id='pfaco_ros', state=state,
+            name=f'{self._status_name}: world', hardware_id='pfaco_ros', state=state,
             setup_time=time.perf_counter() - t0))
 
     def _warm_up(self) -> None:
@@ -531,6 +548,8 @@ class PlannerNode(Node):
         error: Optional[PlanningError] = None
         goal_q = None
         try:
+            if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
+                raise refusal
             if planner is None or state is None:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
@@ -549,6 +568,8 @@ class PlannerNode(Node):
             result, error = None, PlanningCancelledError('preempted by a newer goal')
         elif verdict is Verdict.SHUTDOWN:
             result, error = None, PlanningCancelledError('the node is shutting down')
+        elif verdict is Verdict.DEACTIVATED:
+            result, error = None, PlanningCancelledError('the node was deactivated (lifecycle)')
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
@@ -612,7 +633,7 @@ class PlannerNode(Node):
                 path, frame_id=cfg.map_frame, stamp=self._now(), goal_orientation=goal_q,
                 pitch=cfg.path_orientation == 'yaw_pitch'))
             self._publish_status(conv.anytime_status(
-                name=f'{self.get_name()}: anytime', hardware_id='pfaco_ros', kind=kind,
+                name=f'{self._status_name}: anytime', hardware_id='pfaco_ros', kind=kind,
                 values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
                         'elapsed_s': f'{now - t0:.4f}'}))
         return improved
@@ -673,7 +694,7 @@ class PlannerNode(Node):
         if job.source is Source.SERVICE:
             job.response = path_msg
             job.done.set()
-        self._publish_status(conv.plan_status(name=f'{self.get_name()}: plan',
+        self._publish_status(conv.plan_status(name=f'{self._status_name}: plan',
                                               hardware_id='pfaco_ros', values=values,
                                               result=result, error=error))
 
@@ -695,6 +716,11 @@ class PlannerNode(Node):
                                     throttle_duration_sec=1.0)
 
     # --------------------------------------------------------------- helpers
+    @property
+    def _status_name(self) -> str:
+        """Return the node as /diagnostics names it: 'uav1/planner_node' in /uav1."""
+        return self.get_fully_qualified_name().lstrip('/')
+
     def _now(self):
         return self.get_clock().now().to_msg()
 
@@ -727,14 +753,14 @@ class PlannerNode(Node):
             pass
 
     def _flight_status(self, event: FlightEvent, goal: int, **values: object) -> None:
-        self._publish_status(conv.flight_status(name=f'{self.get_name()}: flight',
+        self._publish_status(conv.flight_status(name=f'{self._status_name}: flight',
                                                 hardware_id='pfaco_ros', event=event,
                                                 values={'flight_goal': goal, **values}))
 
     def _input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
         self.get_logger().error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
-        self._publish_status(conv.input_status(name=f'{self.get_name()}: input',
+        self._publish_status(conv.input_status(name=f'{self._status_name}: input',
                                                hardware_id='pfaco_ros', topic=str(topic),
                                                error=exc))
 

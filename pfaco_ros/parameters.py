@@ -148,6 +148,14 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('anytime_period', 0.1,
                   'With anytime: at most one improved path per this period on plan [s].',
                   low=0.0, high=3600.0),
+        ParamSpec('lifecycle', False,
+                  'A managed (lifecycle) node, as Nav2 servers are: ~/change_state, '
+                  '~/get_state, ~/get_available_transitions; it plans only when active '
+                  '(docs/ros_interface.md, Lifecycle). False: always active, no lifecycle '
+                  'services.', read_only=True),
+        ParamSpec('autostart', True,
+                  'With lifecycle: configure and activate the node at start (false: it '
+                  'waits unconfigured for configure on ~/change_state).', read_only=True),
     ]
 
 
@@ -198,6 +206,8 @@ class NodeConfig:
     flight: FlightSettings
     anytime: bool
     anytime_period: float
+    lifecycle: bool
+    autostart: bool
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
@@ -255,7 +265,8 @@ class NodeConfig:
                        monitor_period=float(v['monitor_period']),
                        replan_period=float(v['replan_period']),
                        switch_threshold=float(v['switch_threshold'])),
-                   anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']))
+                   anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']),
+                   lifecycle=bool(v['lifecycle']), autostart=bool(v['autostart']))
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

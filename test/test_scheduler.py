@@ -152,13 +152,26 @@ def test_stop_releases_every_waiting_call_and_cancels_the_running_one():
     assert s.submit_goal('late') is None and s.submit_call('late').done.is_set()
 
 
-def test_cancel_running_names_its_reason():
+@pytest.mark.parametrize('reason, verdict', [(CancelReason.GOAL, Verdict.PREEMPTED),
+                                             (CancelReason.DEACTIVATE, Verdict.DEACTIVATED)])
+def test_cancel_running_names_its_reason(reason, verdict):
     s = Scheduler()
     _prepared(s)
     s.submit_goal('goal')
     job = _run(s).job
-    s.cancel_running(CancelReason.GOAL)
-    assert s.cancelled() and s.settle(job) is Verdict.PREEMPTED
+    s.cancel_running(reason)
+    s.submit_goal('a later goal')                 # the first reason stands
+    assert s.cancelled() and s.settle(job) is verdict
+
+
+def test_drop_world_forgets_the_world_the_start_and_the_active_goal():
+    s, _ = _flying()
+    s.set_start('start')
+    s.drop_world()
+    assert s.world is None and s.prepared is None and s.start is None and s.active is None
+    assert s.next_task(timeout=0.0) is None, 'nothing to prepare'
+    state = _prepared(s)
+    assert state.world is not None
 
 
 def test_next_task_times_out_without_work():

@@ -78,6 +78,8 @@ class CancelReason(StrEnum):
     """A newer topic goal (or a cleared active goal) supersedes it."""
     SHUTDOWN = 'shutdown'
     """The node is stopping."""
+    DEACTIVATE = 'deactivate'
+    """The node stops taking plans for a while (a managed node deactivated)."""
 
 
 class Verdict(Enum):
@@ -91,6 +93,8 @@ class Verdict(Enum):
     """Answer with 'preempted by a newer goal'."""
     SHUTDOWN = 'shutdown'
     """Answer with 'the node is shutting down'."""
+    DEACTIVATED = 'deactivated'
+    """Answer with 'the node was deactivated'."""
 
 
 class FlightEvent(StrEnum):
@@ -489,12 +493,23 @@ class Scheduler:
             return Verdict.PREEMPTED
         if reason is CancelReason.SHUTDOWN:
             return Verdict.SHUTDOWN
+        if reason is CancelReason.DEACTIVATE:
+            return Verdict.DEACTIVATED
         return Verdict.FINISH
 
     def release(self) -> None:
         """Forget the running job after a failure that skipped :meth:`settle`."""
         with self._lock:
             self._current = None
+
+    def drop_world(self) -> None:
+        """Forget the world, its planner, the last start and the active goal.
+
+        The next :meth:`set_world` starts afresh (a managed node's cleanup).
+        """
+        with self._wake:
+            self._clear_locked()
+            self._world = self._prepared = self._planner = self._start = None
 
     def cancel_running(self, reason: CancelReason) -> None:
         """Cancel the running plan (if any) for ``reason``."""
