@@ -151,6 +151,10 @@ class Planner:
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
         deadline = t0 + budget if budget > 0 else None
+        if smooth:
+            with self._repulsion_lock:            # once per world, before the search's share
+                if self._grid_test is None:
+                    self._grid_test = GridTest(self.world)
         if deadline is not None:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
@@ -162,11 +166,16 @@ class Planner:
             first = time.perf_counter() - t0
         else:
             settings = settings.replace(algorithm=planner, time_budget=budget)
+            t_search = time.perf_counter()
             colony = None
             if warm is None and improved is None:
                 colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
             if colony is None:
                 repulsion = self.repulsion(settings) if planner == 'pfaco' else None
+                if settings.time_budget > 0:
+                    # What a coarse run and the field (computed once per world) left.
+                    left = settings.time_budget - (time.perf_counter() - t_search)
+                    settings = settings.replace(time_budget=max(left, 1e-3))
                 # The shared work arrays serve one run at a time; a concurrent run
                 # (another thread planning on the same world) gets its own.
                 owned = self._scratch.lock.acquire(blocking=False)
@@ -174,14 +183,14 @@ class Planner:
                 try:
                     colony = Colony(g, s_flat, g_flat, settings, seed=seed,
                                     repulsion=repulsion, scratch=scratch, warm=warm)
-                    colony.stopped_by = colony.run(cancel=cancel, callback=self._anytime(
-                        colony, start, goal, callback, improved))
+                    colony.run(cancel=cancel, callback=self._anytime(colony, start, goal,
+                                                                     callback, improved))
                 finally:
                     if owned:
                         self._scratch.lock.release()
             stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
-            warm_out = colony.warm_start()
+            warm_out = getattr(colony, 'full_warm', None) or colony.warm_start()
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
                     raise PlanningCancelledError('cancelled before any ant reached the goal')
@@ -191,15 +200,17 @@ class Planner:
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
             nodes = colony.best_path
         centres = g.points(nodes)
+        t_join = time.perf_counter()
         grid = self._join_endpoints(centres, start, goal)
+        # That fcl check of the whole grid path bounds the final check of the smoothed
+        # path (no more segments): the smoother stops early enough to leave time for it.
+        t_join = time.perf_counter() - t_join
         path = grid
         if smooth:
             rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-            with self._repulsion_lock:
-                if self._grid_test is None:
-                    self._grid_test = GridTest(self.world)
-            path, complete = smooth_path_within(grid, self.checker, rng=rng, deadline=deadline,
-                                                grid=self._grid_test)
+            path, complete = smooth_path_within(
+                grid, self.checker, rng=rng, grid=self._grid_test,
+                deadline=None if deadline is None else deadline - t_join)
             if not complete and stopped is None:
                 stopped = 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
@@ -250,8 +261,10 @@ class Planner:
         t0 = time.perf_counter()
         with self._repulsion_lock:
             if f not in self._coarse:
+                if len(self._coarse) >= 4:
+                    self._coarse.pop(next(iter(self._coarse)))
                 cw = coarse.coarse_world(self.world, f)
-                self._coarse = {f: (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})}
+                self._coarse[f] = (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})
             cw, cg, labels, fields = self._coarse[f]
             key = (settings.eta_rep, settings.repulsion_range)
             if settings.algorithm == 'pfaco' and key not in fields:
@@ -262,6 +275,10 @@ class Planner:
         if cs is None or cgoal is None or cs == cgoal:
             return None
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        if settings.time_budget > 0:              # what preparing the blocks left
+            left = settings.time_budget - (time.perf_counter() - t0)
+            settings = settings.replace(time_budget=max(left, 1e-3))
+            t0 = time.perf_counter()
         route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
                        repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
         route.keep_routes = True
@@ -269,35 +286,59 @@ class Planner:
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
-        routes = coarse.alternatives(route.best_length, route.best_path, route.routes)
-        sub, obstacles, lo = coarse.corridor_world(self.world, cg.cells(routes), f,
-                                                   settings.corridor_cells, ends)
-        a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
-        if not coarse.joined(sub, a, b):
+        routes = cg.cells(coarse.alternatives(route.best_length, route.best_path,
+                                              route.routes))
+        # Free blocks need not join their free cells (a block is free if any cell is):
+        # a corridor that does not join the ends is widened before giving up.
+        for width in settings.corridor_cells + np.array(coarse.WIDENING):
+            sub, obstacles, lo = coarse.corridor_world(self.world, routes, f, int(width), ends)
+            a, b = tuple(ends[0] - lo), tuple(ends[1] - lo)
+            if coarse.joined(sub, a, b):
+                break
+        else:
             return None
         sg = GridGraph(sub)
-        left = settings.time_budget - (time.perf_counter() - t0)
-        fine = settings.replace(iterations=settings.refine_iterations,
-                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
         field = None
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
                                      repulsion_range=settings.repulsion_range, world=obstacles)
+        left = settings.time_budget - (time.perf_counter() - t0)
+        fine = settings.replace(iterations=settings.refine_iterations,
+                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))
+        if settings.algorithm == 'pfaco':
+            # Eq. (8)'s corridor A, read for the refinement: C on the coarse route's
+            # blocks, 1 elsewhere, so the first fine ants follow the chosen route.
+            inner = colony.tau.reshape(sg.shape)[tuple(slice(1, -1) for _ in sub.shape)]
+            inner[...] = 1.0
+            inner[coarse.route_tube(cg.cells(route.best_path), f, lo, sub.shape)] = \
+                settings.corridor_pheromone
+        if settings.step_limit_factor > 0:
+            # The coarse route bounds the fine one: no complete search of the corridor
+            # for the first ants (a limit too short doubles, as after any failed iteration).
+            colony.initial_limit = int(np.ceil(2.0 * settings.step_limit_factor
+                                               * route.best_length / self.world.resolution))
         t_fine = time.perf_counter() - t0
         n = len(route.history)
 
         def renumbered(h):
             return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
-        colony.stopped_by = colony.run(
-            cancel=cancel, callback=None if callback is None else
-            (lambda h: callback(renumbered(h)))) or stopped
+        colony.run(cancel=cancel, callback=None if callback is None else
+                   (lambda h: callback(renumbered(h))))
+        colony.stopped_by = colony.stopped_by or stopped
         colony.history = route.history + [renumbered(h) for h in colony.history]
         colony.ant_steps += route.ant_steps
         colony.first_path_time += t_fine
         if np.isfinite(colony.best_length):
             colony.best_path = self.graph.flat_indices(sg.cells(colony.best_path) + lo)
+        # The warm start of a next run is on this world's grid: the corridor's τ in
+        # its place, 1 elsewhere (a run's own warm_start() is on the corridor's grid).
+        tau = np.ones(self.graph.mask.size)
+        inner = tuple(slice(1, -1) for _ in sub.shape)
+        crop = tuple(slice(i + 1, i + 1 + n) for i, n in zip(lo, sub.shape))
+        tau.reshape(self.graph.shape)[crop] = (colony.tau * colony.scale).reshape(sg.shape)[inner]
+        colony.full_warm = WarmStart(tau, colony.best_path.copy())
         return colony
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
