@@ -27,7 +27,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Callable, List, Optional
+from typing import Callable, List, Optional, Sequence
 
 #: Longest single wait of the spin loop [s]: a stop request is seen within this time.
 SPIN_PERIOD = 0.1
@@ -57,9 +57,10 @@ class StopRequest:
     def install(self) -> None:
         """Handle SIGINT and SIGTERM in Python, also when SIGINT was inherited as ignored."""
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._on_signal)
+            signal.signal(sig, lambda signum, frame: self.request(signum))
 
-    def _on_signal(self, signum: int, frame) -> None:
+    def request(self, signum: int) -> None:
+        """Ask for the stop (a signal came); a second request forces the exit."""
         if self.event.is_set():          # a second signal: the user insists
             self.force_exit('a second signal')
         self.signum = signum
@@ -89,10 +90,16 @@ class StopRequest:
             os._exit(code)
 
 
-def main(args: Optional[List[str]] = None) -> int:
-    """Run the planner node until SIGINT/SIGTERM; return the exit code."""
+def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) -> int:
+    """Run the planner node until SIGINT/SIGTERM; return the exit code.
+
+    ``early_signals`` are signals taken before this function ran (scripts/planner_node
+    records them from its first line); the first one stops the node as if it came now.
+    """
     stop = StopRequest()
     stop.install()                       # before importing site, numba, rclpy and the core
+    if early_signals:
+        stop.request(early_signals[0])
     if sys.flags.no_site:                # scripts/planner_node runs ``python -S``
         import site
         site.main()
