@@ -27,6 +27,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64MultiArray
 
 from . import conversions as conv
+from .core.polyline import path_length
 from .core.result import IterationStats
 
 EXIT_OK, EXIT_NO_PATH, EXIT_NO_ANSWER = 0, 1, 2
@@ -49,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--service', default='plan_path', help='service name (default plan_path)')
     p.add_argument('--node', default='planner_node',
                    help="the planner's node name, for its ~/convergence (default "
-                        'planner_node)')
+                        'planner_node, in the namespace of the client: run both with '
+                        '--ros-args -r __ns:=/uav1 for a vehicle in /uav1)')
     p.add_argument('--plot', metavar='FILE.png',
                    help='write a figure of the path and the convergence curve')
     p.add_argument('--world', metavar='FILE.yaml',
@@ -64,7 +66,9 @@ class _Listener:
     def __init__(self, node: Node, planner_node: str) -> None:
         self.statuses: List[Dict[str, str]] = []
         self.samples: List[tuple] = []
-        self.topic = f'/{planner_node.strip("/")}/convergence'
+        # Relative unless --node is absolute: with --ros-args -r __ns:=/uav1 the client
+        # listens to /uav1/planner_node/convergence, as it calls /uav1/plan_path.
+        self.topic = f'{planner_node.rstrip("/")}/convergence'
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                  QoSProfile(depth=50))
         node.create_subscription(Float64MultiArray, self.topic, self._on_sample,
@@ -110,7 +114,7 @@ def plot_received(world, path: np.ndarray, history: Sequence[IterationStats],
     from .plotting import write_figure
 
     pts = path[:, :world.ndim]
-    length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+    length = path_length(pts)
     write_figure(world, [pts], [f'plan {length:.2f} m'], title or 'plan from planner_node',
                  history, filename, best_label='colony best so far (grid path)',
                  convergence_title='convergence (from ~/convergence)',
@@ -169,7 +173,7 @@ def _call(node: Node, args) -> int:
         print(f"plan_client: no path: {status.get('_message', 'see the planner log')}")
         return EXIT_NO_PATH
     path = conv.path_to_points(path_msg)
-    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    length = path_length(path)
     line = f'plan: length {length:.3f} m, {len(path)} poses'
     if status:
         line += (f", {status.get('iterations', '?')} iterations, convergence iteration "

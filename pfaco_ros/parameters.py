@@ -18,6 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from .core.errors import SettingsError, WorldError
 from .core.planner import PLANNERS
+from .core.scheduler import FlightSettings
 from .core.settings import Settings, spec_of
 from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape
 
@@ -91,7 +92,8 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('goal_tolerance', 0.0,
                   'For goals from the goal_pose topic: a goal inside an obstacle (or not '
                   'reachable) is moved to the nearest reachable free cell within this '
-                  'distance [m]. The service uses its request tolerance.', low=0.0,
+                  'distance [m]. The service uses its request tolerance. The active goal '
+                  'counts as reached within it (within half a cell when 0).', low=0.0,
                   high=1000.0),
         ParamSpec('map_frame', 'map',
                   'The planning frame. Maps, obstacles, start and goal must be in it (an '
@@ -125,6 +127,35 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('allow_unknown_3d', False,
                   'Plan through unknown voxels of an OctoMap world_file (true) or treat them '
                   'as obstacles (false, the default: never leave the scanned space).'),
+        # --- the flight loop (docs/ros_interface.md, "The flight loop")
+        ParamSpec('track_service_goals', False,
+                  'A plan_path call also becomes the active goal (like a goal_pose goal): '
+                  'its plan is monitored and replanned as the world changes.'),
+        ParamSpec('monitor_period', 0.05,
+                  'New worlds are checked against the rest of the active plan at most this '
+                  'often [s]; a blocked plan is replanned at once from the vehicle.',
+                  low=0.0, high=3600.0),
+        ParamSpec('replan_period', 0.0,
+                  'A periodic replan of the active goal from the vehicle runs this often '
+                  '[s]; its plan is taken only if shorter by switch_threshold. 0: never.',
+                  low=0.0, high=3600.0),
+        ParamSpec('switch_threshold', 0.05,
+                  'A periodic replan replaces the active plan only if shorter than its '
+                  'rest by more than this fraction [-].', low=0.0, high=1.0),
+        ParamSpec('anytime', False,
+                  'Publish the first valid path on plan as soon as an ant finds it, then '
+                  'improvements at most every anytime_period s; the final plan last.'),
+        ParamSpec('anytime_period', 0.1,
+                  'With anytime: at most one improved path per this period on plan [s].',
+                  low=0.0, high=3600.0),
+        ParamSpec('lifecycle', False,
+                  'A managed (lifecycle) node, as Nav2 servers are: ~/change_state, '
+                  '~/get_state, ~/get_available_transitions; it plans only when active '
+                  '(docs/ros_interface.md, Lifecycle). False: always active, no lifecycle '
+                  'services.', read_only=True),
+        ParamSpec('autostart', True,
+                  'With lifecycle: configure and activate the node at start (false: it '
+                  'waits unconfigured for configure on ~/change_state).', read_only=True),
     ]
 
 
@@ -172,6 +203,11 @@ class NodeConfig:
     occupied_threshold: int
     allow_unknown: bool
     allow_unknown_3d: bool
+    flight: FlightSettings
+    anytime: bool
+    anytime_period: float
+    lifecycle: bool
+    autostart: bool
 
     @classmethod
     def from_values(cls, values: Mapping[str, Any]) -> 'NodeConfig':
@@ -184,7 +220,8 @@ class NodeConfig:
         if v['path_orientation'] not in PATH_ORIENTATIONS:
             raise SettingsError(f"path_orientation must be one of {', '.join(PATH_ORIENTATIONS)}"
                                 f", got {v['path_orientation']!r}")
-        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance'):
+        for name in ('max_planning_time', 'robot_radius', 'goal_tolerance',
+                     'monitor_period', 'replan_period', 'anytime_period'):
             x = v[name]
             if not math.isfinite(x) or x < 0.0:
                 raise SettingsError(f'{name} must be a finite number >= 0, got {x}')
@@ -202,6 +239,8 @@ class NodeConfig:
         if not 1 <= v['occupied_threshold'] <= 100:
             raise SettingsError('occupied_threshold must be in 1..100, got '
                                 f"{v['occupied_threshold']}")
+        if not 0.0 <= v['switch_threshold'] <= 1.0:
+            raise SettingsError(f"switch_threshold must be in [0, 1], got {v['switch_threshold']}")
         if v['seed'] < -1:
             raise SettingsError(f"seed must be >= -1, got {v['seed']}")
         changes = {name[len(SETTINGS_PREFIX):]: value for name, value in v.items()
@@ -220,7 +259,14 @@ class NodeConfig:
                    max_cells=int(v['max_cells']),
                    occupied_threshold=int(v['occupied_threshold']),
                    allow_unknown=bool(v['allow_unknown']),
-                   allow_unknown_3d=bool(v['allow_unknown_3d']))
+                   allow_unknown_3d=bool(v['allow_unknown_3d']),
+                   flight=FlightSettings(
+                       track_service_goals=bool(v['track_service_goals']),
+                       monitor_period=float(v['monitor_period']),
+                       replan_period=float(v['replan_period']),
+                       switch_threshold=float(v['switch_threshold'])),
+                   anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']),
+                   lifecycle=bool(v['lifecycle']), autostart=bool(v['autostart']))
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .polyline import path_length
 from .world import World
 
 
@@ -72,6 +73,10 @@ class GridGraph:
         """Return the padded flat index of an (unpadded) cell index."""
         return int(np.dot(np.asarray(cell, dtype=np.int64) + 1, self.strides))
 
+    def flat_indices(self, cells: np.ndarray) -> np.ndarray:
+        """Return the padded flat indices (N,) of unpadded cell indices (N, ndim)."""
+        return (np.asarray(cells, dtype=np.int64) + 1) @ self.strides
+
     def cells(self, flat: np.ndarray) -> np.ndarray:
         """Return unpadded cell indices, shape (N, ndim), of padded flat indices."""
         idx = np.array(np.unravel_index(np.asarray(flat, dtype=np.int64), self.shape)).T
@@ -83,10 +88,7 @@ class GridGraph:
 
     def path_length(self, flat: np.ndarray) -> float:
         """Return the length [m] of a path of padded flat indices."""
-        pts = self.points(flat)
-        if len(pts) < 2:
-            return 0.0
-        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        return path_length(self.points(flat))
 
     def is_valid_path(self, flat: np.ndarray) -> bool:
         """Return True if consecutive nodes of ``flat`` are joined by allowed moves."""

@@ -176,6 +176,20 @@ class Settings:
                             'best (False)', unit='')
     time_budget: float = setting(0.0, 'Stop after this wall time with the best path so far (0: '
                                  'no limit)', unit='s', low=0.0, high=MAX_MAGNITUDE)
+    # --- coarse to fine (not in the paper; core/coarse.py, docs/algorithm.md)
+    coarse_cell: float = setting(0.25, 'Coarse to fine: a colony on blocks of f = floor('
+                                 'coarse_cell / resolution) cells per axis chooses the route, '
+                                 'a fine colony refines it in a corridor; off if f < 2 or 0',
+                                 unit='m', low=0.0, high=MAX_DISTANCE)
+    refine_iterations: int = setting(10, 'Coarse to fine: iterations of the full-resolution '
+                                     'colony in the corridor', low=1, high=MAX_ITERATIONS)
+    corridor_cells: int = setting(1, 'Coarse to fine: the corridor holds the blocks within '
+                                  'this many blocks of the route', low=0, high=MAX_ITERATIONS)
+    # --- replanning (not in the paper; the node's flight loop, docs/algorithm.md)
+    warm_start: bool = setting(True, 'A replan on the same grid starts from the previous '
+                               "run's pheromone and best path (not in the paper)", unit='')
+    warm_evaporation: float = setting(0.5, 'Warm start: the previous pheromone is multiplied '
+                                      'by 1 - this', low=0.0, high=1.0)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -219,14 +233,14 @@ class Settings:
 #: The tuned default: PFACO plus a grid local search of the iteration best.
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
-PAPER_PFACO = Settings(local_search=False)
+PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
-                     step_limit_factor=0.0)
+                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
-                    step_limit_factor=0.0)
+                    step_limit_factor=0.0, coarse_cell=0.0, warm_start=False)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
