@@ -141,6 +141,11 @@ class Colony:
         self.history = []
         self.ant_steps = 0
         self.first_path_time = float('nan')
+        #: Why the last run stopped early: 'cancel', 'timeout' or None (completed).
+        self.stopped_by: Optional[str] = None
+        #: Step limit [steps] before any path is known (None: a complete search);
+        #: doubled like the other limit after an iteration in which no ant arrived.
+        self.initial_limit: Optional[int] = None
         #: Keep each iteration's best (length, path) in ``routes`` (coarse to fine).
         self.keep_routes = False
         self.routes = []
@@ -223,6 +228,8 @@ class Colony:
         if np.isfinite(self.best_length) and s.step_limit_factor > 0:
             best_moves = max(self.best_path.size - 1, 1)
             limit = int(np.ceil(s.step_limit_factor * self.limit_boost * best_moves)) + 1
+        elif self.initial_limit is not None:
+            limit = int(np.ceil(self.initial_limit * self.limit_boost))
         else:
             limit = 2 * g.world.free_count + 2
         if s.iterations > 1:
@@ -320,7 +327,8 @@ class Colony:
 
         ``cancel`` is polled every iteration (and, while an iteration runs, every
         few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
-        run the same way. Returns 'cancel', 'timeout' or None (completed).
+        run the same way. Returns 'cancel', 'timeout' or None (completed), also kept
+        as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
@@ -338,4 +346,5 @@ class Colony:
                 self.history.append(stats)
                 if callback is not None:
                     callback(stats)
+        self.stopped_by = stop.reason
         return stop.reason
