@@ -3,11 +3,11 @@
 
 Maps (``--maps``, default all):
 
-* ``depot``, ``tb3_sandbox``: Nav2's map_server maps (../shared/benchmarks/nav2), 2D,
+* ``depot``, ``tb3_sandbox``: Nav2's map_server maps (test/data/nav2), 2D,
   ``robot_radius`` 0.2 m; pairs of mutually reachable known-free cells >= 5 m apart.
 * ``warehouse``: a synthetic 1000 x 1700-cell warehouse at 0.03 m (racks, aisles, cross
   aisles, pillars; :func:`warehouse_grid`), the same rules.
-* ``geb079``: the OctoMap scan of a building corridor (../shared/benchmarks/octomap), its
+* ``geb079``: the OctoMap scan of a building corridor (test/data/octomap), its
   occupied leaves sent as a cloud of 0.08 m cell centres through
   ``conversions.cloud_to_world`` (the node's path), ``robot_radius`` 0.25 m; pairs of
   observed-free cells > 10 m apart.
@@ -47,7 +47,8 @@ from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import load_world_file, World
 from scipy import ndimage
 
-SHARED = bl.REPO.parents[1] / 'shared' / 'benchmarks'
+#: The repository's copies of the shared benchmarks (same layout: nav2/, octomap/, movingai/).
+DATA = bl.REPO / 'test' / 'data'
 MAPS = ('depot', 'tb3_sandbox', 'warehouse', 'geb079', 'simple', 'complex')
 #: robot_radius of the 2D maps [m] (issue 10: a small robot on a Nav2 map).
 ROBOT_RADIUS_2D = 0.2
@@ -68,7 +69,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--scenarios', type=int, default=10, help='Moving AI scenarios per map')
     p.add_argument('--presets', default='default,paper_pfaco')
     p.add_argument('--seed', type=int, default=0)
-    p.add_argument('--data', default=str(SHARED), help='shared benchmark folder')
+    p.add_argument('--data', default=str(DATA),
+                   help='benchmark folder (default: test/data, the copies in this repository)')
     p.add_argument('--out-md', default='docs/performance_realmaps.md',
                    help="markdown output ('' to skip)")
     p.add_argument('--quick', action='store_true', help='4 pairs per map, small maps only')
