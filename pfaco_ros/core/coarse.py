@@ -30,7 +30,7 @@ from typing import Optional, Tuple
 import numpy as np
 from scipy import ndimage
 
-from .world import World
+from .world import inflation_reach, World
 
 
 #: The start-goal distance spans at least this many blocks [-]: a block route is
@@ -47,7 +47,7 @@ def block_factor(world: World, coarse_cell: float, span: float = math.inf) -> in
     """
     if coarse_cell <= 0.0:
         return 1
-    reach = int(math.floor(0.5 + world.robot_radius / world.resolution + 1e-9))
+    reach = inflation_reach(world.robot_radius, world.resolution)
     f = min(int(math.floor(coarse_cell / world.resolution + 1e-9)), reach + 1)
     return min(f, int(span // MIN_ROUTE_BLOCKS)) if math.isfinite(span) else f
 

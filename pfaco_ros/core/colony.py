@@ -32,6 +32,11 @@ from .stopping import StopFlag
 _LS_WINDOW = 200
 
 
+def as_rng(seed) -> np.random.Generator:
+    """Return ``seed`` if it is a Generator, else a new Generator seeded with it."""
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
 class WarmStart(NamedTuple):
     """What a run learned, to start the next run on the same grid from (an extension).
 
@@ -109,8 +114,7 @@ class Colony:
         self.start = int(start)
         self.goal = int(goal)
         self.settings = settings
-        self.rng = seed if isinstance(seed, np.random.Generator) else \
-            np.random.default_rng(seed)
+        self.rng = as_rng(seed)
         s = settings
         n = graph.mask.size
         self.pfaco = s.algorithm == 'pfaco'
@@ -149,6 +153,9 @@ class Colony:
         #: Keep each iteration's best (length, path) in ``routes`` (coarse to fine).
         self.keep_routes = False
         self.routes = []
+        #: The warm start of a next run on the world's grid, when it differs from
+        #: :meth:`warm_start`'s (set by the coarse-to-fine refinement on its corridor).
+        self.full_warm: Optional[WarmStart] = None
         if warm is not None and s.warm_start:
             self._start_warm(warm)
 

@@ -18,7 +18,7 @@ from scipy import ndimage
 from . import coarse
 from .astar import astar
 from .collision import CollisionChecker
-from .colony import Colony, padded_repulsion, Scratch, WarmStart
+from .colony import as_rng, Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
@@ -172,10 +172,8 @@ class Planner:
                 colony = self._coarse_to_fine(s_cell, g_cell, settings, seed, cancel, callback)
             if colony is None:
                 repulsion = self.repulsion(settings) if planner == 'pfaco' else None
-                if settings.time_budget > 0:
-                    # What a coarse run and the field (computed once per world) left.
-                    left = settings.time_budget - (time.perf_counter() - t_search)
-                    settings = settings.replace(time_budget=max(left, 1e-3))
+                # What a coarse run and the field (computed once per world) left.
+                settings = _remaining(settings, t_search)
                 # The shared work arrays serve one run at a time; a concurrent run
                 # (another thread planning on the same world) gets its own.
                 owned = self._scratch.lock.acquire(blocking=False)
@@ -190,7 +188,7 @@ class Planner:
                         self._scratch.lock.release()
             stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
-            warm_out = getattr(colony, 'full_warm', None) or colony.warm_start()
+            warm_out = colony.full_warm or colony.warm_start()
             if not np.isfinite(colony.best_length):
                 if stopped == 'cancel':
                     raise PlanningCancelledError('cancelled before any ant reached the goal')
@@ -207,7 +205,7 @@ class Planner:
         t_join = time.perf_counter() - t_join
         path = grid
         if smooth:
-            rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+            rng = as_rng(seed)
             path, complete = smooth_path_within(
                 grid, self.checker, rng=rng, grid=self._grid_test,
                 deadline=None if deadline is None else deadline - t_join)
@@ -274,10 +272,9 @@ class Planner:
         cgoal = coarse.free_block(cw, labels, g_cell, f, None if cs is None else labels[cs])
         if cs is None or cgoal is None or cs == cgoal:
             return None
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        rng = as_rng(seed)
         if settings.time_budget > 0:              # what preparing the blocks left
-            left = settings.time_budget - (time.perf_counter() - t0)
-            settings = settings.replace(time_budget=max(left, 1e-3))
+            settings = _remaining(settings, t0)
             t0 = time.perf_counter()
         route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
                        repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
@@ -302,9 +299,7 @@ class Planner:
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
                                      repulsion_range=settings.repulsion_range, world=obstacles)
-        left = settings.time_budget - (time.perf_counter() - t0)
-        fine = settings.replace(iterations=settings.refine_iterations,
-                                time_budget=max(left, 1e-3) if settings.time_budget else 0.0)
+        fine = _remaining(settings, t0, iterations=settings.refine_iterations)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))
         if settings.algorithm == 'pfaco':
@@ -372,6 +367,17 @@ class Planner:
             raise GoalOccupiedError(f'goal {goal.tolist()} is too close to an obstacle to be '
                                     'reached without touching it')
         raise PlanningError(f'internal error: grid path segment {bad} collides')
+
+
+def _remaining(settings: Settings, since: float, **changes) -> Settings:
+    """Return ``settings`` (with ``changes``) whose time budget is what is left since ``since``.
+
+    A budget of 0 (no limit) stays 0; what is left is at least 1 ms, so a run that is
+    already late still stops at once instead of running without a limit.
+    """
+    if settings.time_budget > 0:
+        changes['time_budget'] = max(settings.time_budget - (time.perf_counter() - since), 1e-3)
+    return settings.replace(**changes) if changes else settings
 
 
 def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -38,6 +38,11 @@ MAX_CELLS_HINT = 'raise it with the node parameter max_cells or pfaco_plan --max
 _EPS = 1e-9
 
 
+def inflation_reach(radius: float, resolution: float) -> int:
+    """Return how many cells an obstacle is grown by for ``radius`` [m]: radius / cell, rounded."""
+    return int(math.floor(0.5 + radius / resolution + _EPS))
+
+
 @dataclass(frozen=True, eq=False)
 class World:
     """An occupancy grid with the geometry needed to plan and check paths.
@@ -264,7 +269,7 @@ class World:
             raise WorldError(f'origin has {lo.size} coordinates but the grid has '
                              f'{raw.ndim} axes')
         hi = lo + np.asarray(raw.shape, dtype=float) * res
-        reach = math.floor(0.5 + radius / res + _EPS)
+        reach = inflation_reach(radius, res)
         if reach > 0:
             # A window wider than the grid changes nothing more: bound it by the grid, so
             # the work is the grid's, whatever radius / resolution (1e-9 m cells).
