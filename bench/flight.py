@@ -14,7 +14,9 @@ dropped on the route 2-4 m ahead of the vehicle and the world republished
    100 times, then 20 small changes away from the route (expected: 0 and 0);
 3. warm vs cold (in process, no DDS): after each of ``--changes`` obstacles dropped on the
    route, a cold replan and a warm one (same seed) from the vehicle; the warm run's time
-   to reach the cold run's final length as a fraction of the cold run's time;
+   to reach the cold run's final length as a fraction of the cold run's time, both from
+   the call (the warm run's repair of the previous path included; the field, computed
+   once per world, before both);
 4. anytime: from publishing a goal to the first path on ``plan``, with ``anytime`` true
    and false (the first path is then the final plan).
 
@@ -330,20 +332,35 @@ def warm_vs_cold(args, scene: Scene, rng) -> List[float]:
         planner = Planner(world)
         if not path_blocked(planner, grid[j:]) or world.occupied[world.cell_of(vehicle)]:
             continue
+        planner.repulsion(settings)        # the field, once per world, for both runs
         try:
-            cold = planner.plan(vehicle, goal, settings=settings, seed=len(ratios) + 1)
-            warm = planner.plan(vehicle, goal, settings=settings, seed=len(ratios) + 1,
-                                warm=prev.warm)
+            cold, t_cold = _timed_plan(planner, vehicle, goal, settings, len(ratios) + 1)
+            warm, t_warm = _timed_plan(planner, vehicle, goal, settings, len(ratios) + 1,
+                                       warm=prev.warm)
         except Exception:  # noqa: B902 - a drop that cuts the goal off: skip it
             continue
         drops.append(centre)
+        # The cold run's final length, reached by the warm run when (from its call, so
+        # the repair of the previous path counts; an iteration's end at the earliest).
         target = cold.history[-1].best_length
-        t_cold = cold.history[-1].elapsed
-        reach = next((h.elapsed for h in warm.history if h.best_length <= target + 1e-9),
-                     np.inf)
-        ratios.append(reach / t_cold)
+        reach = next((t for h, t in zip(warm.history, t_warm)
+                      if h.best_length <= target + 1e-9), np.inf)
+        ratios.append(reach / t_cold[-1])
+        if os.environ.get('FLIGHT_DEBUG'):
+            print(f'  cold {target:.3f} in {t_cold[-1]:.3f} s, warm first '
+                  f'{warm.history[0].best_length:.3f} final {warm.history[-1].best_length:.3f} '
+                  f'in {t_warm[-1]:.3f} s', file=sys.stderr)
         prev = warm
     return ratios
+
+
+def _timed_plan(planner, start, goal, settings, seed, warm=None) -> tuple:
+    """Plan; return the result and each iteration's end [s] since the call."""
+    t0 = time.perf_counter()
+    ends: List[float] = []
+    result = planner.plan(start, goal, settings=settings, seed=seed, warm=warm,
+                          callback=lambda _: ends.append(time.perf_counter() - t0))
+    return result, ends
 
 
 # ------------------------------------------------------------------ anytime

@@ -598,7 +598,7 @@ def input_status(*, name: str, hardware_id: str, topic: str,
 
 def anytime_status(*, name: str, hardware_id: str, kind: str,
                    values: Dict[str, object]) -> DiagnosticStatus:
-    """Return the status of an anytime path on ``plan``: ``kind`` 'first' or 'improvement'.
+    """Return the status of an anytime path on ``plan`` (kind: repaired, first, improvement).
 
     The plan's own status (``<node>: plan``, ``anytime`` = 'final') follows the last.
     """

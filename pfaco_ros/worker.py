@@ -46,6 +46,9 @@ class PlanWorker:
         self._refusal = refusal
         self._lock = threading.Lock()
         self._world_markers: List[Marker] = []
+        #: The prepared world whose markers are not built yet: they wait until the worker
+        #: is idle or a plan was published (a blocked plan's replan must not wait for them).
+        self._markers_due: Optional[WorldState] = None
         self._thread = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
 
     def start(self) -> None:
@@ -70,12 +73,26 @@ class PlanWorker:
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""
         with self._lock:
-            self._world_markers = []
+            self._world_markers, self._markers_due = [], None
+
+    def _markers(self) -> List[Marker]:
+        """Return the prepared world's markers, building them first if they are due."""
+        with self._lock:
+            state, self._markers_due = self._markers_due, None
+            if state is not None:
+                self._world_markers = conv.world_markers(state.world, stamp=self._out.now())
+            return self._world_markers
 
     def _work(self) -> None:
-        """Run the scheduler's tasks until it stops."""
+        """Run the scheduler's tasks until it stops; publish due world markers when idle."""
         warmed = False
-        while (task := self._scheduler.next_task()) is not None:
+        while True:
+            task = self._scheduler.next_task(timeout=0.0 if self._markers_due else None)
+            if task is None:
+                if self._scheduler.stopped:
+                    return
+                self._out.publish(self._out.markers, conv.marker_array(self._markers(), []))
+                continue
             try:
                 if task.kind is TaskKind.PREPARE:
                     self._prepare(task.state, task.planner)
@@ -128,16 +145,13 @@ class PlanWorker:
         try:
             planner = Planner(state.world)
         except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
-            with self._lock:
-                self._world_markers = []
+            self.drop_markers()
             self._scheduler.set_prepared(state, None)
             self._out.input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
             return
-        markers = conv.world_markers(state.world, stamp=self._out.now())
         with self._lock:
-            self._world_markers = markers
+            self._markers_due = state
         self._scheduler.set_prepared(state, planner)
-        self._out.publish(self._out.markers, conv.marker_array(markers, []))
         self._out.status(conv.world_status(
             name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
             setup_time=time.perf_counter() - t0))
@@ -181,6 +195,8 @@ class PlanWorker:
                                    f'planning again on the new one as plan {job.id}')
             return
         if (ended := verdict_error(verdict)) is not None:
+            if result is not None and state is not None:
+                self._scheduler.keep_warm(job, result.warm, state.world)
             result, error = None, ended
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
@@ -214,8 +230,8 @@ class PlanWorker:
         """
         gate = AnytimeGate(cfg.anytime_period, leg)
 
-        def improved(path) -> None:
-            if (passed := gate.offer(path)) is None:
+        def improved(path, repaired: bool) -> None:
+            if (passed := gate.offer(path, repaired)) is None:
                 return
             path, kind, elapsed = passed
             self._scheduler.take_plan(job, path, state.version)
@@ -258,9 +274,9 @@ class PlanWorker:
         elif result is not None:
             self._out.publish(self._out.plan, path_msg)
             self._out.publish(self._out.markers, conv.marker_array(
-                self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
-                                                       stamp=stamp,
-                                                       resolution=state.world.resolution)))
+                self._markers(), conv.plan_markers(result.path, frame_id=cfg.map_frame,
+                                                   stamp=stamp,
+                                                   resolution=state.world.resolution)))
             if not quiet:
                 self._out.log.info(plan_text(job, result))
         elif not quiet:

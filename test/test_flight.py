@@ -205,9 +205,47 @@ def test_a_plan_still_running_is_checked_against_a_new_world_at_once(harness):
     replan = h.peer.wait_for(lambda: next((x for x in h.peer.statuses
                                            if x['_name'].endswith(': anytime')
                                            and x.get('source') == 'replan'), None), 30, 'replan')
-    assert replan['anytime'] == 'first', 'the earliest path of the replan comes first'
+    # The preempted run's best path, repaired, is the replan's earliest path.
+    assert replan['anytime'] == 'repaired', replan
     new = h.peer.wait_for(lambda: [p for p in h.peer.plans[n:]
                                    if checker.path_free(conv.path_to_points(p))], 10,
                           'a plan free in the new world')
     assert_allclose(conv.path_to_points(new[0])[-1], GOAL)
     h.node.stop()
+
+
+def test_a_blocked_plan_is_replaced_first_by_its_repair_and_markers_follow(harness):
+    h = harness({**FAST, 'anytime': True, 'anytime_period': 0.0})
+    world = _world(h)
+    _fly(h)
+    done = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 60, 'the plan')
+    pts = conv.path_to_points(h.peer.wait_for(
+        lambda: len(h.peer.plans) and h.peer.plans[-1], 10, 'the final plan'))
+    assert done['error_code'] == 'NONE'
+    h.peer.start_pub.publish(pose(pts[1]))
+    k = len(pts) // 2
+    centre = (pts[k] + pts[k + 1]) / 2 if k + 1 < len(pts) else pts[k]
+    block = (centre - 0.4, centre + 0.4)
+    blocked_world = world.__class__.from_boxes(
+        bounds_min=world.origin, bounds_max=world.upper, resolution=world.resolution,
+        robot_radius=h.node.config.robot_radius,
+        boxes=[tuple(b) for b in world.boxes] + [block])
+    checker = Planner(blocked_world).checker
+    assert not checker.path_free(pts[1:]), 'the box must block the old plan'
+    n, m = len(h.peer.plans), len(h.peer.statuses)
+    h.peer.markers_pub.publish(_markers(world, [block]))
+    final = h.peer.wait_for(lambda: h.peer.status(': plan', source='replan'), 60, 'replan')
+    assert final['error_code'] == 'NONE' and final['warm_start'] == 'true', final
+    early = [s for s in h.peer.statuses[m:] if s['_name'].endswith(': anytime')
+             and s.get('plan_id') == final['plan_id']]
+    assert early and early[0]['anytime'] == 'repaired', early
+    assert all(s['anytime'] != 'repaired' for s in early[1:])
+    new = h.peer.wait_for(lambda: len(h.peer.plans) > n and h.peer.plans[n], 10, 'a plan')
+    first = conv.path_to_points(new)
+    assert checker.path_free(first), 'the repaired plan is free in the new world'
+    assert_allclose(first[0], pts[1])
+    assert_allclose(first[-1], GOAL)
+    # The world's markers (deferred while the replan ran) carry the dropped box too.
+    h.peer.wait_for(lambda: h.peer.markers and len(
+        [mk for mk in h.peer.markers[-1].markers if mk.ns == 'obstacles']
+    ) == len(world.boxes) + 1, 10, 'the new world markers')

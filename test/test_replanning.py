@@ -2,11 +2,13 @@
 
 import numpy as np
 from numpy.testing import assert_allclose
+from pfaco_ros.core.astar import astar
 from pfaco_ros.core.colony import Colony
 from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.polyline import path_length
+from pfaco_ros.core.repair import repair_path, tube_shortest
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
 import pytest
@@ -81,7 +83,8 @@ def test_warm_start_from_another_grid_is_ignored():
 def test_anytime_hands_over_each_improved_checked_path():
     planner = Planner(_world())
     seen = []
-    result = planner.plan(START, GOAL, settings=SMALL, seed=1, improved=seen.append)
+    result = planner.plan(START, GOAL, settings=SMALL, seed=1,
+                          improved=lambda path, repaired: seen.append(path))
     assert seen, 'the first path is handed over'
     lengths = [path_length(p) for p in seen]
     assert all(b < a for a, b in zip(lengths, lengths[1:])), 'each one shorter'
@@ -133,3 +136,61 @@ def test_request_points_take_the_default_start_without_a_start_pose():
     assert_allclose(goal, GOAL[:2])
     with pytest.raises(InvalidPoseError, match='no start'):
         conv.request_points(pose(GOAL), None, map_frame='map', ndim=3, default_start=None)
+
+
+def test_a_blocked_warm_replan_hands_over_its_repaired_path_before_any_iteration():
+    planner = Planner(_world())
+    cold = planner.plan(START, GOAL, settings=SMALL, seed=1)
+    top = cold.grid_path[np.argmax(cold.grid_path[:, 1])]
+    blocked = Planner(_world([(top - 0.6, top + 0.6)]))
+    for repair in (True, False):
+        events = []
+        result = blocked.plan(START, GOAL, settings=SMALL.replace(warm_repair=repair), seed=2,
+                              warm=cold.warm, callback=lambda s: events.append(('iteration',)),
+                              improved=lambda p, r: events.append(('path', r, p)))
+        paths = [e for e in events if e[0] == 'path']
+        assert [e[1] for e in paths] == [repair] + [False] * (len(paths) - 1)
+        if repair:                    # the repaired path comes first, before any iteration
+            assert events[0][0] == 'path' and blocked.checker.path_free(events[0][2])
+            assert_allclose(events[0][2][[0, -1]], [START, GOAL])
+        assert blocked.checker.path_free(result.path)
+
+
+def test_repair_reroutes_only_the_blocked_stretch_and_the_tube_gives_the_shortest_near_it():
+    world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[20.0, 11.0], resolution=1.0,
+                             boxes=[([9.0, 4.0], [11.0, 7.0])])
+    g = Planner(world).graph
+    old = g.flat_indices(np.array([[x, 5] for x in range(1, 19)]))   # straight along y = 5
+    assert not g.is_valid_path(old)
+    start, goal = g.flat([1, 5]), g.flat([18, 5])
+    path = repair_path(g, old, start, goal, margin=1.0)
+    assert path[0] == start and path[-1] == goal and g.is_valid_path(path)
+    assert len(set(path.tolist())) == path.size, 'no node twice'
+    assert_allclose(g.cells(path)[-7:], g.cells(old)[-7:]), 'the rest of the path is kept'
+    assert np.all(g.cells(path)[:, 1] >= 2) and np.all(g.cells(path)[:, 1] <= 8), 'a window'
+    # A vehicle off the path, a valid path: only the way back onto it is new.
+    back = repair_path(g, old[11:], g.flat([13, 8]), goal, margin=1.0)
+    assert g.is_valid_path(back) and back[0] == g.flat([13, 8])
+    assert_allclose(g.cells(back)[-3:], g.cells(old)[-3:])
+    assert repair_path(g, old[:-1], start, goal, margin=1.0) is None, 'another goal'
+    # A detour far out, then its shortest neighbour: the optimum, which lies near it.
+    detour = g.flat_indices(np.array([[1, y] for y in range(5, 10)]
+                                     + [[x, 9] for x in range(2, 18)]
+                                     + [[18, y] for y in range(9, 4, -1)]))
+    assert g.is_valid_path(detour)
+    best = tube_shortest(g, detour, margin=4.0)
+    assert best[0] == start and best[-1] == goal and g.is_valid_path(best)
+    assert g.path_length(best) == pytest.approx(astar(g, start, goal)[1])
+    assert g.path_length(tube_shortest(g, detour, margin=1.0)) < g.path_length(detour)
+
+
+def test_a_cancelled_plan_returns_its_grid_path_unsmoothed():
+    planner = Planner(_world())
+    done = []
+    result = planner.plan(START, GOAL, settings=SMALL, seed=1, smooth=True,
+                          cancel=lambda: bool(done), callback=done.append)
+    assert result.stopped_by == 'cancel' and len(result.history) == 1
+    assert_allclose(result.path, result.grid_path)
+    smoothed = planner.plan(START, GOAL, settings=SMALL.replace(iterations=1), seed=1,
+                            smooth=True)
+    assert len(smoothed.path) < len(smoothed.grid_path), 'a finished run is smoothed'

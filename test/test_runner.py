@@ -76,3 +76,14 @@ def test_anytime_gate_passes_the_first_then_one_per_period():
     assert gate.offer(path) is None                   # 0.3 s after the first: too soon
     now[0] = 0.7
     assert gate.offer(path)[1] == 'improvement'
+
+
+def test_anytime_gate_names_a_repaired_path_as_such():
+    now = [0.0]
+    gate = AnytimeGate(0.5, clock=lambda: now[0])
+    path = np.array([[1.0, 1.0], [2.0, 2.0]])
+    assert gate.offer(path, repaired=True)[1] == 'repaired'
+    now[0] = 0.1
+    assert gate.offer(path) is None, 'the repaired path counts against the period'
+    now[0] = 0.6
+    assert gate.offer(path)[1] == 'improvement'

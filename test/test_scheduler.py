@@ -304,6 +304,12 @@ def test_warm_start_only_for_replans_on_the_same_cells():
     s.take_plan(replan, path, 1, warm='pheromone', world=world)
     assert s.warm_start(replan, _world(boxes=[([1.0, 2.0], [2.0, 3.0])])) == 'pheromone'
     assert s.warm_start(replan, _world(width=5.0)) is None, 'other cells'
+    s.take_plan(replan, path, 1)                          # an anytime path: no warm start
+    assert s.warm_start(replan, world) == 'pheromone', 'the last warm start stays'
+    s.keep_warm(replan, 'cancelled run', world)           # a preempted run of this goal
+    assert s.warm_start(replan, world) == 'cancelled run'
+    s.keep_warm(Job(51, Source.TOPIC, 'other', goal=0), 'not flown', world)
+    assert s.warm_start(replan, world) == 'cancelled run', 'only the active goal keeps it'
 
 
 def test_path_blocked_by_obstacles_bounds_and_dimensions():

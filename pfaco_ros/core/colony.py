@@ -29,7 +29,7 @@ from .settings import Settings
 from .stopping import StopFlag
 
 #: How far ahead along a path the local search tries a straight line [nodes].
-_LS_WINDOW = 200
+LS_WINDOW = 200
 
 
 def as_rng(seed) -> np.random.Generator:
@@ -70,6 +70,13 @@ class Scratch:
         if self.stamp + ants + 1 >= 2 ** 31 - 1:
             self.visited[:] = 0
             self.stamp = 0
+
+
+def kernel_arrays(graph: GridGraph) -> kn.GraphArrays:
+    """Return the move graph as the compiled kernels read it."""
+    return kn.GraphArrays(mask=graph.mask, deltas=graph.deltas, costs=graph.costs,
+                          unit=graph.unit, vecs=graph.move_vecs, strides=graph.strides,
+                          res=float(graph.world.resolution))
 
 
 def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float,
@@ -126,9 +133,7 @@ class Colony:
             self.mode = MODE_ACO_GOAL if s.aco_heuristic == 'goal' else MODE_ACO_STEP
             self.repulsion = np.zeros((1, graph.ndim), dtype=np.float32)
         self.scratch = scratch if scratch is not None else Scratch(n)
-        self.arrays = kn.GraphArrays(mask=graph.mask, deltas=graph.deltas, costs=graph.costs,
-                                     unit=graph.unit, vecs=graph.move_vecs,
-                                     strides=graph.strides, res=float(graph.world.resolution))
+        self.arrays = kernel_arrays(graph)
         self.tau = self._initial_pheromone()
         self.scale = 1.0
         self.rng_state = np.array([self.rng.integers(0, 2 ** 63)], dtype=np.uint64)
@@ -261,7 +266,7 @@ class Colony:
             order = np.argsort(lengths)
             for a in order[:s.local_search_ants]:
                 if np.isfinite(lengths[a]):
-                    paths[a], lengths[a] = kn.straighten(self.arrays, paths[a], _LS_WINDOW,
+                    paths[a], lengths[a] = kn.straighten(self.arrays, paths[a], LS_WINDOW,
                                                          stop)
         self._take_best(lengths, paths)
         if self.keep_routes and np.isfinite(lengths).any():

@@ -93,13 +93,27 @@ class GridGraph:
     def is_valid_path(self, flat: np.ndarray) -> bool:
         """Return True if consecutive nodes of ``flat`` are joined by allowed moves."""
         flat = np.asarray(flat, dtype=np.int64)
-        if flat.size == 0:
-            return False
-        for a, b in zip(flat[:-1], flat[1:]):
-            hit = np.nonzero(self.deltas == b - a)[0]
-            if hit.size != 1 or not (int(self.mask[a]) >> int(hit[0])) & 1:
-                return False
-        return True
+        return bool(flat.size and self.allowed_moves(flat).all())
+
+    def allowed_moves(self, flat: np.ndarray) -> np.ndarray:
+        """Return, per step of a path of padded flat indices, whether it is an allowed move.
+
+        Returns
+        -------
+        ndarray of bool, shape (N - 1,)
+            Step ``i`` (node ``i`` to node ``i + 1``) is one move of the graph and the
+            mask allows it from node ``i`` (both cells free, no corner cut).
+        """
+        flat = np.asarray(flat, dtype=np.int64)
+        if flat.size < 2:
+            return np.zeros(0, dtype=bool)
+        step = np.diff(flat)
+        order = np.argsort(self.deltas)
+        at = np.clip(np.searchsorted(self.deltas, step, sorter=order), 0, order.size - 1)
+        move = order[at]
+        is_move = self.deltas[move] == step
+        bits = self.mask[flat[:-1]].astype(np.int64) >> move
+        return is_move & (bits & 1).astype(bool)
 
 
 def _move_masks(free: np.ndarray, move_vecs: np.ndarray, strides: np.ndarray) -> np.ndarray:

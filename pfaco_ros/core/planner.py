@@ -23,6 +23,7 @@ from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
 from .polyline import drop_zero_segments, path_length
+from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
@@ -93,7 +94,7 @@ class Planner:
              cancel: Optional[Callable[[], bool]] = None,
              callback: Optional[Callable[[IterationStats], None]] = None,
              time_budget: Optional[float] = None, warm: Optional[WarmStart] = None,
-             improved: Optional[Callable[[np.ndarray], None]] = None) -> PlanResult:
+             improved: Optional[Callable[[np.ndarray, bool], None]] = None) -> PlanResult:
         """Plan from ``start`` to ``goal`` [m].
 
         Parameters
@@ -108,7 +109,8 @@ class Planner:
             Shortcut the grid path into an any-angle path.
         cancel : callable, optional
             Polled during the run; when it returns True the run stops with the
-            best path so far.
+            best path so far, not smoothed (the caller that cancels does not wait
+            for the smoother).
         callback : callable, optional
             Called with each iteration's :class:`IterationStats`.
         time_budget : float, optional
@@ -117,13 +119,16 @@ class Planner:
             smoothing is on). A plan cut short has ``stopped_by == 'timeout'``.
         warm : WarmStart, optional
             A previous run's :attr:`PlanResult.warm` on the same grid: the colony
-            starts from it (if ``settings.warm_start``; docs/algorithm.md).
+            starts from it (if ``settings.warm_start``; docs/algorithm.md), its best
+            path first repaired for this start and world (``settings.warm_repair``,
+            :func:`~pfaco_ros.core.repair.repaired_warm`).
         improved : callable, optional
             Anytime output: called after each iteration that improved the best path,
             with that path [m], shape (K, ndim): the grid path with the exact
-            endpoints joined and every segment checked with fcl (not smoothed).
-            ``warm`` and ``improved`` run the colony at full resolution (no coarse
-            to fine).
+            endpoints joined and every segment checked with fcl (not smoothed),
+            and False; first, before the colony runs, with a warm run's repaired
+            previous path and True. ``warm`` and ``improved`` run the colony at
+            full resolution (no coarse to fine).
 
         Raises
         ------
@@ -151,6 +156,17 @@ class Planner:
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
         deadline = t0 + budget if budget > 0 else None
+        handed = [np.inf]              # length [m] of the cell path handed over first
+
+        def hand_first(nodes: np.ndarray) -> None:
+            self._hand_over(nodes, start, goal, improved, repaired=True)
+            handed[0] = g.path_length(nodes)
+        if warm is not None and planner != 'astar' and settings.warm_start:
+            # The previous best path, repaired for this start and world, is the first
+            # anytime path, before anything else runs; its shortest neighbour in a tube
+            # is the colony's first best path (core/repair.py).
+            warm = repaired_warm(g, warm, s_flat, g_flat, settings, cancel=cancel,
+                                 first=None if improved is None else hand_first)
         if smooth:
             with self._repulsion_lock:            # once per world, before the search's share
                 if self._grid_test is None:
@@ -181,8 +197,8 @@ class Planner:
                 try:
                     colony = Colony(g, s_flat, g_flat, settings, seed=seed,
                                     repulsion=repulsion, scratch=scratch, warm=warm)
-                    colony.run(cancel=cancel, callback=self._anytime(colony, start, goal,
-                                                                     callback, improved))
+                    colony.run(cancel=cancel, callback=self._anytime(
+                        colony, start, goal, callback, improved, handed[0]))
                 finally:
                     if owned:
                         self._scratch.lock.release()
@@ -204,7 +220,8 @@ class Planner:
         # path (no more segments): the smoother stops early enough to leave time for it.
         t_join = time.perf_counter() - t_join
         path = grid
-        if smooth:
+        # A cancelled run is not smoothed: whoever cancelled it waits for nothing more.
+        if smooth and stopped != 'cancel':
             rng = as_rng(seed)
             path, complete = smooth_path_within(
                 grid, self.checker, rng=rng, grid=self._grid_test,
@@ -222,26 +239,38 @@ class Planner:
 
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
                  callback: Optional[Callable[[IterationStats], None]],
-                 improved: Optional[Callable[[np.ndarray], None]]
+                 improved: Optional[Callable[[np.ndarray, bool], None]],
+                 handed: float = np.inf
                  ) -> Optional[Callable[[IterationStats], None]]:
-        """Wrap ``callback`` to also hand each improved best path to ``improved``."""
+        """Wrap ``callback`` to also hand each improved best path to ``improved``.
+
+        ``handed`` is the length [m] of the grid path already handed over (a repaired
+        warm path), so that the same path is not handed over twice.
+        """
         if improved is None:
             return callback
-        best = [np.inf]
+        best = [handed]
 
         def on_iteration(stats: IterationStats) -> None:
             if colony.best_length < best[0]:
                 best[0] = colony.best_length
-                try:
-                    path = self._join_endpoints(self.graph.points(colony.best_path),
-                                                start, goal)
-                except PlanningError:       # an endpoint cannot be joined: wait for more
-                    path = None
-                if path is not None:
-                    improved(path)
+                self._hand_over(colony.best_path, start, goal, improved)
             if callback is not None:
                 callback(stats)
         return on_iteration
+
+    def _hand_over(self, nodes: np.ndarray, start: np.ndarray, goal: np.ndarray,
+                   improved: Callable[[np.ndarray, bool], None], repaired: bool = False
+                   ) -> None:
+        """Join the exact endpoints to a cell path (fcl-checked) and hand it to ``improved``.
+
+        A path whose endpoint cannot be joined is not handed over: wait for a better one.
+        """
+        try:
+            path = self._join_endpoints(self.graph.points(nodes), start, goal)
+        except PlanningError:
+            return
+        improved(path, repaired)
 
     def _coarse_to_fine(self, s_cell: tuple, g_cell: tuple, settings: Settings, seed,
                         cancel, callback) -> Optional[Colony]:

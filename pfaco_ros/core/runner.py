@@ -106,17 +106,18 @@ class AnytimeGate:
         self._t0 = clock()
         self._sent: List[float] = []
 
-    def offer(self, path: np.ndarray):
+    def offer(self, path: np.ndarray, repaired: bool = False):
         """Return ``(path, kind, elapsed [s])`` to publish, or None if it comes too soon.
 
-        ``kind`` is 'first' or 'improvement'.
+        ``kind`` is 'repaired' (a warm replan's repaired previous path, always first),
+        'first' or 'improvement'.
         """
         if self._leg is not None:
             path = np.vstack([self._leg, path])
         now = self._clock()
         if self._sent and now - self._sent[-1] < self._period:
             return None
-        kind = 'improvement' if self._sent else 'first'
+        kind = 'repaired' if repaired else 'improvement' if self._sent else 'first'
         self._sent.append(now)
         return path, kind, now - self._t0
 

@@ -612,12 +612,25 @@ class Scheduler:
                     self._replan_due = self._next_replan_locked()
                     return FlightEvent.KEPT
             active.plan, active.plan_version = np.asarray(path, dtype=float), version
-            active.warm, active.warm_world = warm, world
+            if warm is not None:                      # an anytime path keeps the last one
+                active.warm, active.warm_world = warm, world
             self._replan_due = self._next_replan_locked()
             if self._world is not None and self._world.version != version:
                 self._schedule_monitor_locked()       # planned on a world already replaced
             self._wake.notify_all()
             return FlightEvent.SWITCHED
+
+    def keep_warm(self, job: Job, warm: Any, world: World) -> None:
+        """Keep what a cancelled run of the active goal learned, for its next replan.
+
+        A run preempted because its plan became blocked still found paths (its anytime
+        paths may be flown): the replan that supersedes it starts from its pheromone
+        and best path rather than from an older run's.
+        """
+        with self._lock:
+            active = self._active
+            if warm is not None and active is not None and job.goal == active.number:
+                active.warm, active.warm_world = warm, world
 
     def monitor(self, task: Task) -> FlightEvent:
         """Run a MONITOR task: check the rest of the plan; on a collision, queue a replan.

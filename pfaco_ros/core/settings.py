@@ -190,6 +190,14 @@ class Settings:
                                "run's pheromone and best path (not in the paper)", unit='')
     warm_evaporation: float = setting(0.5, 'Warm start: the previous pheromone is multiplied '
                                       'by 1 - this', low=0.0, high=1.0)
+    warm_repair: bool = setting(True, 'Warm start: the previous best path, re-routed from the '
+                                'new start and around what blocks it (A* in a window), is '
+                                'the first anytime path, and the shortest path near it (A* '
+                                "in a tube) the colony's first best path (not in the paper)",
+                                unit='')
+    warm_repair_margin: float = setting(1.0, 'Warm repair: how far the A* window (doubled on '
+                                        'failure) and tube reach from the path', unit='m',
+                                        low=0.0, high=MAX_DISTANCE)
 
     def __post_init__(self) -> None:
         self.validate()
@@ -233,14 +241,17 @@ class Settings:
 #: The tuned default: PFACO plus a grid local search of the iteration best.
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
-PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False)
+PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False,
+                       warm_repair=False)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
-                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False)
+                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
+                     warm_repair=False)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
-                    step_limit_factor=0.0, coarse_cell=0.0, warm_start=False)
+                    step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
+                    warm_repair=False)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
