@@ -219,7 +219,7 @@ def fly(args, exe: str, scene: Scene, rng) -> dict:
     rclpy.init(context=ctx)
     peer = Peer(ctx, scene)
     out = {'latency': [], 'track': [], 'drops': [], 'plans': [], 'unanswered': 0,
-           'hover': None, 'failed': []}
+           'hover': None, 'failed': [], 'stages': []}
     try:
         start, goal = scene.ends
         position = np.array(start, float)
@@ -240,6 +240,7 @@ def fly(args, exe: str, scene: Scene, rng) -> dict:
                     t_ok = next(t for t, p in peer.timed_plans if t >= pending[0]
                                 and not path_blocked(pending[2], p))
                     out['latency'].append(t_ok - pending[0])
+                    out['stages'].append(_stages(peer, pending[0], t_ok))
                     pending = None
                 elif tick - pending[0] > 5.0:
                     out['unanswered'] += 1
@@ -274,6 +275,25 @@ def fly(args, exe: str, scene: Scene, rng) -> dict:
         rclpy.try_shutdown(context=ctx)
         node.stop()
     return out
+
+
+def _stages(peer: Peer, t0: float, t_plan: float) -> List[float]:
+    """Return when [s after ``t0``] the world, blocked and anytime statuses and the plan came.
+
+    The node's statuses as the peer heard them after a blocking world was published at
+    ``t0``: the world prepared (``<node>: world``), the plan found blocked (``<node>:
+    flight``, event ``blocked``), the replan's first anytime path (``<node>: anytime``),
+    and the first plan free in the new world (``t_plan``); NaN for a status not heard.
+    """
+    with peer.cond:
+        heard = [(t, name, v) for t, name, v in peer.heard if t >= t0]
+
+    def first(test) -> float:
+        return next((t - t0 for t, name, v in heard if test(name, v)), np.nan)
+    return [first(lambda n, v: n.endswith(': world')),
+            first(lambda n, v: n.endswith(': flight') and v.get('event') == 'blocked'),
+            first(lambda n, v: n.endswith(': anytime') and v.get('source') == 'replan'),
+            t_plan - t0]
 
 
 def hover(args, peer: Peer, scene: Scene, rng) -> tuple:
@@ -365,14 +385,18 @@ def _timed_plan(planner, start, goal, settings, seed, warm=None) -> tuple:
 
 # ------------------------------------------------------------------ anytime
 def anytime_latency(args, exe: str, scene: Scene, anytime: bool) -> tuple:
-    """Return first-path and final-plan latencies [s] of ``args.goals`` topic goals."""
+    """Return first-path and final-plan latencies [s] of ``args.goals`` topic goals.
+
+    And, per goal, the first anytime status's ``elapsed_s``: from the job's endpoints
+    resolved (in the node) to that path published [s] (NaN without anytime).
+    """
     import rclpy
     from rclpy.context import Context
     node = NodeProcess(exe, scene.node_args(anytime=anytime))
     ctx = Context()
     rclpy.init(context=ctx)
     peer = Peer(ctx, scene)
-    first, final = ([], []), ([], [])
+    first, final, colony = ([], []), ([], []), ([], [])
     try:
         ends = scene.ends
         peer.first_plan(ends[0], ends[1])
@@ -391,6 +415,10 @@ def anytime_latency(args, exe: str, scene: Scene, anytime: bool) -> tuple:
             time.sleep(0.1)
             if t_first:
                 first[k % 2].append(t_first - t0)
+                with peer.cond:
+                    inner = next((float(v['elapsed_s']) for _, name, v in peer.heard[m:]
+                                  if name.endswith(': anytime')), np.nan)
+                colony[k % 2].append(inner)
             if t_final:
                 with peer.cond:
                     arrived = [t for t, _ in peer.timed_plans[n:] if t <= t_final + 0.1]
@@ -400,7 +428,7 @@ def anytime_latency(args, exe: str, scene: Scene, anytime: bool) -> tuple:
         peer.close()
         rclpy.try_shutdown(context=ctx)
         node.stop()
-    return first, final
+    return first, final, colony
 
 
 # ------------------------------------------------------------------- output
@@ -462,6 +490,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     t_block = Table(['world', 'drops', 'median [ms]', 'p99 [ms]', 'max [ms]', 'no new plan',
                      'replans failed'],
                     'blocked -> new valid plan on `plan`, over DDS (anytime:=true)')
+    t_stage = Table(['world', 'drops', 'world prepared', 'plan found blocked',
+                     'replan: first anytime status', 'new plan on `plan`'],
+                    'blocked -> new plan: when each status arrived after the world was '
+                    'published, median [ms] (over DDS)')
     t_hover = Table(['world', 'same world republished', 'plan changes',
                      'off-route changes', 'plan changes '],
                     'plan changes while hovering with an active goal')
@@ -469,7 +501,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                     'never reached'],
                    'warm replan: time to the cold final length / cold run time (in process)')
     t_any = Table(['world', 'way', 'anytime', 'goals', 'first path median [ms]', 'p99 [ms]',
-                   'max [ms]', 'final plan median [ms]'],
+                   'max [ms]', 'of which in the run, median [ms]', 'final plan median [ms]'],
                   'goal published -> first path on `plan`, over DDS')
     for kind in args.worlds:
         scene = Scene(kind, robot_radius=0.2)
@@ -478,6 +510,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         failed = ', '.join(f'{c} x{run["failed"].count(c)}' for c in sorted(set(run['failed'])))
         t_block.add(kind, len(run['latency']), *_quantiles(run['latency']), run['unanswered'],
                     failed or '0')
+        stages = np.asarray(run['stages'], float).reshape(-1, 4)
+        t_stage.add(kind, len(stages), *(
+            f'{1000 * np.nanmedian(c):.1f}' if np.isfinite(c).any() else '—' for c in stages.T))
         same, off = run['hover']
         t_hover.add(kind, args.republish, same, args.off_route, off)
         if kind == 'paper_city' and args.figure:
@@ -491,12 +526,14 @@ def main(argv: Optional[List[str]] = None) -> int:
                    f'{np.mean(ratios <= 0.3):.0%}' if len(ratios) else '—',
                    int(np.sum(~np.isfinite(ratios))))
         for anytime in (True, False):
-            first, final = anytime_latency(args, exe, scene, anytime)
+            first, final, colony = anytime_latency(args, exe, scene, anytime)
             for k, way in enumerate(('start -> goal', 'goal -> start')):
+                inner = np.asarray(colony[k], float)
                 t_any.add(kind, way, str(anytime).lower(), len(first[k]), *_quantiles(first[k]),
-                          _quantiles(final[k])[0])
+                          f'{1000 * np.nanmedian(inner):.1f}' if np.isfinite(inner).any()
+                          else '—', _quantiles(final[k])[0])
         print(f'  {kind} done', file=sys.stderr)
-    tables = [t_block, t_hover, t_warm, t_any]
+    tables = [t_block, t_stage, t_hover, t_warm, t_any]
     for t in tables:
         print()
         print(t.text())
