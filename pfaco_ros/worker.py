@@ -50,10 +50,14 @@ class PlanWorker:
         #: is idle or a plan was published (a blocked plan's replan must not wait for them).
         self._markers_due: Optional[WorldState] = None
         self._thread = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
+        # The flight loop's watch: new worlds prepared and checked while a plan runs.
+        self._watch = threading.Thread(target=self._watch_flight, name='pfaco-flight',
+                                       daemon=True)
 
     def start(self) -> None:
-        """Start the thread."""
+        """Start the threads."""
         self._thread.start()
+        self._watch.start()
 
     @property
     def alive(self) -> bool:
@@ -65,10 +69,12 @@ class PlanWorker:
 
         Called from the thread itself it returns True at once (it cannot wait for itself).
         """
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-            return not self._thread.is_alive()
-        return True
+        t_end = time.monotonic() + timeout
+        for thread in (self._thread, self._watch):
+            if thread.is_alive() and thread is not threading.current_thread():
+                thread.join(max(t_end - time.monotonic(), 0.0))
+        return not any(t.is_alive() and t is not threading.current_thread()
+                       for t in (self._thread, self._watch))
 
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""
@@ -93,18 +99,35 @@ class PlanWorker:
                     return
                 self._out.publish(self._out.markers, conv.marker_array(self._markers(), []))
                 continue
+            if task.kind is not TaskKind.RUN:
+                self._side(task)
+                if task.kind is TaskKind.PREPARE and not warmed:
+                    self._warm_up()
+                    warmed = True
+                continue
             try:
-                if task.kind is TaskKind.PREPARE:
-                    self._prepare(task.state, task.planner)
-                    if not warmed:
-                        self._warm_up()
-                        warmed = True
-                elif task.kind is TaskKind.MONITOR:
-                    self._monitor(task)
-                else:
-                    self._run(task.job, task.state, task.planner)
+                self._run(task.job, task.state, task.planner)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task.job, task.state, exc)
+
+    def _watch_flight(self) -> None:
+        """Prepare and check new worlds while a plan runs, until the scheduler stops."""
+        while (task := self._scheduler.next_side_task()) is not None:
+            self._side(task)
+
+    def _side(self, task: Task) -> None:
+        """Run a PREPARE or MONITOR task; report a bug instead of raising."""
+        try:
+            if task.kind is TaskKind.PREPARE:
+                self._prepare(task.state, task.planner)
+            else:
+                self._monitor(task)
+        except Exception as exc:  # neither thread may die of it, nor the running plan
+            if task.kind is TaskKind.PREPARE and self._scheduler.prepared is not task.state:
+                self._scheduler.set_prepared(task.state, None)   # plans answer NO_MAP
+            if self._out.ok():
+                self._out.log.error(f'{task.kind.value} of world {task.state.key} failed: '
+                                    f'{exc!r}')
 
     def _monitor(self, task: Task) -> None:
         """Check the rest of the active plan against the new world (fcl)."""
@@ -297,16 +320,6 @@ class PlanWorker:
 
     def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
         self._out.publish(self._out.convergence, conv.convergence_msg(plan_id, stats))
-        # A new world is checked against the flown plan now, not after this run.
-        try:
-            while (task := self._scheduler.side_task()) is not None:
-                if task.kind is TaskKind.PREPARE:
-                    self._prepare(task.state, task.planner)
-                else:
-                    self._monitor(task)
-        except Exception as exc:  # the running plan must not die of it
-            if self._out.ok():
-                self._out.log.error(f'plan monitoring failed: {exc!r}')
         if self._out.ok():
             self._out.log.debug(f'plan {plan_id}: iteration {stats.iteration}, best '
                                 f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',

@@ -344,3 +344,33 @@ def test_no_side_work_without_a_flown_plan():
     _run(s)
     s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
     assert s.side_task() is None, 'no active goal: the world waits for the end of the run'
+
+
+def test_the_flight_watch_takes_side_work_only_while_a_plan_runs_and_one_prepare_at_a_time():
+    import threading
+    s, path = _flying()
+    got = []
+    watch = threading.Thread(target=lambda: got.append(s.next_side_task()), daemon=True)
+    watch.start()
+    off = s.set_world(_world(boxes=[([1.0, 2.0], [1.9, 3.0])]), WorldSource.MAP)
+    watch.join(0.2)
+    assert watch.is_alive(), 'no plan runs: the planner thread itself takes the work'
+    task = s.next_task(timeout=1.0)
+    assert task.kind is TaskKind.PREPARE and task.state is off
+    s.set_prepared(off, Planner(off.world))
+    task = s.next_task(timeout=1.0)
+    assert task.kind is TaskKind.MONITOR and s.monitor(task) is FlightEvent.KEPT
+    s.submit_call('a long call')
+    call = _run(s).job
+    wall = s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
+    watch.join(1.0)                          # a plan runs: the watch prepares the world
+    assert not watch.is_alive() and got[0].kind is TaskKind.PREPARE and got[0].state is wall
+    assert s.next_task(timeout=0.0) is None, 'and nobody else prepares it meanwhile'
+    assert s.side_task() is None, 'the check waits for the newest world to be prepared'
+    s.set_prepared(wall, Planner(wall.world))
+    s.clock.now += 1.0                       # past monitor_period since the last check
+    task = s.next_side_task()
+    assert task.kind is TaskKind.MONITOR and s.monitor(task) is FlightEvent.BLOCKED
+    assert s.settle(call) is Verdict.FINISH
+    s.stop()
+    assert s.next_side_task() is None, 'stopped'

@@ -220,14 +220,15 @@ class Planner:
         # path (no more segments): the smoother stops early enough to leave time for it.
         t_join = time.perf_counter() - t_join
         path = grid
-        # A cancelled run is not smoothed: whoever cancelled it waits for nothing more.
+        # A cancelled run is not smoothed (a cancel stops the smoother too): whoever
+        # cancelled it waits for nothing more.
         if smooth and stopped != 'cancel':
             rng = as_rng(seed)
             path, complete = smooth_path_within(
                 grid, self.checker, rng=rng, grid=self._grid_test,
-                deadline=None if deadline is None else deadline - t_join)
+                deadline=None if deadline is None else deadline - t_join, stop=cancel)
             if not complete and stopped is None:
-                stopped = 'timeout'
+                stopped = 'cancel' if cancel is not None and cancel() else 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
                 path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,

@@ -247,6 +247,8 @@ class Scheduler:
         self._versions = itertools.count(1)
         self._world: Optional[WorldState] = None
         self._prepared: Optional[WorldState] = None
+        #: The world a PREPARE task was handed out for (to one thread), until prepared.
+        self._preparing: Optional[WorldState] = None
         self._planner: Optional[Planner] = None
         self._start: Any = None
 
@@ -366,14 +368,17 @@ class Scheduler:
 
     # ------------------------------------------------------------ worker
     def _has_work_locked(self) -> bool:
-        unprepared = self._world is not None and self._world is not self._prepared
+        unprepared = (self._world is not None and self._world is not self._prepared
+                      and self._preparing is None)
         due = self._due_locked()
         return bool(self._service_jobs or self._topic_job or self._urgent or unprepared
                     or (due is not None and due <= self.clock()))
 
     def _due_locked(self) -> Optional[float]:
         """Return when the next flight-loop task (monitor or replan) is due, or None."""
-        dues = [t for t in (self._monitor_due, self._replan_due) if t is not None]
+        # A check waits for the newest world to be prepared (set_prepared wakes it).
+        monitor = self._monitor_due if self._world is self._prepared else None
+        dues = [t for t in (monitor, self._replan_due) if t is not None]
         return min(dues) if dues else None
 
     def next_task(self, timeout: Optional[float] = None) -> Optional[Task]:
@@ -423,20 +428,23 @@ class Scheduler:
         self._current = job
         self._cancel.clear()
         self._reason = None
+        self._wake.notify_all()               # the flight loop's watch: a plan runs
         return Task(TaskKind.RUN, self._prepared, job, self._planner)
 
     def _prepare_task_locked(self) -> Optional[Task]:
         state = self._world
-        if state is None or state is self._prepared:
-            return None
+        if state is None or state is self._prepared or self._preparing is not None:
+            return None                   # (one world is prepared at a time, in order)
         # Unchanged obstacles: the prepared planner serves the new version too.
         reuse = (self._planner if self._prepared is not None
                  and self._prepared.world.same_obstacles(state.world) else None)
+        self._preparing = state
         return Task(TaskKind.PREPARE, state, planner=reuse)
 
     def _monitor_task_locked(self) -> Optional[Task]:
         now = self.clock()
-        if self._monitor_due is None or self._monitor_due > now:
+        if (self._monitor_due is None or self._monitor_due > now
+                or self._world is not self._prepared):     # check the newest world only
             return None
         self._monitor_due = None
         active = self._active
@@ -449,23 +457,44 @@ class Scheduler:
                     goal=active.number)
 
     def side_task(self) -> Optional[Task]:
-        """Return a PREPARE or MONITOR task to run between two iterations of a plan.
+        """Return a PREPARE or MONITOR task to run beside a running plan, or None.
 
         While a plan runs (any plan: a long service call too), a new world must still
-        be checked against the active goal's plan at once: the worker asks for this
-        from the colony's per-iteration callback. None when no goal is flown (then a
-        new world waits for the end of the run, as before).
+        be checked against the active goal's plan at once (:meth:`next_side_task`
+        waits for one). None when no goal is flown (then a new world waits for the end
+        of the run, as before).
         """
         with self._lock:
-            active = self._active
-            if self._stop.is_set() or active is None or active.plan is None:
-                return None
-            return self._prepare_task_locked() or self._monitor_task_locked()
+            return self._side_task_locked()
+
+    def _side_task_locked(self) -> Optional[Task]:
+        active = self._active
+        if self._stop.is_set() or active is None or active.plan is None:
+            return None
+        return self._prepare_task_locked() or self._monitor_task_locked()
+
+    def next_side_task(self) -> Optional[Task]:
+        """Block until a plan runs and a side task is due; return it (None once stopped).
+
+        The flight loop's watch thread calls this: a new world is prepared and checked
+        against the flown plan while the planner thread is busy with any part of a run
+        (an iteration, the smoother), not only between two iterations. When no plan runs,
+        the planner thread takes these tasks from :meth:`next_task` itself.
+        """
+        with self._wake:
+            while not self._stop.is_set():
+                task = self._side_task_locked() if self._current is not None else None
+                if task is not None:
+                    return task
+                due = self._monitor_due if self._current is not None else None
+                self._wake.wait(None if due is None else max(due - self.clock(), 1e-3))
+            return None
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
         """Record that ``state`` is prepared (``planner`` None: it could not be)."""
-        with self._lock:
-            self._prepared, self._planner = state, planner
+        with self._wake:
+            self._prepared, self._planner, self._preparing = state, planner, None
+            self._wake.notify_all()
 
     def settle(self, job: Job) -> Verdict:
         """Decide what a returned run means: answer it, or queue it again.
@@ -510,6 +539,7 @@ class Scheduler:
         with self._wake:
             self._clear_locked()
             self._world = self._prepared = self._planner = self._start = None
+            self._preparing = None
 
     def cancel_running(self, reason: CancelReason) -> None:
         """Cancel the running plan (if any) for ``reason``."""
