@@ -1,10 +1,13 @@
 """The planner thread: runs what the scheduler hands out and publishes the answers.
 
-One thread per node (``pfaco-planner``). It prepares new worlds (move graph, components,
-fcl, markers), warms the kernels up once, runs jobs and checks the flown plan against
-new worlds. What a job does apart from messages is in :mod:`pfaco_ros.core.runner`;
-what runs when is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here
-is reported on the job (code ``UNKNOWN``) and the thread goes on.
+One planner thread per node (``pfaco-planner``). It prepares new worlds (move graph,
+components, fcl), warms the kernels up once, runs jobs, checks the flown plan against
+new worlds and, when idle, publishes the world's markers. While it runs a plan, the
+flight loop's watch thread (``pfaco-flight``) prepares new worlds and checks the flown
+plan instead, so that a blocked plan is found while an iteration or the smoother runs.
+What a job does apart from messages is in :mod:`pfaco_ros.core.runner`; what runs when
+is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here is reported
+on the job (code ``UNKNOWN``) and the thread goes on.
 """
 
 from __future__ import annotations
@@ -154,7 +157,7 @@ class PlanWorker:
                 job.done.set()
 
     def _prepare(self, state: WorldState, planner: Optional[Planner]) -> None:
-        """Build the planner (move graph, components, fcl) and markers of a new world.
+        """Build the planner (move graph, components, fcl) of a new world; its markers wait.
 
         ``planner`` is the prepared one when the world's obstacles did not change.
         """

@@ -30,6 +30,9 @@ The rules:
   kept. Every ``replan_period`` s (0: never) a periodic replan runs, and its plan
   replaces the active one only if shorter than the rest of it by more than
   ``switch_threshold`` (a fraction), so plans do not flicker between equal choices.
+  While a plan runs, a second thread takes the PREPARE and MONITOR tasks
+  (:meth:`next_side_task`); one world is prepared at a time, and a check waits for the
+  newest world to be prepared.
 """
 
 from __future__ import annotations
