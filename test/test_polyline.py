@@ -1,7 +1,8 @@
-"""Polyline rules (pfaco_ros.core.polyline): length and zero-length segments."""
+"""Polyline rules (pfaco_ros.core.polyline): length, zero-length segments, straight runs."""
 
 import numpy as np
-from pfaco_ros.core.polyline import drop_zero_segments, path_length
+from numpy.testing import assert_allclose
+from pfaco_ros.core.polyline import drop_collinear, drop_zero_segments, path_length
 import pytest
 
 
@@ -19,3 +20,10 @@ def test_repeats_are_dropped_and_the_endpoints_stay_exact():
     assert np.array_equal(out[0], pts[0]) and np.array_equal(out[-1], end)
     assert np.all(np.linalg.norm(np.diff(out, axis=0), axis=1) > 1e-12)
     assert path_length(out) == pytest.approx(path_length(pts))
+
+
+def test_drop_collinear_keeps_the_corners_and_the_ends():
+    pts = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 0.0], [3.0, 1.0], [4.0, 2.0],
+                    [4.0, 3.0]])
+    assert_allclose(drop_collinear(pts), [[0.0, 0.0], [2.0, 0.0], [4.0, 2.0], [4.0, 3.0]])
+    assert_allclose(drop_collinear(pts[:2]), pts[:2])

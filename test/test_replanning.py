@@ -7,7 +7,7 @@ from pfaco_ros.core.colony import Colony
 from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
-from pfaco_ros.core.polyline import path_length
+from pfaco_ros.core.polyline import drop_collinear, path_length
 from pfaco_ros.core.repair import repair_path, tube_shortest
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
@@ -92,7 +92,10 @@ def test_anytime_hands_over_each_improved_checked_path():
         assert planner.checker.path_free(p)
         assert_allclose(p[0], START)
         assert_allclose(p[-1], GOAL)
-    assert_allclose(seen[-1], result.grid_path), 'the last is the final grid path'
+    # The last is the final grid path, its straight runs one segment each.
+    assert_allclose(seen[-1], drop_collinear(result.grid_path))
+    assert len(seen[-1]) < len(result.grid_path)
+    assert path_length(seen[-1]) == pytest.approx(path_length(result.grid_path))
 
 
 def test_a_replan_from_a_vehicle_in_a_grazed_cell_starts_at_the_nearest_free_centre():

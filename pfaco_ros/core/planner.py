@@ -22,7 +22,7 @@ from .colony import as_rng, Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
                      PlanningError, PlanningTimeoutError, StartOccupiedError)
 from .graph import GridGraph
-from .polyline import drop_zero_segments, path_length
+from .polyline import drop_collinear, drop_zero_segments, path_length
 from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
@@ -265,10 +265,12 @@ class Planner:
                    ) -> None:
         """Join the exact endpoints to a cell path (fcl-checked) and hand it to ``improved``.
 
-        A path whose endpoint cannot be joined is not handed over: wait for a better one.
+        The path's straight runs are one segment each (the same polyline, a tenth of the
+        fcl checks and poses on a fine map). A path whose endpoint cannot be joined is not
+        handed over: wait for a better one.
         """
         try:
-            path = self._join_endpoints(self.graph.points(nodes), start, goal)
+            path = self._join_endpoints(drop_collinear(self.graph.points(nodes)), start, goal)
         except PlanningError:
             return
         improved(path, repaired)

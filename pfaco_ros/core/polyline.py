@@ -1,4 +1,4 @@
-"""Polylines (N, ndim) [m]: their length and their zero-length segments, in one place.
+"""Polylines (N, ndim) [m]: length, zero-length segments and straight runs, in one place.
 
 Numpy only, so light callers (the command-line client) can use it without the
 collision checker.
@@ -36,3 +36,20 @@ def drop_zero_segments(points: np.ndarray) -> np.ndarray:
     if not keep[-1]:
         out[-1] = pts[-1]
     return out
+
+
+def drop_collinear(points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Return ``points`` without the interior points where the polyline goes straight on.
+
+    A point is dropped when the segments before and after it have the same direction
+    (unit vectors within ``tol``): the polyline covers the same points, so it sweeps the
+    same volume and has the same length, with fewer segments to check and publish.
+    The endpoints stay.
+    """
+    pts = drop_zero_segments(points)
+    if len(pts) < 3:
+        return pts
+    d = np.diff(pts, axis=0)
+    unit = d / np.linalg.norm(d, axis=1, keepdims=True)
+    turn = np.linalg.norm(unit[1:] - unit[:-1], axis=1) > tol
+    return pts[np.concatenate([[True], turn, [True]])]
