@@ -143,8 +143,9 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
                   'A periodic replan replaces the active plan only if shorter than its '
                   'rest by more than this fraction [-].', low=0.0, high=1.0),
         ParamSpec('anytime', False,
-                  'Publish the first valid path on plan as soon as an ant finds it, then '
-                  'improvements at most every anytime_period s; the final plan last.'),
+                  'Publish the first valid path on plan as soon as it exists (a warm '
+                  "replan's repaired previous path, else an ant's), then improvements at "
+                  'most every anytime_period s; the final plan last.'),
         ParamSpec('anytime_period', 0.1,
                   'With anytime: at most one improved path per this period on plan [s].',
                   low=0.0, high=3600.0),
