@@ -47,10 +47,15 @@ class Planner:
         t0 = time.perf_counter()
         self.world = world
         self.graph = GridGraph(world)
+        t1 = time.perf_counter()
         # Without corner cutting, two free cells are connected by allowed moves
         # exactly when they are face-connected: label the components once.
         self.labels, self.components = ndimage.label(~world.occupied)
+        t2 = time.perf_counter()
         self.checker = CollisionChecker(world)
+        #: Wall time of each preparation stage [s] (graph, components, checker).
+        self.setup_stages = {'graph': t1 - t0, 'components': t2 - t1,
+                             'checker': time.perf_counter() - t2}
         self._repulsion = {}
         self._repulsion_lock = threading.Lock()
         self._scratch = Scratch(self.graph.mask.size)
