@@ -36,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import Dict, List
+from typing import List
 
 import _machine as mc
 import _planning as pl
@@ -216,7 +216,7 @@ def main(argv=None) -> int:
     shape = 'x'.join(map(str, results[0]['shape']))
     tab = result_table(results, f'Complex x{args.scale}: {shape} voxels, '
                                 f'{len(scen)} scenarios')
-    tab.note(f"Our A* over the published optimum x{args.scale}: {min(published):.4f}-"
+    tab.note(f'Our A* over the published optimum x{args.scale}: {min(published):.4f}-'
              f'{max(published):.4f} (the scaled optimum bounds the fine one from above).')
     tab.note(f'Load average (1, 5, 15 min) at start: {load[0]:.2f}, {load[1]:.2f}, '
              f'{load[2]:.2f}; the machine was shared with other jobs.')

@@ -95,11 +95,30 @@ class Pheromone(NamedTuple):
     scale: float
 
 
+class Repulsion(NamedTuple):
+    """F_rep of eq. (6) where it is not zero (:func:`potential.sparse_repulsion`).
+
+    A per-cell row index and the rows: 4 bytes per cell and 12 per cell within ρ0
+    of an obstacle, instead of 12 per cell (3D) for a dense field that is zero
+    beyond ρ0.
+    """
+
+    index: np.ndarray
+    """Row of ``force`` per padded flat cell, int32 (0: no force); size 1 if no cell has one."""
+    force: np.ndarray
+    """F_rep per row, float32 (K + 1, ndim); row 0 is zero."""
+
+
 class Work(NamedTuple):
-    """Scratch of the walks: tabu stamps and stack positions per cell, rng, stop flag."""
+    """Scratch of the walks: tabu stamps per cell, rng, stop flag.
+
+    ``visited`` holds the stamp of the ant that last visited a cell (tabu for it)
+    and, once an ant has arrived, minus one minus each of its path cells' position
+    on its stack (:func:`remove_loops`): no stamp is negative, so that never reads
+    as tabu, and one int32 per cell serves both.
+    """
 
     visited: np.ndarray
-    where: np.ndarray
     rng: np.ndarray
     stop: np.ndarray
 
@@ -142,13 +161,49 @@ def unravel(flat, strides, out):
         rem = rem % strides[k]
 
 
+# ------------------------------------------------------------------ the graph
+@numba.njit(cache=True, nogil=True)
+def move_masks(free, flat, blocks, lo, hi, mask):
+    """Set ``mask[i]`` (lo <= i < hi) to the moves m whose block ``blocks[m]`` is free.
+
+    ``flat[b]`` is the flat offset of neighbourhood bit ``b``; the last third of the
+    bits is the plane one step along the last axis, so cell ``i + 1``'s neighbourhood
+    is cell ``i``'s shifted down by a third plus that plane (see
+    :func:`graph._move_masks`).
+    """
+    nb = flat.size
+    plane = nb // 3
+    full = (np.int64(1) << nb) - 1
+    nm = blocks.size
+    every = np.uint32((np.int64(1) << nm) - 1)
+    hood = np.int64(0)
+    for b in range(nb):
+        if free[lo + flat[b]]:
+            hood |= np.int64(1) << b
+    for i in range(lo, hi):
+        if i > lo:
+            hood >>= plane
+            for b in range(2 * plane, nb):
+                if free[i + flat[b]]:
+                    hood |= np.int64(1) << b
+        if hood == full:
+            mask[i] = every
+            continue
+        bits = np.uint32(0)
+        for m in range(nm):
+            if (hood & blocks[m]) == blocks[m]:
+                bits |= np.uint32(1) << np.uint32(m)
+        mask[i] = bits
+
+
 # ---------------------------------------------------------------- the walks
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
     """One ant: a randomised depth-first search from ``start`` until ``goal`` or the limit.
 
     The move choice is eq. (1)-(2) with η of eq. (9) (PFACO, the field ``field`` =
-    F_rep per cell, eqs. 5-8) or 1/d (ACO); ``buf`` is (w, dl, qv, fdir) scratch.
+    F_rep per cell as a :class:`Repulsion`, eqs. 5-8) or 1/d (ACO); ``buf`` is
+    (w, dl, qv, fdir) scratch.
     It stays inside this loop: as a separate function it cost 30 % of the walk.
     Cells the ant visited carry ``stamp`` in ``work.visited`` (tabu); a stuck ant
     steps back. Returns (stack, mv, depth, steps, arrived): the walk's cells are
@@ -163,6 +218,8 @@ def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
     step_limit = p.step_limit
     w, dl, qv, fdir = buf
     pfaco = p.mode == MODE_PFACO
+    findex, fforce = field
+    sparse = findex.size == mask.size          # else no cell has a repulsive force
     halves = p.alpha == 0.5 and p.beta == 0.5
     half_contrast = 0.5 * p.contrast
     if p.beta != 0.5:
@@ -220,9 +277,10 @@ def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
                     # eq. (7): the resultant force at the ant's cell,
                     # F = F_att + F_rep = ξ (q_g − q) + F_rep(q), as a unit vector.
                     fn = 0.0
+                    row = findex[cur] if sparse else 0
                     for k in range(ndim):
                         fdir[k] = p.xi_att * (gcoords[k] - coords[k]) * res \
-                            + field[cur, k]
+                            + fforce[row, k]
                         fn += fdir[k] * fdir[k]
                     fn = np.sqrt(fn)
                     if fn > 0.0:
@@ -319,11 +377,12 @@ def remove_loops(g, stack, depth, where, out, n_out):
     """Append the loop-free path of ``stack[:depth]`` to ``out[n_out:]``.
 
     From each node jump to the farthest later node that is an allowed neighbour
-    (``where`` holds each node's index on the stack). Returns (out, n_out, length [m]).
+    (``where`` gets ``-1 - k`` at the k-th node of the stack: the walks' ``visited``,
+    whose stamps are positive). Returns (out, n_out, length [m]).
     """
     nm = g.deltas.size
     for k in range(depth):
-        where[stack[k]] = k
+        where[stack[k]] = -1 - k
     i = 0
     length = 0.0
     if n_out + depth > out.size:
@@ -338,7 +397,7 @@ def remove_loops(g, stack, depth, where, out, n_out):
         for m in range(nm):
             if (bits >> m) & 1:
                 j = cur + g.deltas[m]
-                q = where[j]
+                q = -1 - where[j]
                 if q > nxt and q < depth and stack[q] == j:
                     nxt = q
         for m in range(nm):
@@ -402,7 +461,7 @@ def walk_ants(g, field, p, pher, work, start, goal, stamp):
         if not arrived:
             continue
         first = n_out
-        out, n_out, length = remove_loops(g, stack, depth, work.where, out, n_out)
+        out, n_out, length = remove_loops(g, stack, depth, work.visited, out, n_out)
         lengths[a] = length
         offsets[a + 1] = n_out
         if p.mode == MODE_PFACO:

@@ -85,7 +85,9 @@ def _heap_pop(hf, hn, size):
 def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     n = mask.size
     g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
+    # The move into each cell (int8: 26 moves at most), not its parent's index:
+    # 1 byte a cell instead of 8.
+    parent = np.full(n, -1, dtype=np.int8)
     closed = np.zeros(n, dtype=np.uint8)
     hf = np.empty(1024, dtype=np.float64)
     hn = np.empty(1024, dtype=np.int64)
@@ -121,7 +123,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
             ng = gcur + costs[m]
             if ng < g[nb] - 1e-12:
                 g[nb] = ng
-                parent[nb] = cur
+                parent[nb] = m
                 unravel(nb, strides, cc)
                 hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
     if not closed[goal]:
@@ -129,13 +131,14 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     count = 1
     node = goal
     while node != start:
-        node = parent[node]
+        node -= deltas[parent[node]]
         count += 1
     path = np.empty(count, dtype=np.int64)
     node = goal
     for i in range(count - 1, -1, -1):
         path[i] = node
-        node = parent[node]
+        if i > 0:
+            node -= deltas[parent[node]]
     return path, g[goal], expanded
 
 

@@ -23,13 +23,15 @@ import numpy as np
 from . import _kernels as kn
 from ._kernels import MODE_ACO_GOAL, MODE_ACO_STEP, MODE_PFACO
 from .graph import GridGraph
-from .potential import repulsion_vectors
+from .potential import sparse_repulsion
 from .result import IterationStats
 from .settings import Settings
 from .stopping import StopFlag
 
 #: How far ahead along a path the local search tries a straight line [nodes].
 _LS_WINDOW = 200
+#: Cells of initial pheromone drawn at a time [cells] (8 MB of float64).
+_JITTER_CELLS = 2 ** 20
 
 
 def as_rng(seed) -> np.random.Generator:
@@ -53,15 +55,14 @@ class WarmStart(NamedTuple):
 
 
 class Scratch:
-    """Per-cell work arrays of the ants (tabu stamps, path positions), reusable.
+    """The per-cell work array of the ants (tabu stamps and path positions), reusable.
 
     One colony at a time may use a scratch; the stamp keeps increasing across
-    runs, so the arrays never need clearing.
+    runs, so the array never needs clearing (see :class:`_kernels.Work`).
     """
 
     def __init__(self, size: int):
         self.visited = np.zeros(size, dtype=np.int32)
-        self.where = np.zeros(size, dtype=np.int32)
         self.stamp = 0
         self.lock = threading.Lock()
 
@@ -72,17 +73,30 @@ class Scratch:
             self.stamp = 0
 
 
+def no_repulsion(ndim: int) -> kn.Repulsion:
+    """Return a field without any repulsive force (ACO, or no cell within ρ0)."""
+    return kn.Repulsion(np.zeros(1, dtype=np.int32), np.zeros((1, ndim), dtype=np.float32))
+
+
 def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float,
-                     world=None) -> np.ndarray:
-    """F_rep of eq. (6) at every padded flat index, shape (cells, ndim), float32.
+                     world=None) -> kn.Repulsion:
+    """F_rep of eq. (6) at the padded flat indices where it is not zero, for the kernels.
 
     ``world`` (default the graph's) gives the obstacles; it must have the graph's shape.
+    The values are :func:`potential.repulsion_vectors`' (float32), kept only within
+    ρ0 of an obstacle (:func:`potential.sparse_repulsion`).
     """
-    _, force = repulsion_vectors(world if world is not None else graph.world, eta_rep=eta_rep,
-                                 repulsion_range=repulsion_range)
-    out = np.zeros(graph.shape + (graph.ndim,), dtype=np.float32)
-    out[tuple(slice(1, -1) for _ in range(graph.ndim))] = force
-    return out.reshape(-1, graph.ndim)
+    flat, force = sparse_repulsion(world if world is not None else graph.world,
+                                   eta_rep=eta_rep, repulsion_range=repulsion_range, pad=1)
+    if flat.size == 0:
+        return no_repulsion(graph.ndim)
+    if flat.size + 1 >= 2 ** 31:
+        raise ValueError('too many cells within the repulsion range for an int32 index')
+    index = np.zeros(graph.mask.size, dtype=np.int32)
+    index[flat] = np.arange(1, flat.size + 1, dtype=np.int32)
+    rows = np.zeros((flat.size + 1, graph.ndim), dtype=np.float32)
+    rows[1:] = force
+    return kn.Repulsion(index, rows)
 
 
 class Colony:
@@ -98,7 +112,7 @@ class Colony:
         Algorithm and parameters.
     seed : int or numpy.random.Generator, optional
         Source of all randomness.
-    repulsion : ndarray, optional
+    repulsion : _kernels.Repulsion, optional
         :func:`padded_repulsion` of this graph and settings (computed if absent).
     scratch : Scratch, optional
         Reusable work arrays (allocated if absent).
@@ -124,7 +138,7 @@ class Colony:
                 graph, eta_rep=s.eta_rep, repulsion_range=s.repulsion_range)
         else:
             self.mode = MODE_ACO_GOAL if s.aco_heuristic == 'goal' else MODE_ACO_STEP
-            self.repulsion = np.zeros((1, graph.ndim), dtype=np.float32)
+            self.repulsion = no_repulsion(graph.ndim)
         self.scratch = scratch if scratch is not None else Scratch(n)
         self.arrays = kn.GraphArrays(mask=graph.mask, deltas=graph.deltas, costs=graph.costs,
                                      unit=graph.unit, vecs=graph.move_vecs,
@@ -181,10 +195,14 @@ class Colony:
         box = [slice(1, n + 1) for n in g.world.shape]
         box[axis] = slice(lo, hi + 1)
         box = tuple(box)
-        view = tau.reshape(g.shape)
-        jitter = self.rng.uniform(1.0 - s.initial_jitter, 1.0 + s.initial_jitter,
-                                  size=view[box].shape)
-        view[box] = s.corridor_pheromone * jitter
+        view = tau.reshape(g.shape)[box]
+        # Slab by slab along the first axis: the same draws in the same (C) order as
+        # one array of the slab's shape, without a float64 temporary of its size.
+        rows = max(1, _JITTER_CELLS // max(view[0].size, 1))
+        for r in range(0, view.shape[0], rows):
+            part = view[r:r + rows]
+            part[...] = s.corridor_pheromone * self.rng.uniform(
+                1.0 - s.initial_jitter, 1.0 + s.initial_jitter, size=part.shape)
         return tau
 
     def _start_warm(self, warm: WarmStart) -> None:
@@ -208,8 +226,15 @@ class Colony:
             self.best_length = self.graph.path_length(self.best_path)
 
     def warm_start(self) -> WarmStart:
-        """Return this run's pheromone and best path, to warm-start the next run."""
-        return WarmStart(self.tau * self.scale, self.best_path.copy())
+        """Return this run's pheromone and best path, to warm-start the next run.
+
+        The pheromone is this colony's own array, its lazy evaporation applied in
+        place (no copy of a value per cell): it changes if this colony runs again.
+        """
+        if self.scale != 1.0:
+            self.tau *= self.scale
+            self.scale = 1.0
+        return WarmStart(self.tau, self.best_path.copy())
 
     def pheromone(self) -> np.ndarray:
         """Return the pheromone of every cell, shape world.shape [-]."""
@@ -251,7 +276,7 @@ class Colony:
             contrast=contrast, local_rate=s.local_rate, tau0=s.tau0, tau_min=s.tau_min,
             tau_max=s.tau_max, reset_value=reset_value, shrink=s.tau_shrink, n_ants=s.ants,
             step_limit=limit)
-        work = kn.Work(visited=sc.visited, where=sc.where, rng=self.rng_state, stop=stop)
+        work = kn.Work(visited=sc.visited, rng=self.rng_state, stop=stop)
         lengths, steps, flat, offsets, sc.stamp, ran = kn.walk_ants(
             self.arrays, self.repulsion, params, self._pheromone(), work, self.start, self.goal,
             sc.stamp)

@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import _kernels as kn
 from .polyline import path_length
 from .world import World
 
@@ -103,21 +104,29 @@ class GridGraph:
 
 
 def _move_masks(free: np.ndarray, move_vecs: np.ndarray, strides: np.ndarray) -> np.ndarray:
-    """Bit masks of allowed moves for every cell of a padded flat grid."""
+    """Bit masks of allowed moves for every cell of a padded flat grid.
+
+    A move ``v`` is allowed from ``c`` when every cell ``c + e`` of the block it
+    spans (``e_k`` in ``{0, v_k}``) is free. Each cell's ``3^ndim`` neighbourhood is
+    held as bits (bit ``sum_k (d_k + 1) 3^k`` for the offset ``d``, the last axis
+    weighing most) and a move is allowed when its block's bits are all set; the
+    neighbourhood of the next flat cell is this one's shifted by one plane plus the
+    plane that enters (see :func:`_kernels.move_masks`), so no per-move array of the
+    grid's size is made.
+    """
     n = free.size
+    ndim = strides.size
     mask = np.zeros(n, dtype=np.uint32)
     pad = int(np.abs(strides).sum())
     # Cells within ``pad`` of either end are in the blocked border: skip them.
-    core = slice(pad, n - pad)
-    ok = np.empty(n - 2 * pad, dtype=bool)
+    offsets = np.array(list(itertools.product((-1, 0, 1), repeat=ndim)), dtype=np.int64)
+    bit_of = ((offsets + 1) * 3 ** np.arange(ndim)).sum(axis=1)
+    flat = np.empty(3 ** ndim, dtype=np.int64)
+    flat[bit_of] = offsets @ strides               # flat offset of each bit
+    blocks = np.zeros(len(move_vecs), dtype=np.int64)
     for m, vec in enumerate(move_vecs):
-        ok[:] = free[core]
-        axes = np.nonzero(vec)[0]
-        # The block spanned by the move: every corner offset e with e_k in {0, v_k}.
-        for sub in itertools.product((0, 1), repeat=axes.size):
-            if not any(sub):
-                continue
-            off = int(sum(vec[a] * strides[a] for a, s in zip(axes, sub) if s))
-            ok &= free[pad + off:n - pad + off]
-        mask[core] |= ok.astype(np.uint32) << np.uint32(m)
+        for sub in itertools.product((0, 1), repeat=ndim):
+            e = np.asarray(sub) * vec
+            blocks[m] |= 1 << int(((e + 1) * 3 ** np.arange(ndim)).sum())
+    kn.move_masks(free, flat, blocks, pad, n - pad, mask)
     return mask

@@ -50,7 +50,7 @@ class Planner:
         t1 = time.perf_counter()
         # Without corner cutting, two free cells are connected by allowed moves
         # exactly when they are face-connected: label the components once.
-        self.labels, self.components = ndimage.label(~world.occupied)
+        self.labels, self.components = component_labels(world.occupied)
         t2 = time.perf_counter()
         self.checker = CollisionChecker(world)
         #: Wall time of each preparation stage [s] (graph, components, checker).
@@ -372,6 +372,19 @@ class Planner:
             raise GoalOccupiedError(f'goal {goal.tolist()} is too close to an obstacle to be '
                                     'reached without touching it')
         raise PlanningError(f'internal error: grid path segment {bad} collides')
+
+
+def component_labels(occupied: np.ndarray):
+    """Label the face-connected free regions (0 = occupied) in the narrowest dtype that fits.
+
+    Returns (labels, count). uint16 labels (2 bytes a cell instead of int32's 4)
+    when fewer than 65,536 regions, as in every map seen so far; int32 otherwise.
+    """
+    free = ~occupied
+    try:
+        return ndimage.label(free, output=np.uint16)
+    except RuntimeError:                # 'insufficient bit-depth': too many regions
+        return ndimage.label(free)
 
 
 def _remaining(settings: Settings, since: float, **changes) -> Settings:

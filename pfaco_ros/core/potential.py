@@ -9,6 +9,8 @@ part of the threat, and its gradient gives the direction away from it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
+from typing import Tuple
 
 import numpy as np
 from scipy import ndimage
@@ -88,6 +90,80 @@ def repulsion_vectors(world: World, *, eta_rep: float, repulsion_range: float):
         if world.shape[axis] > 1:
             force[..., axis] = mag * np.gradient(finite_rho, res, axis=axis)
     return rho, force
+
+
+#: Cells per slab of :func:`sparse_repulsion` [cells]: the distance transform's work
+#: arrays (about 20 bytes per cell) stay near 40 MB whatever the size of the world.
+SLAB_CELLS = 2 ** 21
+
+
+def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pad: int = 0,
+                     slab_cells: int = SLAB_CELLS) -> Tuple[np.ndarray, np.ndarray]:
+    """F_rep of :func:`repulsion_vectors` only where it is not zero (not in the paper).
+
+    F_rep vanishes beyond ρ0 of the obstacles, so only the cells within ρ0 are
+    computed and kept: the world is cut into slabs along axis 0, each with a halo
+    of ``ceil(ρ0 / resolution) + 2`` cells, and each slab's distance transform and
+    gradient give exactly the values of the whole grid's at its inner cells (the
+    nearest obstacle of a cell within ρ0 + one cell lies in the halo; np.gradient's
+    central differences read one cell either side). Slabs with no obstacle in their
+    halo, and worlds where ρ0 is shorter than a cell (no free cell is that close to
+    an obstacle: the Moving AI maps), cost nothing.
+
+    Parameters
+    ----------
+    pad : int
+        The flat indices are of the grid padded by this many cells on every side
+        (the move graph's padding is 1).
+    slab_cells : int
+        About this many cells per slab (its inner part) [cells].
+
+    Returns
+    -------
+    flat : ndarray of int64, shape (K,)
+        C-order flat indices (of the padded grid) of the cells where F_rep is not zero.
+    force : ndarray of float32, shape (K, ndim)
+        F_rep at those cells, equal to :func:`repulsion_vectors`' force there.
+    """
+    ndim, shape, res = world.ndim, world.shape, world.resolution
+    empty = (np.zeros(0, dtype=np.int64), np.zeros((0, ndim), dtype=np.float32))
+    if repulsion_range < res or eta_rep == 0.0:
+        return empty                       # no free cell has ρ <= ρ0 < one cell
+    halo = int(np.ceil(repulsion_range / res)) + 2
+    per_slice = max(math.prod(shape[1:]), 1)
+    thick = max(1, slab_cells // per_slice)
+    padded = np.asarray(shape) + 2 * pad
+    strides = np.ones(ndim, dtype=np.int64)
+    for axis in range(ndim - 2, -1, -1):
+        strides[axis] = strides[axis + 1] * padded[axis + 1]
+    flats, forces = [], []
+    for c0 in range(0, shape[0], thick):
+        c1 = min(c0 + thick, shape[0])
+        lo, hi = max(c0 - halo, 0), min(c1 + halo, shape[0])
+        occ = world.occupied[lo:hi]
+        if not occ.any():
+            continue                       # no obstacle within the halo: no force
+        rho = ndimage.distance_transform_edt(~occ, sampling=res).astype(np.float32)
+        mag = repulsive_force_magnitude(rho, eta_rep, repulsion_range).astype(np.float32)
+        mag[occ] = 0.0
+        inner = slice(c0 - lo, c1 - lo)
+        nz = mag[inner] != 0.0
+        if not nz.any():
+            continue
+        force = np.zeros((int(np.count_nonzero(nz)), ndim), dtype=np.float32)
+        m = mag[inner][nz]
+        for axis in range(ndim):
+            if shape[axis] > 1:
+                force[:, axis] = m * np.gradient(rho, res, axis=axis)[inner][nz]
+        idx = np.nonzero(nz)
+        flat = (idx[0].astype(np.int64) + c0 + pad) * strides[0]
+        for axis in range(1, ndim):
+            flat += (idx[axis].astype(np.int64) + pad) * strides[axis]
+        flats.append(flat)
+        forces.append(force)
+    if not flats:
+        return empty
+    return np.concatenate(flats), np.concatenate(forces)
 
 
 def compute_field(world: World, goal: np.ndarray, *, xi_att: float, eta_rep: float,

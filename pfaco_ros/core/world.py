@@ -276,7 +276,9 @@ class World:
             size = [2 * min(reach, n) + 1 for n in raw.shape]
             occ = ndimage.maximum_filter(raw, size=size, mode='constant', cval=False)
         else:
-            occ = raw.copy()
+            # No inflation: the occupied cells are the obstacle voxels, one array for
+            # both (a world is never changed in place), not a second copy.
+            occ = raw
         return cls(occupied=occ, origin=lo, upper=hi, resolution=res, robot_radius=radius,
                    frame_id=frame_id, raw=raw, start=_opt_point(start, lo.size, 'start'),
                    goal=_opt_point(goal, lo.size, 'goal'), name=name)
