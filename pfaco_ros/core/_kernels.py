@@ -443,7 +443,9 @@ def walk_ants(g, field, p, pher, work, start, goal, stamp):
     out = np.empty(1024, dtype=np.int64)
     n_out = 0
     stack = np.empty(1024, dtype=np.int64)
-    mv = np.empty(1024, dtype=np.int64)
+    # The move into each stack cell: int8 (26 moves at most), as an ant's complete
+    # search of a large map can stack tens of millions of cells.
+    mv = np.empty(1024, dtype=np.int8)
     buf = (np.empty(nm, dtype=np.float64), np.empty(nm, dtype=np.float64),
            np.empty(nm, dtype=np.float64), np.zeros(ndim, dtype=np.float64))
     gcoords = np.empty(ndim, dtype=np.int64)

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import os
-from typing import List
+from typing import List, Optional
+import warnings
 
 import numpy as np
 
@@ -92,7 +93,23 @@ def load_map(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
 
 
 def load_3dmap(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
-    """Load a ``.3dmap`` voxel file as a world; everything outside the box is blocked."""
+    """Load a ``.3dmap`` voxel file as a world; everything outside the box is blocked.
+
+    A well-formed file is read by :func:`_voxels_fast` in slices of lines, with no
+    Python object per line (a map of 10^7 blocked voxels is 10^7 lines); any other
+    file is read line by line, so the error names the line.
+    """
+    data = read_bytes(path, limit=MAX_MOVINGAI_BYTES, what='Moving AI file')
+    end = data.find(b'\n')
+    head = (data if end < 0 else data[:end]).decode('latin-1').split()
+    if len(head) == 4 and head[0] == 'voxel' and all(v.isdigit() for v in head[1:]):
+        size = tuple(int(v) for v in head[1:])
+        if min(size) > 0 and np.prod(size, dtype=float) <= max_cells and end >= 0:
+            raw = _voxels_fast(data, end + 1, size)
+            if raw is not None:
+                return World.from_voxels(raw, origin=(-0.5, -0.5, -0.5), resolution=1.0,
+                                         name=os.path.basename(path), max_cells=max_cells)
+    del data
     lines = _read_lines(path)
     if not lines:
         raise WorldError(f'{path}: empty file')
@@ -123,6 +140,52 @@ def load_3dmap(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
         raw[idx[:, 0], idx[:, 1], idx[:, 2]] = True
     return World.from_voxels(raw, origin=(-0.5, -0.5, -0.5), resolution=1.0,
                              name=os.path.basename(path), max_cells=max_cells)
+
+
+#: Bytes of voxel lines parsed at a time by :func:`_voxels_fast` [bytes].
+_SLICE_BYTES = 1 << 22
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+
+
+def _voxels_fast(data: bytes, first: int, size: tuple) -> Optional[np.ndarray]:
+    """Return the voxels of a well-formed .3dmap body ``data[first:]``, or None.
+
+    Well-formed: every line blank or three in-range integers, plain ASCII. Slices of
+    about :data:`_SLICE_BYTES` end at a line break; in each, numpy parses the numbers
+    and counts the tokens of every line.
+    """
+    raw = np.zeros(size, dtype=bool)
+    top = np.asarray(size)
+    pos = first
+    while pos < len(data):
+        stop = data.find(b'\n', min(pos + _SLICE_BYTES, len(data) - 1))
+        stop = len(data) if stop < 0 else stop + 1
+        chunk = np.frombuffer(data, dtype=np.uint8, count=stop - pos, offset=pos)
+        pos = stop
+        if np.any(chunk >= 128) or np.any((chunk < 32) & ~_WHITESPACE[chunk]):
+            return None
+        blank = _WHITESPACE[chunk]
+        starts = ~blank
+        starts[1:] &= blank[:-1]                   # the first byte of each token
+        line = np.cumsum(chunk == 10)              # line of each byte in the slice
+        tokens = np.bincount(line[starts], minlength=int(line[-1]) + 1)
+        if np.any((tokens != 0) & (tokens != 3)):
+            return None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter('error')
+                vals = np.fromstring(chunk.tobytes().decode('ascii'), dtype=np.int64,
+                                     sep=' ')
+        except (ValueError, DeprecationWarning):
+            return None
+        if vals.size != 3 * np.count_nonzero(tokens):
+            return None
+        idx = vals.reshape(-1, 3)
+        if np.any((idx < 0) | (idx >= top)):
+            return None
+        raw[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return raw
 
 
 def load_scenarios(path: str) -> List[Scenario]:
