@@ -139,6 +139,7 @@ def measure(path: str, method: str, scenarios: list, reference: List[float]) -> 
             out['peak_first_mib'] = mc.rss_bytes('VmHWM') / 2 ** 20
         plans.append(dict(time=dt, length=r.cell_length, stop=r.stopped_by,
                           iterations=r.iterations))
+        del r           # its warm start holds a pheromone per cell: one plan's memory
     out['plans'] = plans
     out['peak_mib'] = mc.rss_bytes('VmHWM') / 2 ** 20
     if reference:
@@ -169,7 +170,7 @@ def cli_run(path: str, scenario, max_cells) -> dict:
 def result_table(results: List[dict], title: str) -> tb.Table:
     t = tb.Table(['method', 'voxels', 'load [s]', 'prepare [s] (graph / components / '
                   'checker)', 'field [s]', 'first plan [s]', 'first incl. load [s]',
-                  'peak RSS [MiB]', 'RSS prepared [MiB]', 'plan median / max [s]',
+                  'peak RSS [MiB]', 'RSS at start / prepared [MiB]', 'plan median / max [s]',
                   'ratio median', 'ratio max', 'cut short'], title=title)
     for r in results:
         st = r['stages']
@@ -179,7 +180,7 @@ def result_table(results: List[dict], title: str) -> tb.Table:
         t.add(r['method'], f'{r["voxels"]:.3g}', tb.fmt(r['load'], 2),
               f'{tb.fmt(r["prepare"], 2)} ({stages})', tb.fmt(r.get('field'), 2),
               tb.fmt(r['first'], 2), tb.fmt(r['load'] + r['prepare'] + r['first'], 2),
-              f'{r["peak_mib"]:.0f}', f'{r["rss_prepared_mib"]:.0f}',
+              f'{r["peak_mib"]:.0f}', f'{r["base_mib"]:.0f} / {r["rss_prepared_mib"]:.0f}',
               f'{tb.median(times):.2f} / {max(times):.2f}',
               tb.fmt(float(np.median(ratios)), 4), tb.fmt(float(np.max(ratios)), 4),
               sum(p['stop'] is not None for p in r['plans']))
@@ -228,7 +229,8 @@ def main(argv=None) -> int:
         for limit in (None, int(results[0]['voxels'])):
             c = cli_run(path, scen[0], limit)
             doc = c['json']
-            what = (f"length {doc['cell_length']:.3f}, time_s {doc['time_s']:.2f}"
+            what = (f"length {doc['cell_length']:.3f}, setup_s (load + prepare) "
+                    f"{doc['setup_s']:.2f}, time_s {doc['time_s']:.2f}"
                     if doc.get('success') else f"{doc.get('error')}: {doc.get('message')}")
             cli.add(f'`{c["cmd"]}`', c['rc'], tb.fmt(c['wall'], 2), f'{c["peak_mib"]:.0f}',
                     what)

@@ -27,7 +27,7 @@ def random_world(shape, density, seed, res=0.5, radius=0.0):
 
 
 def dense_padded(world, eta, rho0):
-    """The dense F_rep of the whole grid, padded by one cell, shape (cells, ndim)."""
+    """Return the dense F_rep of the whole grid, padded by one cell, shape (cells, ndim)."""
     _, force = repulsion_vectors(world, eta_rep=eta, repulsion_range=rho0)
     out = np.zeros(tuple(n + 2 for n in world.shape) + (world.ndim,), dtype=np.float32)
     out[tuple(slice(1, -1) for _ in world.shape)] = force
@@ -86,7 +86,7 @@ def test_seeded_colony_same_paths_with_sparse_and_dense_field():
 
 
 def block_rule_masks(world):
-    """Each free cell's allowed moves by the block rule, one cell at a time."""
+    """Return each cell's allowed moves by the block rule, one cell at a time."""
     g = GridGraph(world)
     free = np.zeros(g.shape, dtype=bool)
     free[tuple(slice(1, -1) for _ in world.shape)] = ~world.occupied
