@@ -132,10 +132,7 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
     halo = int(np.ceil(repulsion_range / res)) + 2
     per_slice = max(math.prod(shape[1:]), 1)
     thick = max(1, slab_cells // per_slice)
-    padded = np.asarray(shape) + 2 * pad
-    strides = np.ones(ndim, dtype=np.int64)
-    for axis in range(ndim - 2, -1, -1):
-        strides[axis] = strides[axis + 1] * padded[axis + 1]
+    padded = tuple(n + 2 * pad for n in shape)
     flats, forces = [], []
     for c0 in range(0, shape[0], thick):
         c1 = min(c0 + thick, shape[0])
@@ -155,11 +152,9 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
         for axis in range(ndim):
             if shape[axis] > 1:
                 force[:, axis] = m * np.gradient(rho, res, axis=axis)[inner][nz]
-        idx = np.nonzero(nz)
-        flat = (idx[0].astype(np.int64) + c0 + pad) * strides[0]
-        for axis in range(1, ndim):
-            flat += (idx[axis].astype(np.int64) + pad) * strides[axis]
-        flats.append(flat)
+        idx = [i.astype(np.int64) + pad for i in np.nonzero(nz)]
+        idx[0] += c0
+        flats.append(np.ravel_multi_index(tuple(idx), padded))
         forces.append(force)
     if not flats:
         return empty
