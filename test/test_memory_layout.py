@@ -6,6 +6,8 @@ as with a dense one, and connectivity holds with more regions than uint16 labels
 """
 
 import itertools
+import json
+import os
 
 import numpy as np
 from numpy.testing import assert_array_equal
@@ -17,6 +19,7 @@ from pfaco_ros.core.planner import component_labels, Planner
 from pfaco_ros.core.potential import repulsion_vectors, sparse_repulsion
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
+from pfaco_ros.plan import main as cli_main
 import pytest
 
 
@@ -152,3 +155,15 @@ def test_3dmap_fast_reader_equals_the_line_reader(tmp_path, monkeypatch, slice_b
     monkeypatch.setattr(movingai, '_voxels_fast', lambda *a: calls.append(1))
     slow = movingai.load_3dmap(str(path))
     assert calls and np.array_equal(fast.raw, slow.raw)
+
+
+def test_cli_plans_a_3dmap_above_the_limit_only_with_max_cells(benchmarks, capsys):
+    simple = os.path.join(benchmarks, '3d', 'Simple.3dmap')       # 105 x 132 x 105 voxels
+    args = ['--map', simple, '--planner', 'astar', '--json', '--start', '3', '3', '3',
+            '--goal', '90', '120', '90']
+    assert cli_main(args + ['--max-cells', '1000000']) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out['error'] == 'WORLD_TOO_LARGE' and '--max-cells' in out['message']
+    assert cli_main(args + ['--max-cells', str(105 * 132 * 105)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out['success'] and out['path'][0] == [3.0, 3.0, 3.0]
