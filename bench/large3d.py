@@ -43,6 +43,7 @@ import _planning as pl
 import _tables as tb
 import numpy as np
 from pfaco_ros.core.movingai import load_any, load_scenarios
+from pfaco_ros.core.pages import small_pages
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PRESETS
 from pfaco_ros.core.warmup import warm_up
@@ -65,6 +66,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--cli', action='store_true',
                    help='also plan the first scenario with `python3 -m pfaco_ros.plan --map '
                         '... --max-cells N` (and once with the default limit)')
+    p.add_argument('--huge-pages', action='store_true',
+                   help="keep numpy's transparent huge pages (the executables turn them off)")
     tb.add_output_arguments(p, out_md='docs/performance_large3d.md',
                             quick='scale 1 (Complex itself), 3 scenarios')
     args = tb.output_targets(p.parse_args(argv))
@@ -194,6 +197,8 @@ def result_table(results: List[dict], title: str) -> tb.Table:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    if not args.huge_pages:
+        small_pages()                 # as pfaco_plan and planner_node do
     load = os.getloadavg()
     print(f'kernels compiled or loaded in {warm_up():.2f} s; load average '
           f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')

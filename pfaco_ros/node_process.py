@@ -111,6 +111,9 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
 
     from . import node as planner
     from .core.errors import SettingsError
+    from .core.pages import small_pages
+
+    small_pages()                        # fresh arrays of a large map fault in faster
 
     if stop.event.is_set():              # stopped while importing: nothing to clean up
         return 0

@@ -23,6 +23,7 @@ import numpy as np
 
 from .core.errors import PlanningError, WorldError
 from .core.movingai import load_any
+from .core.pages import small_pages
 from .core.planner import Planner, PLANNERS
 from .core.settings import PRESETS
 from .core.warmup import warm_up
@@ -90,6 +91,7 @@ def _finite(x: float) -> Optional[float]:
 def main(argv: Optional[List[str]] = None) -> int:
     """Run the CLI; return the exit code (0 planned, 1 no plan, 2 bad arguments)."""
     args = build_parser().parse_args(argv)
+    small_pages()                      # fresh arrays of a large map fault in faster
     payload = {'planner': args.planner, 'success': False, 'error': None, 'message': '',
                'length': None, 'grid_length': None, 'cell_length': None, 'path': [],
                'iterations': 0, 'convergence': [], 'convergence_iteration': 0,

@@ -167,3 +167,14 @@ def test_cli_plans_a_3dmap_above_the_limit_only_with_max_cells(benchmarks, capsy
     assert cli_main(args + ['--max-cells', str(105 * 132 * 105)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out['success'] and out['path'][0] == [3.0, 3.0, 3.0]
+
+
+def test_small_pages_turns_numpys_huge_pages_off():
+    from numpy._core.multiarray import _set_madvise_hugepage
+    from pfaco_ros.core.pages import small_pages
+    before = _set_madvise_hugepage(True)
+    try:
+        assert small_pages()
+        assert _set_madvise_hugepage(False) is False        # it was off
+    finally:
+        _set_madvise_hugepage(before)
