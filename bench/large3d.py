@@ -22,6 +22,7 @@ Usage (from the repository root)::
     PYTHONPATH=. python3 bench/large3d.py                  # scale 2, 10 scenarios
     PYTHONPATH=. python3 bench/large3d.py --quick          # scale 1 (Complex), 3 scenarios
     PYTHONPATH=. python3 bench/large3d.py --cli            # also the CLI, --max-cells
+    PYTHONPATH=. python3 bench/large3d.py --voxels 70000000 --scenarios 4   # 7e7 voxels
 
 Writes ``--out-md`` (default docs/performance_large3d.md) with the machine described.
 """
@@ -60,6 +61,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--scale', type=int, default=2, help='voxels per Complex voxel and axis')
     p.add_argument('--scenarios', type=int, default=10, help='Complex scenarios, scaled')
+    p.add_argument('--voxels', type=int, default=0,
+                   help='extend the map along x with free voxels to at least N voxels '
+                        '(e.g. 70000000, the largest maps of issue 10)')
     p.add_argument('--presets', default='default,paper_pfaco')
     p.add_argument('--cache', default=os.path.join(tempfile.gettempdir(), 'pfaco_large3d'),
                    help='folder of the generated map (kept between runs)')
@@ -78,17 +82,21 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 # ------------------------------------------------------------------- the map
-def scaled_map(scale: int, folder: str) -> str:
-    """Write Complex scaled by ``scale`` per axis as a .3dmap file; return its path."""
-    path = Path(folder) / f'Complex_x{scale}.3dmap'
+def scaled_map(scale: int, folder: str, voxels: int = 0) -> str:
+    """Write Complex scaled by ``scale`` per axis as a .3dmap file; return its path.
+
+    With ``voxels``, axis 0 is extended with free voxels to at least that many in all.
+    """
+    base = load_any(str(COMPLEX))
+    size = np.asarray(base.shape) * scale
+    size[0] = max(size[0], -(-voxels // int(size[1] * size[2])))
+    path = Path(folder) / f'Complex_x{scale}_{size[0]}.3dmap'
     if path.exists():
         return str(path)
     Path(folder).mkdir(parents=True, exist_ok=True)
-    base = load_any(str(COMPLEX))
     blocked = np.argwhere(base.raw)
     offsets = np.argwhere(np.ones((scale,) * 3, dtype=bool))
     fine = (blocked[:, None, :] * scale + offsets[None]).reshape(-1, 3)
-    size = np.asarray(base.shape) * scale
     tmp = path.with_suffix('.tmp')
     with open(tmp, 'w', encoding='ascii') as stream:
         stream.write('voxel {} {} {}\n'.format(*size))
@@ -203,7 +211,8 @@ def main(argv=None) -> int:
     print(f'kernels compiled or loaded in {warm_up():.2f} s; load average '
           f'{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}')
     t_gen = time.perf_counter()
-    path = scaled_map(args.scale, args.cache) if args.scale > 1 else str(COMPLEX)
+    path = (scaled_map(args.scale, args.cache, args.voxels)
+            if args.scale > 1 or args.voxels else str(COMPLEX))
     print(f'map {path} ({time.perf_counter() - t_gen:.1f} s)')
     scen = scaled_scenarios(args.scale, args.scenarios)
     results: List[dict] = []
