@@ -45,7 +45,8 @@ from .core.occupancy import occupancy_to_world
 from .core.result import IterationStats, PlanResult
 from .core.runner import format_point  # noqa: F401 - statuses and tests use it from here
 from .core.scheduler import WorldState
-from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape, too_large, World
+from .core.world import (check_bounds, DEFAULT_MAX_CELLS, grid_shape, load_world_file,
+                         too_large, World)
 
 #: A quaternion whose norm differs from 1 by more than this is refused [-].
 QUATERNION_TOLERANCE = 1e-2
@@ -143,6 +144,25 @@ def point_to_pose(point: Sequence[float], frame_id: str, stamp: Time) -> PoseSta
 def format_stamp(stamp: Time) -> str:
     """Format a stamp as ``sec.nanosec``, the key plan_client matches diagnostics on."""
     return f'{stamp.sec}.{stamp.nanosec:09d}'
+
+
+# ---------------------------------------------------------------- world_file
+def file_to_world(path: str, *, map_frame: str, **options) -> World:
+    """Return the world of the file ``path``, refused unless it is in ``map_frame``.
+
+    ``options`` are those of :func:`pfaco_ros.core.world.load_world_file` (``frame_id`` is
+    ``map_frame``). Every failure raises a domain error: the loaders turn each known one
+    into a :class:`WorldError`, and anything else (out of memory, a library's own
+    exception) becomes one too, so whatever a file holds the node starts and says why.
+    """
+    try:
+        world = load_world_file(path, frame_id=map_frame, **options)
+    except PlanningError:
+        raise
+    except Exception as exc:  # noqa: B902 - see above
+        raise WorldError(f'{path}: cannot load world file: {type(exc).__name__}: {exc}') from exc
+    check_frame(world.frame_id, map_frame, f'world file {path}')
+    return world
 
 
 # ------------------------------------------------------------- OccupancyGrid

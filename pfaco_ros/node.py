@@ -18,7 +18,6 @@ would re-raise it from ``spin()`` and end the node.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 import functools
 import os
 import threading
@@ -28,7 +27,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
 from sensor_msgs.msg import PointCloud2
@@ -37,36 +35,20 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from . import conversions as conv
-from .core.errors import PlanningError, SettingsError
+from .core.errors import PlanningError
 from .core.scheduler import CancelReason, FlightEvent, Scheduler, WorldSource
-from .core.world import load_world_file, World
+from .core.world import World
 from .lifecycle import ManagedPlanner
 from .outputs import Outputs
-from .parameters import all_specs, NodeConfig
+from .parameters import all_specs, change_text, check_change, NodeConfig
 from .qos import latched, publisher, reliable, subscribe
-from .worker import PlanWorker
+from .worker import PlanWorker, replan_request, Request
 
 #: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
 #: holds one (blocked on an event, using no CPU), so this many minus one calls can wait
 #: while topics are still served; further calls, and then topic callbacks, queue until a
 #: call is answered.
 EXECUTOR_THREADS = 16
-#: A new world with other cells cancels a running plan and reruns it on the new world
-#: at most this many times per request; after that the request finishes on the
-#: (immutable) world it runs on, so a stream of worlds faster than a plan cannot starve
-#: a request.
-MAX_WORLD_RERUNS = 2
-
-
-@dataclass(frozen=True)
-class _Request:
-    """What a job plans: the messages of a goal_pose or plan_path request."""
-
-    goal: PoseStamped
-    start: Optional[PoseStamped]
-    tolerance: float
-    received: str = ''
-    """When the node's callback took the request (``sec.nanosec``, the node's clock)."""
 
 
 def _default_world() -> str:
@@ -115,10 +97,10 @@ class PlannerNode(ManagedPlanner):
         self._param_names = [s.name for s in specs]
         self.declare_parameters('', [(s.name, s.default, s.descriptor()) for s in specs])
         self._config = NodeConfig.from_values(self._parameter_values())
-        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_on_set_parameters_callback(
+            lambda params: check_change(self._parameter_values(), params))
         self.add_post_set_parameters_callback(self._apply_parameters)
-        self._scheduler = Scheduler(max_world_reruns=MAX_WORLD_RERUNS,
-                                    replan_request=self._replan_request,
+        self._scheduler = Scheduler(replan_request=self._replan_request,
                                     flight=self._config.flight)
         self._init_lifecycle(managed=self._config.lifecycle)
 
@@ -170,19 +152,6 @@ class PlannerNode(ManagedPlanner):
     def _parameter_values(self) -> Dict[str, Any]:
         return {name: self.get_parameter(name).value for name in self._param_names}
 
-    def _validate_parameters(self, params) -> SetParametersResult:
-        values = self._parameter_values()
-        for p in params:
-            if p.name in values:
-                values[p.name] = p.value
-        try:
-            NodeConfig.from_values(values)
-        except SettingsError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        except (TypeError, ValueError, KeyError) as exc:  # never raise into rclpy
-            return SetParametersResult(successful=False, reason=f'invalid value: {exc!r}')
-        return SetParametersResult(successful=True)
-
     def _apply_parameters(self, params) -> None:
         ours = [p for p in params if p.name in self._param_names]
         if not ours:
@@ -191,8 +160,7 @@ class PlannerNode(ManagedPlanner):
         with self._lock:
             self._config = config
         self._scheduler.configure_flight(config.flight)
-        self.get_logger().info('parameters changed: ' + ', '.join(
-            f'{p.name}={p.value}' for p in ours) + ' (used from the next plan or message)')
+        self.get_logger().info(change_text(ours))
 
     @property
     def config(self) -> NodeConfig:
@@ -217,22 +185,14 @@ class PlannerNode(ManagedPlanner):
                                    'obstacle_markers')
             return
         try:
-            world = load_world_file(cfg.world_file, max_cells=cfg.max_cells,
-                                    robot_radius=cfg.robot_radius,
-                                    occupied_threshold=cfg.occupied_threshold,
-                                    allow_unknown=cfg.allow_unknown,
-                                    allow_unknown_3d=cfg.allow_unknown_3d,
-                                    resolution=cfg.resolution, frame_id=cfg.map_frame)
-            conv.check_frame(world.frame_id, cfg.map_frame, f'world file {cfg.world_file}')
-        except PlanningError as exc:
+            world = conv.file_to_world(cfg.world_file, map_frame=cfg.map_frame,
+                                       max_cells=cfg.max_cells, robot_radius=cfg.robot_radius,
+                                       occupied_threshold=cfg.occupied_threshold,
+                                       allow_unknown=cfg.allow_unknown,
+                                       allow_unknown_3d=cfg.allow_unknown_3d,
+                                       resolution=cfg.resolution)
+        except PlanningError as exc:  # whatever a file holds, the node starts (NO_MAP)
             self._out.input_error('world_file', exc)
-            return
-        except Exception as exc:  # noqa: B902 - whatever a file holds, the node starts
-            # The loaders turn every known failure into a WorldError; anything else
-            # (out of memory, a library's own exception) still gives one line and NO_MAP.
-            from .core.errors import WorldError
-            self._out.input_error('world_file', WorldError(
-                f'{cfg.world_file}: cannot load world file: {type(exc).__name__}: {exc}'))
             return
         self._set_world(world, WorldSource.WORLD_FILE,
                         'world_file ' + os.path.basename(cfg.world_file))
@@ -307,12 +267,6 @@ class PlannerNode(ManagedPlanner):
         if reached is not None:
             self._out.flight(FlightEvent.REACHED, reached.number)
 
-    def _reach(self) -> float:
-        """Return the distance within which the active goal counts as reached [m]."""
-        prepared = self._scheduler.prepared
-        half_cell = 0.5 * prepared.world.resolution if prepared is not None else 0.0
-        return max(self._config.goal_tolerance, half_cell)
-
     def _on_cancel(self, request: Trigger.Request,
                    response: Trigger.Response) -> Trigger.Response:
         cleared = self._scheduler.clear()
@@ -328,10 +282,10 @@ class PlannerNode(ManagedPlanner):
         cfg = self._config
         conv.check_pose(msg, map_frame=cfg.map_frame, what='goal_pose')
         p = msg.pose.position
-        job = self._scheduler.submit_goal(_Request(msg, self._scheduler.start,
-                                                   cfg.goal_tolerance,
-                                                   conv.format_stamp(self._out.now())),
-                                          point=[p.x, p.y, p.z], reach=self._reach())
+        job = self._scheduler.submit_goal(
+            Request(msg, self._scheduler.start, cfg.goal_tolerance,
+                    conv.format_stamp(self._out.now())),
+            point=[p.x, p.y, p.z], reach=self._scheduler.reach(cfg.goal_tolerance))
         if job is not None:
             self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
 
@@ -349,22 +303,18 @@ class PlannerNode(ManagedPlanner):
         goal = request.goal.pose.position
         track = self._config.flight.track_service_goals
         job = self._scheduler.submit_call(
-            _Request(request.goal, request.start, float(request.tolerance)),
-            point=[goal.x, goal.y, goal.z] if track else None, reach=self._reach())
+            Request(request.goal, request.start, float(request.tolerance)),
+            point=[goal.x, goal.y, goal.z] if track else None,
+            reach=self._scheduler.reach(self._config.goal_tolerance))
         if job.goal:
             self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
-        # Wait on this call's own event (set by the worker); the executor's other
-        # threads keep serving topics and other calls meanwhile.
-        while not job.done.wait(0.5):
-            if self._scheduler.stopped or not self._worker.alive:
-                break
-        response.plan = job.response or self._out.empty_path(self._config.map_frame)
+        response.plan = self._worker.answer(job)
         return response
 
-    def _replan_request(self, request: _Request, position) -> _Request:
+    def _replan_request(self, request: Request, position) -> Request:
         """Return the request of a replan: from the vehicle to the active goal."""
-        start = conv.point_to_pose(position, self._config.map_frame, self._out.now())
-        return _Request(request.goal, start, request.tolerance, request.received)
+        return replan_request(request, position, map_frame=self._config.map_frame,
+                              stamp=self._out.now())
 
     # -------------------------------------------------------------- shutdown
     def stop(self, timeout: float = 5.0) -> None:

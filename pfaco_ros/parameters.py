@@ -14,7 +14,8 @@ from dataclasses import dataclass, fields
 import math
 from typing import Any, List, Mapping, Optional, Tuple
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 
 from .core.errors import SettingsError, WorldError
 from .core.planner import PLANNERS
@@ -267,6 +268,31 @@ class NodeConfig:
                        switch_threshold=float(v['switch_threshold'])),
                    anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']),
                    lifecycle=bool(v['lifecycle']), autostart=bool(v['autostart']))
+
+
+def check_change(values: Mapping[str, Any], params) -> SetParametersResult:
+    """Return whether the parameters ``params`` set over ``values`` give a valid config.
+
+    Never raises: an exception would go back into rclpy's parameter service. The reason of
+    a refusal is the :class:`SettingsError` message (or the bad value's error).
+    """
+    changed = dict(values)
+    for p in params:
+        if p.name in changed:
+            changed[p.name] = p.value
+    try:
+        NodeConfig.from_values(changed)
+    except SettingsError as exc:
+        return SetParametersResult(successful=False, reason=str(exc))
+    except (TypeError, ValueError, KeyError) as exc:
+        return SetParametersResult(successful=False, reason=f'invalid value: {exc!r}')
+    return SetParametersResult(successful=True)
+
+
+def change_text(params) -> str:
+    """Return the log line of applied parameter changes."""
+    return ('parameters changed: ' + ', '.join(f'{p.name}={p.value}' for p in params)
+            + ' (used from the next plan or message)')
 
 
 def markdown_table(default_world: str = '<share>/config/worlds/paper_city.yaml') -> str:

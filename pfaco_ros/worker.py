@@ -9,10 +9,14 @@ is reported on the job (code ``UNKNOWN``) and the thread goes on.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 import threading
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Sequence
 
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 from rclpy.node import Node
 from visualization_msgs.msg import Marker
 
@@ -29,6 +33,23 @@ from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
+
+
+@dataclass(frozen=True)
+class Request:
+    """What a job plans: the messages of a goal_pose or plan_path request."""
+
+    goal: PoseStamped
+    start: Optional[PoseStamped]
+    tolerance: float
+    received: str = ''
+    """When the node's callback took the request (``sec.nanosec``, the node's clock)."""
+
+
+def replan_request(request: Request, position: Sequence[float], *, map_frame: str,
+                   stamp: Time) -> Request:
+    """Return the request of a replan: from the vehicle's ``position`` [m] to the same goal."""
+    return replace(request, start=conv.point_to_pose(position, map_frame, stamp))
 
 
 class PlanWorker:
@@ -66,6 +87,17 @@ class PlanWorker:
             self._thread.join(timeout)
             return not self._thread.is_alive()
         return True
+
+    def answer(self, job: Job) -> Path:
+        """Wait for the answer of a service job; an empty path if the thread stops first.
+
+        Blocks on the job's own event (set here, never by the executor), so the
+        executor's other threads keep serving topics and other calls meanwhile.
+        """
+        while not job.done.wait(0.5):
+            if self._scheduler.stopped or not self.alive:
+                break
+        return job.response or self._out.empty_path(self._node.config.map_frame)
 
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""

@@ -49,6 +49,13 @@ from .polyline import path_length
 from .world import World
 
 
+#: A new world with other cells cancels a running plan and reruns it on the new world
+#: at most this many times per request; after that the request finishes on the
+#: (immutable) world it runs on, so a stream of worlds faster than a plan cannot starve
+#: a request.
+MAX_WORLD_RERUNS = 2
+
+
 class Source(StrEnum):
     """Where a planning request came from (the ``source`` key of a plan status)."""
 
@@ -218,7 +225,7 @@ class Scheduler:
         Monotonic time [s] (a parameter so that tests can step it).
     """
 
-    def __init__(self, *, max_world_reruns: int = 2,
+    def __init__(self, *, max_world_reruns: int = MAX_WORLD_RERUNS,
                  clock: Callable[[], float] = time.monotonic,
                  replan_request: Callable[[Any, np.ndarray], Any] = lambda r, p: (r, p),
                  flight: FlightSettings = FlightSettings()) -> None:
@@ -565,6 +572,16 @@ class Scheduler:
         if self._current is not None and self._current.goal == old.number:
             self._cancel_locked(CancelReason.GOAL)
         return old
+
+    def reach(self, tolerance: float) -> float:
+        """Return the distance [m] within which a goal submitted now counts as reached.
+
+        ``tolerance`` [m], but at least half a cell of the prepared world, so that a goal
+        with tolerance 0 is reached by a position in its cell.
+        """
+        prepared = self._prepared
+        half_cell = 0.5 * prepared.world.resolution if prepared is not None else 0.0
+        return max(tolerance, half_cell)
 
     def set_position(self, position: np.ndarray) -> Optional[ActiveGoal]:
         """Record the vehicle's position [m]; return the active goal if this reached it."""
