@@ -226,30 +226,29 @@ def test_rebuilt_checkers_answer_like_the_first(three_boxes):
 
 def test_pool_take_survives_a_finalizer_giving_back_inside_it():
     # The garbage collector may run a dropped checker's finalizer (which gives its
-    # objects back) at any point of a take() on the same thread, e.g. between two pops;
-    # with a lock around take() that was a deadlock (seen on Python 3.13).
-    from pfaco_ros.core import collision
+    # objects back) at any point of a take() on the same thread, e.g. while take()
+    # makes a new object; with a lock around take() that was a deadlock (seen on
+    # Python 3.13). Here the first new object made runs what a finalizer would.
+    from pfaco_ros.core.collision import Pool
 
-    pool = collision._Pool(object)
-    pool.give([object() for _ in range(3)])
     returned = [object() for _ in range(5)]
+    gave = []
 
-    class Reentrant(type(pool._free)):
-        fired = False
+    def make():
+        if not gave:
+            gave.append(True)
+            pool.give(returned)               # what a finalizer would do here
+        return object()
 
-        def pop(self):
-            if not Reentrant.fired:
-                Reentrant.fired = True
-                pool.give(returned)           # what a finalizer would do here
-            return super().pop()
-
-    pool._free = Reentrant(pool._free)
+    pool = Pool(make)
+    pool.give([object() for _ in range(3)])
     got = {}
     worker = threading.Thread(target=lambda: got.update(items=pool.take(6)), daemon=True)
     worker.start()
     worker.join(5.0)
     assert not worker.is_alive(), 'take() blocked on a give() inside it'
-    assert len(got['items']) == 6 and len(pool) == 2 and pool.created == 0
+    # 3 pooled, 1 made (it gave 5 back), 2 of those: 3 left.
+    assert len(got['items']) == 6 and pool.available == 3 and pool.created == 1
 
 
 def test_a_checker_that_fails_to_build_returns_its_objects(monkeypatch):
@@ -259,7 +258,7 @@ def test_a_checker_that_fails_to_build_returns_its_objects(monkeypatch):
     gc.collect()
     CollisionChecker(world)
     gc.collect()
-    boxes, made = len(collision._BOXES), collision._BOXES.created
+    boxes, made = collision.BOXES.available, collision.BOXES.created
 
     class Boom(Exception):
         pass
@@ -280,4 +279,4 @@ def test_a_checker_that_fails_to_build_returns_its_objects(monkeypatch):
     with pytest.raises(Boom):
         CollisionChecker(world)
     gc.collect()
-    assert len(collision._BOXES) == boxes and collision._BOXES.created == made
+    assert collision.BOXES.available == boxes and collision.BOXES.created == made

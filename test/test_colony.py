@@ -5,7 +5,7 @@ import os
 import numpy as np
 from numpy.testing import assert_allclose
 
-from pfaco_ros.core.colony import Colony
+from pfaco_ros.core.colony import Colony, Scratch
 from pfaco_ros.core.errors import PlanningCancelledError, SettingsError
 from pfaco_ros.core.graph import GridGraph
 from pfaco_ros.core.heuristic import pfaco_heuristic, transition_weights
@@ -48,7 +48,7 @@ def test_worst_path_weakened_eq11():
     worst = np.array([g.flat(p) for p in [(0, 0), (1, 1), (2, 2), (3, 1), (4, 0)]])
     c.best_path, c.best_length = best, 4.0
     lengths = np.array([4.0, 6.0])
-    c._global_update(lengths, [best, worst], np.array([True, True]), 0.3)
+    c.global_update(lengths, [best, worst], np.array([True, True]), 0.3)
     tau = c.pheromone()
     assert_allclose(tau[2, 0], 0.7 + 0.3 / 4.0)                # best: reinforced
     assert_allclose(tau[2, 2], 0.7 - 0.05 * 6.0 / 4.0)         # worst only: weakened
@@ -226,11 +226,14 @@ def test_settings_types_and_budget_limits(bad):
 
 
 def test_stamps_reset_before_overflow(paper_city):
-    p = Planner(paper_city)
-    p._scratch.stamp = 2 ** 31 - 3
-    r = p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=0)
-    assert all(h.arrived > 0 for h in r.history)
-    assert p._scratch.stamp < 1000
+    g = GridGraph(paper_city)
+    scratch = Scratch(g.mask.size)
+    scratch.stamp = 2 ** 31 - 3        # a scratch reused for long: int32 stamps nearly out
+    c = Colony(g, g.flat(paper_city.cell_of(paper_city.start)),
+               g.flat(paper_city.cell_of(paper_city.goal)), SMALL, seed=0, scratch=scratch)
+    c.run()
+    assert all(h.arrived > 0 for h in c.history)
+    assert scratch.stamp < 1000
 
 
 def test_start_and_goal_in_one_cell_near_an_obstacle():

@@ -34,7 +34,8 @@ class Lifecycle:
             assert client.wait_for_service(timeout_sec=10.0), client.srv_name
 
     @staticmethod
-    def _call(client, request, timeout=30.0):
+    def call(client, request, timeout=30.0):
+        """Call a lifecycle service of the node and return its answer."""
         done = threading.Event()
         future = client.call_async(request)
         future.add_done_callback(lambda _: done.set())
@@ -44,13 +45,13 @@ class Lifecycle:
     def change(self, transition_id: int) -> bool:
         request = ChangeState.Request()
         request.transition.id = transition_id
-        return self._call(self.change_client, request).success
+        return self.call(self.change_client, request).success
 
     def state(self) -> str:
-        return self._call(self.state_client, GetState.Request()).current_state.label
+        return self.call(self.state_client, GetState.Request()).current_state.label
 
     def transitions(self) -> set:
-        answer = self._call(self.transitions_client, GetAvailableTransitions.Request())
+        answer = self.call(self.transitions_client, GetAvailableTransitions.Request())
         return {t.transition.label for t in answer.available_transitions}
 
 
@@ -88,7 +89,7 @@ def test_every_transition_from_unconfigured_to_finalized(harness):
     h = harness({**SMALL, **MANUAL})
     life = Lifecycle(h.peer)
     world = load_world_file(h.node.config.world_file)
-    answer = life._call(life.state_client, GetState.Request())
+    answer = life.call(life.state_client, GetState.Request())
     assert (answer.current_state.id, answer.current_state.label) == (
         State.PRIMARY_STATE_UNCONFIGURED, 'unconfigured')
     assert life.transitions() == {'configure', 'shutdown'}

@@ -32,7 +32,7 @@ from .world import World
 _MIN_RADIUS = 1e-6
 
 
-class _Pool:
+class Pool:
     """fcl objects kept for reuse by the checkers built later.
 
     python-fcl 0.7.0.11 frees a ``CollisionObject`` with ``free()`` instead of
@@ -42,6 +42,11 @@ class _Pool:
     noisy 1000 x 1000 grid). Instead a checker's objects return here when it is
     garbage, and the next checker resizes and moves them: a pool never holds more
     items than were once in use at the same time.
+
+    Parameters
+    ----------
+    make : callable
+        Returns a new item when the pool has none left.
     """
 
     def __init__(self, make) -> None:
@@ -73,9 +78,12 @@ class _Pool:
         return taken
 
     def give(self, items) -> None:
+        """Keep ``items`` for later takes (safe inside a take, from a finalizer)."""
         self._free.extend(items)
 
-    def __len__(self) -> int:
+    @property
+    def available(self) -> int:
+        """Return how many items wait for reuse."""
         return len(self._free)
 
 
@@ -91,14 +99,16 @@ def _new_probe():
             capsule, fcl.CollisionObject(capsule, fcl.Transform()))
 
 
-_BOXES = _Pool(_new_box)
-_PROBES = _Pool(_new_probe)
+#: The fcl boxes of every checker (``available`` and ``created`` tell the reuse).
+BOXES = Pool(_new_box)
+#: The query objects of every checker.
+PROBES = Pool(_new_probe)
 
 
 def _release(manager, boxes, probes) -> None:
     manager.clear()                         # the tree forgets the objects first
-    _BOXES.give(boxes)
-    _PROBES.give(probes)
+    BOXES.give(boxes)
+    PROBES.give(probes)
 
 
 class CollisionChecker:
@@ -124,17 +134,17 @@ class CollisionChecker:
         sizes = np.maximum(hi - lo, 1e-9)
         centres = 0.5 * (lo + hi)
         # One sphere and one capsule, moved and resized for every query (python-fcl
-        # leaks 32 bytes per object it frees, see _Pool: an object per query grew a
+        # leaks 32 bytes per object it frees, see Pool: an object per query grew a
         # long-running node by ~30 KB per smoothed plan). The lock keeps a query's
         # resize, move and collide together when several threads (service and topic
         # plans) share the checker.
         self._lock = threading.Lock()
         self._manager = fcl.DynamicAABBTreeCollisionManager()
-        pairs = _BOXES.take(self.box_count)
+        pairs = BOXES.take(self.box_count)
         try:
-            probes = _PROBES.take(1)
+            probes = PROBES.take(1)
         except BaseException:
-            _BOXES.give(pairs)
+            BOXES.give(pairs)
             raise
         # From here on the boxes and probes go back to their pools once this checker
         # is garbage, even if the rest of the constructor raises.

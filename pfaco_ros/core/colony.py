@@ -276,7 +276,7 @@ class Colony:
         self.limit_boost = 1.0 if arrived.any() else min(self.limit_boost * 2.0, 1e6)
         rho = self.rho
         if arrived.any():
-            self._global_update(lengths, paths, arrived, rho)
+            self.global_update(lengths, paths, arrived, rho)
         if self.pfaco:
             self._adapt_rho(it)
         lens = lengths[arrived]
@@ -295,7 +295,27 @@ class Colony:
             self.best_length = float(lengths[a])
             self.best_path = np.array(paths[a], dtype=np.int64)
 
-    def _global_update(self, lengths, paths, arrived, rho) -> None:
+    def global_update(self, lengths: np.ndarray, paths, arrived: np.ndarray,
+                      rho: float) -> None:
+        """Apply the end-of-iteration pheromone update of one iteration's ants.
+
+        Evaporation ``(1 - rho)`` everywhere; ACO: every arrived ant deposits
+        ``rho * Q / L_k`` (eqs. 3-4); PFACO: the best path is reinforced with
+        ``rho * Q / L_best`` and the iteration's worst path weakened by
+        ``worst_penalty * L_worst / L_best`` (eq. 11), both bounded to [τ_min, τ_max].
+        :meth:`iterate` calls it; it is public so that the update can be checked by hand.
+
+        Parameters
+        ----------
+        lengths : ndarray, shape (ants,)
+            Length of each ant's path [m] (inf where it did not arrive).
+        paths : list of ndarray
+            Each ant's path, flat cell indices of the graph.
+        arrived : ndarray of bool, shape (ants,)
+            Which ants reached the goal.
+        rho : float
+            Evaporation rate of this iteration [-].
+        """
         s = self.settings
         self._evaporate(rho)                                   # (1 − ρ)τ, eqs. (3)/(11)
         if not self.pfaco:
