@@ -47,8 +47,8 @@ import time
 from typing import Dict, List, Optional
 
 from _machine import command_line
-from _spinner import Spinner
 from _tables import progress, Table
+from pfaco_ros.spinner import Spinner
 from soak import node_executable
 
 KINDS = ('SIGINT python', 'SIGTERM python', 'SIGINT bash &', 'SIGTERM bash &')
@@ -148,7 +148,7 @@ class Peer:
         self.samples = threading.Event()
         self.node.create_subscription(Float64MultiArray, '/planner_node/convergence',
                                       lambda _: self.samples.set(), 100)
-        self._spinner = Spinner(self.context, self.node)
+        self._spinner = Spinner(self.context, [self.node], threads=1)
 
     def call(self, start, goal):
         """Send a plan_path call; return an Event set when it is answered."""

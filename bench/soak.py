@@ -41,9 +41,9 @@ import time
 from typing import Callable, Dict, List, Optional, Tuple
 
 from _machine import command_line, machine_description
-from _spinner import Spinner
 from _tables import fmt_time, progress, Table
 import numpy as np
+from pfaco_ros.spinner import Spinner
 
 DIAGNOSTICS_DEPTH = 1000
 
@@ -214,7 +214,7 @@ class Client:
         self.node.create_subscription(Path, '/plan', self._on_plan, latched)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
                                       DIAGNOSTICS_DEPTH)
-        self._spinner = Spinner(context, self.node)
+        self._spinner = Spinner(context, [self.node], threads=1)
 
     def _on_plan(self, msg) -> None:
         from pfaco_ros import conversions as conv

@@ -15,9 +15,9 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from pfaco_ros import conversions as conv
 from pfaco_ros.node import PlannerNode
+from pfaco_ros.spinner import Spinner
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
@@ -149,35 +149,6 @@ class Peer:
         future.add_done_callback(lambda _: done.set())
         assert done.wait(timeout), f'plan_path gave no answer within {timeout} s'
         return future.result().plan, future.goal_stamp
-
-
-class Spinner:
-    """An executor spun by a thread until :meth:`close` (multi-threaded unless threads=1)."""
-
-    def __init__(self, context: Context, nodes, threads: int = 8) -> None:
-        self.executor = (SingleThreadedExecutor(context=context) if threads == 1 else
-                         MultiThreadedExecutor(num_threads=threads, context=context))
-        for node in nodes:
-            self.executor.add_node(node)
-        self._halt = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        # spin_once in a loop, so close() can stop the loop before the executor is shut
-        # down (shutting down a MultiThreadedExecutor mid-spin races with its own pool).
-        while not self._halt.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.1)
-
-    @property
-    def alive(self) -> bool:
-        """Return True while the spinning thread runs."""
-        return self._thread.is_alive()
-
-    def close(self) -> None:
-        self._halt.set()
-        self._thread.join(5.0)
-        self.executor.shutdown(timeout_sec=5.0)
 
 
 class Harness:

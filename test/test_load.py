@@ -18,7 +18,8 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
-from planner_harness import SMALL, Spinner
+from pfaco_ros.spinner import Spinner
+from planner_harness import SMALL
 import rclpy
 
 STORM_HZ, STORM_S = 50.0, 10.0

@@ -14,7 +14,8 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.node import PlannerNode
 from pfaco_ros.resources import default_params_path
-from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, Spinner
+from pfaco_ros.spinner import Spinner
+from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer
 import pytest
 import rclpy
 from rclpy.context import Context

@@ -26,7 +26,8 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.resources import default_world_path
-from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer, Spinner
+from pfaco_ros.spinner import Spinner
+from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer
 import pytest
 import rclpy
 from rclpy.context import Context
