@@ -21,6 +21,7 @@ Usage (from the repository root)::
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 from pathlib import Path
 import statistics
@@ -37,8 +38,18 @@ from pfaco_ros.core.movingai import load_any
 from pfaco_ros.core.world import load_world_file
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / 'test'))
-import test_unreadable_files as cases  # noqa: E402  (the matrix lives with its tests)
+
+
+def _test_module(name: str):
+    """Import ``test/<name>.py`` by its path, leaving ``sys.path`` alone."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / 'test' / f'{name}.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: The unreadable-file matrix, which lives with its tests.
+cases = _test_module('test_unreadable_files')
 
 REAL = [('nav2/depot.yaml', {'robot_radius': 0.3}),
         ('nav2/tb3_sandbox.yaml', {'robot_radius': 0.3}),
@@ -109,8 +120,8 @@ def node_starts(timeout: float) -> tb.Table:
         return t
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID', '71'))
-    for case, make in (('FIFO', cases._fifo), ('/dev/urandom', cases._link('/dev/urandom')),
-                       ('alias bomb', cases._text(cases.ALIAS_BOMB))):
+    for case, make in (('FIFO', cases.fifo), ('/dev/urandom', cases.link_to('/dev/urandom')),
+                       ('alias bomb', cases.text_file(cases.ALIAS_BOMB))):
         with tempfile.TemporaryDirectory() as tmp:
             path = make(Path(tmp) / 'world.yaml')
             t0 = time.perf_counter()

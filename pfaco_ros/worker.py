@@ -151,25 +151,23 @@ class PlanWorker:
         ``planner`` is the prepared one when the world's obstacles did not change.
         """
         t0 = time.perf_counter()
-        if planner is not None:
-            self._scheduler.set_prepared(state, planner)
-            self._out.status(conv.world_status(
-                name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
-                setup_time=time.perf_counter() - t0))
-            return
-        try:
-            planner = Planner(state.world)
-        except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
+        markers = None                        # None: the world's markers are unchanged
+        if planner is None:
+            try:
+                planner = Planner(state.world)
+            except Exception as exc:  # e.g. out of memory: NO_MAP until a new world
+                with self._lock:
+                    self._world_markers = []
+                self._scheduler.set_prepared(state, None)
+                self._out.input_error(state.source,
+                                      NoMapError(f'cannot prepare the world: {exc!r}'))
+                return
+            markers = conv.world_markers(state.world, stamp=self._out.now())
             with self._lock:
-                self._world_markers = []
-            self._scheduler.set_prepared(state, None)
-            self._out.input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
-            return
-        markers = conv.world_markers(state.world, stamp=self._out.now())
-        with self._lock:
-            self._world_markers = markers
+                self._world_markers = markers
         self._scheduler.set_prepared(state, planner)
-        self._out.publish(self._out.markers, conv.marker_array(markers, []))
+        if markers is not None:
+            self._out.publish(self._out.markers, conv.marker_array(markers, []))
         self._out.status(conv.world_status(
             name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
             setup_time=time.perf_counter() - t0))

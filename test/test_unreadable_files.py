@@ -21,35 +21,35 @@ ALIAS_BOMB = ''.join([f'l{k}: &l{k} [' + ', '.join([f'*l{k - 1}'] * 9) + ']\n'
 ALIAS_BOMB = 'l0: &l0 [lol]\n' + ALIAS_BOMB + 'resolution: *l9\n'
 
 
-def _bytes(data):
+def bytes_file(data):
     def make(path):
         path.write_bytes(data)
         return path
     return make
 
 
-def _text(text):
-    return _bytes(text.encode('utf-8'))
+def text_file(text):
+    return bytes_file(text.encode('utf-8'))
 
 
-def _link(target):
+def link_to(target):
     def make(path):
         os.symlink(target, path)
         return path
     return make
 
 
-def _fifo(path):
+def fifo(path):
     os.mkfifo(path)
     return path
 
 
-def _directory(path):
+def directory(path):
     path.mkdir()
     return path
 
 
-def _sparse(size):
+def sparse(size):
     def make(path):
         with open(path, 'wb') as f:
             f.truncate(size)
@@ -57,11 +57,11 @@ def _sparse(size):
     return make
 
 
-def _missing(path):
+def missing(path):
     return path
 
 
-def _image(make_image):
+def with_image(make_image):
     """Return a maker of a map_server YAML whose image ``make_image`` makes."""
     def make(path):
         image = make_image(path.parent / 'image.pgm')
@@ -71,39 +71,40 @@ def _image(make_image):
 
 
 YAML_CASES = [
-    ('binary', _bytes(b'\xff\xfe\x00\x01' + bytes(range(256)) * 8), 'is not UTF-8 text'),
-    ('latin-1', _bytes('frame_id: caf\xe9\nresolution: 0.5\n'.encode('latin-1')),
+    ('binary', bytes_file(b'\xff\xfe\x00\x01' + bytes(range(256)) * 8), 'is not UTF-8 text'),
+    ('latin-1', bytes_file('frame_id: caf\xe9\nresolution: 0.5\n'.encode('latin-1')),
      r'is not UTF-8 text \(byte 0xe9 at offset 13\)'),
-    ('NUL byte', _text('resolution: 0.5\x00\n'), 'not valid YAML'),
+    ('NUL byte', text_file('resolution: 0.5\x00\n'), 'not valid YAML'),
     ('/dev/urandom', lambda path: '/dev/urandom', 'it is a character device'),
-    ('link to /dev/zero', _link('/dev/zero'), 'it is a character device'),
+    ('link to /dev/zero', link_to('/dev/zero'), 'it is a character device'),
     # libyaml itself stops flow collections at 1000 levels, and these loaders at 64.
-    ('nested flow sequences', _text('[' * 100000 + ']' * 100000), 'maximum nesting depth'),
-    ('nested block sequences', _text('- ' * 5000 + '1\n'), 'nests deeper than 64'),
-    ('nested mappings', _text('{a: ' * 5000 + '1' + '}' * 5000), 'nests deeper than 64'),
-    ('alias bomb', _text(ALIAS_BOMB), r'uses a YAML alias \(\*l0\)'),
-    ('FIFO', _fifo, r'it is a FIFO \(named pipe\), not a file'),
-    ('directory', _directory, 'it is a directory, not a file'),
-    ('huge', _sparse(MAX_YAML_BYTES + 1), f'more than the limit of {MAX_YAML_BYTES} bytes'),
-    ('missing', _missing, 'cannot read world file: No such file or directory'),
-    ('image /dev/urandom', _image(lambda p: '/dev/urandom'), 'map image: it is a character'),
-    ('image FIFO', _image(_fifo), 'map image: it is a FIFO'),
-    ('image directory', _image(_directory), 'map image: it is a directory'),
-    ('image huge', _image(_sparse(MAX_IMAGE_BYTES + 1)),
+    ('nested flow sequences', text_file('[' * 100000 + ']' * 100000), 'maximum nesting depth'),
+    ('nested block sequences', text_file('- ' * 5000 + '1\n'), 'nests deeper than 64'),
+    ('nested mappings', text_file('{a: ' * 5000 + '1' + '}' * 5000), 'nests deeper than 64'),
+    ('alias bomb', text_file(ALIAS_BOMB), r'uses a YAML alias \(\*l0\)'),
+    ('FIFO', fifo, r'it is a FIFO \(named pipe\), not a file'),
+    ('directory', directory, 'it is a directory, not a file'),
+    ('huge', sparse(MAX_YAML_BYTES + 1), f'more than the limit of {MAX_YAML_BYTES} bytes'),
+    ('missing', missing, 'cannot read world file: No such file or directory'),
+    ('image /dev/urandom', with_image(lambda p: '/dev/urandom'), 'map image: it is a character'),
+    ('image FIFO', with_image(fifo), 'map image: it is a FIFO'),
+    ('image directory', with_image(directory), 'map image: it is a directory'),
+    ('image huge', with_image(sparse(MAX_IMAGE_BYTES + 1)),
      f'more than the limit of {MAX_IMAGE_BYTES}'),
-    ('image binary junk', _image(_bytes(os.urandom(4096))), 'not a map image Pillow can read'),
+    ('image binary junk', with_image(bytes_file(os.urandom(4096))),
+     'not a map image Pillow can read'),
 ]
 OCTOMAP_CASES = [
-    ('FIFO', _fifo, 'it is a FIFO'),
-    ('link to /dev/urandom', _link('/dev/urandom'), 'it is a character device'),
-    ('directory', _directory, 'it is a directory'),
-    ('huge', _sparse(MAX_OCTOMAP_BYTES + 1), f'more than the limit of {MAX_OCTOMAP_BYTES} bytes'),
-    ('missing', _missing, 'No such file or directory'),
+    ('FIFO', fifo, 'it is a FIFO'),
+    ('link to /dev/urandom', link_to('/dev/urandom'), 'it is a character device'),
+    ('directory', directory, 'it is a directory'),
+    ('huge', sparse(MAX_OCTOMAP_BYTES + 1), f'more than the limit of {MAX_OCTOMAP_BYTES} bytes'),
+    ('missing', missing, 'No such file or directory'),
 ]
 MOVINGAI_CASES = [
-    ('FIFO', _fifo, 'it is a FIFO'),
-    ('link to /dev/urandom', _link('/dev/urandom'), 'it is a character device'),
-    ('binary', _bytes(os.urandom(4096)), 'x.map'),
+    ('FIFO', fifo, 'it is a FIFO'),
+    ('link to /dev/urandom', link_to('/dev/urandom'), 'it is a character device'),
+    ('binary', bytes_file(os.urandom(4096)), 'x.map'),
 ]
 
 

@@ -11,7 +11,7 @@ from planner_harness import SMALL
 import pytest
 from test_node_process import executable
 from test_robustness import Session
-from test_unreadable_files import _fifo, _link, _text, ALIAS_BOMB
+from test_unreadable_files import ALIAS_BOMB, fifo, link_to, text_file
 from test_world_files import DEPOT, GEB079, GEB_GOAL, GEB_START
 
 
@@ -59,7 +59,7 @@ def test_node_plans_on_an_octomap_world_file_inside_the_scan(harness):
     assert Planner(world).checker.path_free(pts)
 
 
-@pytest.mark.parametrize('make', [_fifo, _link('/dev/urandom'), _text(ALIAS_BOMB)],
+@pytest.mark.parametrize('make', [fifo, link_to('/dev/urandom'), text_file(ALIAS_BOMB)],
                          ids=['FIFO', '/dev/urandom', 'alias bomb'])
 def test_unreadable_world_file_starts_the_node_answering_no_map(harness, tmp_path, capfd,
                                                                 make):
@@ -88,7 +88,7 @@ def test_installed_pfaco_plan_on_the_shipped_maps(world, extra):
 
 
 def test_installed_pfaco_plan_on_an_unreadable_file(tmp_path):
-    path = _fifo(tmp_path / 'world.yaml')
+    path = fifo(tmp_path / 'world.yaml')
     run = subprocess.run([executable('pfaco_plan'), '--world', str(path)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 1 and 'Traceback' not in run.stderr, run.stderr
