@@ -106,6 +106,23 @@ class Table:
         return '\n'.join(out)
 
 
+def bench_parser(doc: str, formatter_class=argparse.HelpFormatter) -> argparse.ArgumentParser:
+    """Return a bench's argument parser, described by the first paragraph of its ``doc``."""
+    return argparse.ArgumentParser(description=doc.split('\n\n')[0],
+                                   formatter_class=formatter_class)
+
+
+def quick_caps(args: argparse.Namespace, **caps: float) -> bool:
+    """With ``--quick``, lower each named option to at most its smoke-run value.
+
+    Returns ``args.quick``, for the overrides that are not caps.
+    """
+    if args.quick:
+        for name, cap in caps.items():
+            setattr(args, name, min(getattr(args, name), cap))
+    return args.quick
+
+
 def add_output_arguments(p: argparse.ArgumentParser, *, out_md: str, quick: str,
                          figures: Optional[str] = None) -> None:
     """Add ``--out-md`` (and ``--fig-dir`` if ``figures``) and ``--quick`` to a parser.

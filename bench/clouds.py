@@ -19,20 +19,19 @@ Exit code 0 when every cloud built a world, 1 otherwise.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 from typing import List, Optional
 
 from _machine import command_line
-from _tables import Table
+from _tables import bench_parser, Table
 import numpy as np
 from soak import Client, node_executable, start_session
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p = bench_parser(__doc__)
     p.add_argument('--tries', type=int, default=20)
     p.add_argument('--points', type=int, default=1_000_000)
     p.add_argument('--timeout', type=float, default=30.0, help='per cloud [s]')

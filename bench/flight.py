@@ -30,7 +30,6 @@ Usage (after ``make build``; loopback DDS only)::
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
@@ -38,7 +37,7 @@ from typing import List, Optional
 
 from _machine import command_line, machine_markdown, REPO
 from _planning import PAPER_WORLD
-from _tables import Table, write_markdown
+from _tables import bench_parser, Table, write_markdown
 import numpy as np
 from soak import Client, node_executable, NodeProcess
 
@@ -426,7 +425,7 @@ def figure(path: str, scene: Scene, run: dict) -> None:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = bench_parser(__doc__)
     p.add_argument('--worlds', nargs='+', default=['paper_city', 'depot'],
                    choices=['paper_city', 'depot'])
     p.add_argument('--drops', type=int, default=20, help='blocking obstacles per world')

@@ -46,8 +46,7 @@ PLANNER_NAMES = {'pfaco': 'PFACO', 'aco': 'ACO', 'astar': 'A*'}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = tb.bench_parser(__doc__, argparse.RawDescriptionHelpFormatter)
     p.add_argument('--data-dir', default=str(pl.MOVINGAI_DIR),
                    help='folder with 2d/ and 3d/ (default: %(default)s)')
     p.add_argument('--maps', nargs='*', default=None,
@@ -69,9 +68,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                             quick='smoke run: 2 / 1 scenarios, 10 ants x 5 iterations, 2 s '
                             'budget')
     args = tb.output_targets(p.parse_args(argv))
-    if args.quick:
-        args.n2d = min(args.n2d, 2)
-        args.n3d = min(args.n3d, 1)
+    if tb.quick_caps(args, n2d=2, n3d=1):
         args.ants = args.ants or 10
         args.iterations = args.iterations or 5
         args.time_budget = args.time_budget or 2.0

@@ -61,8 +61,7 @@ MIB = 2.0 ** 20
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = tb.bench_parser(__doc__, argparse.RawDescriptionHelpFormatter)
     p.add_argument('--sections', default=','.join(SECTIONS),
                    help='comma list of %s (default: all)' % ', '.join(SECTIONS))
     p.add_argument('--world', default=str(pl.PAPER_WORLD), help='paper world file')
@@ -102,16 +101,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     for s in args.sections:
         if s not in SECTIONS:
             p.error(f'unknown section {s!r}; choose from {", ".join(SECTIONS)}')
-    if args.quick:
-        args.runs = min(args.runs, 2)
-        args.iterations = min(args.iterations, 10)
-        args.ompl_seeds = min(args.ompl_seeds, 1)
-        args.ompl_max_time = min(args.ompl_max_time, 0.5)
+    if tb.quick_caps(args, runs=2, iterations=10, ompl_seeds=1, ompl_max_time=0.5,
+                     complex_scenarios=1):
         args.sizes = [s for s in args.sizes if s <= 1e5] or [1e4]
         args.scale_ants, args.scale_iterations = 10, 5
         args.ants_list, args.iterations_list = [10, 20], [5, 10]
         args.repeats = 1
-        args.complex_scenarios = min(args.complex_scenarios, 1)
         args.complex_time_budget = args.complex_time_budget or 1.0
         args.node_repeats = 1
     return args

@@ -64,8 +64,7 @@ TARGETS = {'2d': (0.25, 1.0, 1.03, 1.01, 1.05), 'octomap': (0.5, 2.0, 1.03, 1.01
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = tb.bench_parser(__doc__, argparse.RawDescriptionHelpFormatter)
     p.add_argument('--maps', default=','.join(MAPS), help='comma list of %s' % ', '.join(MAPS))
     p.add_argument('--pairs', type=int, default=20, help='pairs per 2D map (default 20)')
     p.add_argument('--octomap-pairs', type=int, default=10)

@@ -43,8 +43,7 @@ from pfaco_ros.core.world import load_world_file
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = tb.bench_parser(__doc__, argparse.RawDescriptionHelpFormatter)
     p.add_argument('--world', default=str(pl.PAPER_WORLD),
                    help='world file (default: %(default)s)')
     p.add_argument('--seeds', type=int, default=20, help='colony runs per variant (default 20)')
@@ -71,12 +70,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                             quick='smoke run: 2 seeds, 10 iterations, 1 OMPL seed, OMPL at '
                             'auto and 0.5 s')
     args = tb.output_targets(p.parse_args(argv))
-    if args.quick:
-        args.seeds = min(args.seeds, 2)
-        args.iterations = min(args.iterations, 10)
-        args.ompl_seeds = min(args.ompl_seeds, 1)
+    if tb.quick_caps(args, seeds=2, iterations=10, ompl_seeds=1, astar_repeats=2):
         args.ompl_time = ['auto', '0.5']
-        args.astar_repeats = min(args.astar_repeats, 2)
     if args.seeds < 1:
         p.error('--seeds must be at least 1')
     return args

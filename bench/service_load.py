@@ -19,7 +19,6 @@ Usage (after ``make build``; loopback DDS only)::
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import threading
@@ -28,7 +27,7 @@ from typing import List, Optional
 
 from _machine import command_line
 from _planning import PAPER_WORLD
-from _tables import Table
+from _tables import bench_parser, Table
 import numpy as np
 from soak import Client, node_executable, start_session
 
@@ -106,7 +105,7 @@ def run(args, stream: str, exe: str, world) -> List[float]:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = bench_parser(__doc__)
     p.add_argument('--stream', nargs='+', default=['none', 'unchanged', 'changing'],
                    choices=['none', 'unchanged', 'changing'])
     p.add_argument('--clients', type=int, default=8)

@@ -47,7 +47,7 @@ import time
 from typing import Dict, List, Optional
 
 from _machine import command_line
-from _tables import progress, Table
+from _tables import bench_parser, progress, Table
 from pfaco_ros.spinner import Spinner
 from soak import node_executable
 
@@ -190,8 +190,7 @@ def bring_to(phase: str, peer: Peer, rng: random.Random, start, goal, startup_ma
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = bench_parser(__doc__, argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument('--cycles', type=int, default=500)
     p.add_argument('--kinds', default=','.join(KINDS), help='comma-separated subset')
     p.add_argument('--hang', type=float, default=10.0, help='a stop longer than this hangs [s]')

@@ -41,7 +41,7 @@ import time
 from typing import Callable, Dict, List, Optional, Tuple
 
 from _machine import command_line, machine_description
-from _tables import fmt_time, progress, Table
+from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from pfaco_ros.spinner import Spinner
 
@@ -49,8 +49,7 @@ DIAGNOSTICS_DEPTH = 1000
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = bench_parser(__doc__, argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument('--plans', type=int, default=1000, help='plan_path calls after warm-up')
     p.add_argument('--goals', type=int, default=5000, help='goal_pose goals after warm-up')
     p.add_argument('--quick', action='store_true', help='100 calls and 500 goals')

@@ -32,14 +32,13 @@ import sys
 import time
 from typing import Dict, List, Optional
 
-from _tables import fmt_time, progress, Table
+from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from soak import add_soak_arguments, Client, node_executable, node_sample, report, start_session
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = bench_parser(__doc__, argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument('--maps', type=int, default=500, help='maps after the warm-up')
     p.add_argument('--warmup', type=int, default=20, help='maps before the memory baseline')
     p.add_argument('--quick', action='store_true', help='60 maps after 10')

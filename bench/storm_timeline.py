@@ -26,7 +26,6 @@ Usage (after ``make build``; loopback DDS only)::
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import threading
@@ -34,7 +33,7 @@ import time
 from typing import List, Optional
 
 from _machine import command_line
-from _tables import progress, Table
+from _tables import bench_parser, progress, Table
 import numpy as np
 from soak import Client, node_executable, reachable_points, start_session
 
@@ -101,7 +100,7 @@ def delay_table(delays: List[dict], stamps: set) -> Table:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p = bench_parser(__doc__)
     p.add_argument('--batches', type=int, default=100)
     p.add_argument('--minutes', type=float, default=0.0,
                    help='run this long instead of --batches bursts')

@@ -20,7 +20,6 @@ Usage (from the repository root)::
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import os
 from pathlib import Path
@@ -153,7 +152,7 @@ def node_starts(timeout: float) -> tb.Table:
 
 def main() -> int:
     """Print the three tables."""
-    p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    p = tb.bench_parser(__doc__)
     p.add_argument('--repeat', type=int, default=3, help='loads per real map (median)')
     p.add_argument('--timeout', type=float, default=10.0, help='blocked after [s]')
     args = p.parse_args()
