@@ -338,3 +338,14 @@ def test_no_side_work_without_a_flown_plan():
     _run(s)
     s.set_world(_world(boxes=[([2.0, 0.0], [2.9, 4.0])]), WorldSource.MAP)
     assert s.side_task() is None, 'no active goal: the world waits for the end of the run'
+
+
+def test_a_goal_is_reached_within_its_tolerance_but_at_least_half_a_cell():
+    s = Scheduler()
+    assert s.reach(0.0) == 0.0                   # no world prepared yet
+    _prepared(s, World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0],
+                                  resolution=0.5))
+    assert s.reach(0.0) == 0.25 and s.reach(0.1) == 0.25 and s.reach(0.6) == 0.6
+    s.submit_goal('goal', point=[3.0, 3.0], reach=s.reach(0.0))
+    assert s.set_position([3.3, 3.0]) is None     # outside half a cell
+    assert s.set_position([3.2, 3.0]).number == 1
