@@ -12,10 +12,14 @@ on the job (code ``UNKNOWN``) and the thread goes on.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
 import threading
 import time
-from typing import Callable, Dict, List, Optional
+from typing import Callable, Dict, List, Optional, Sequence
 
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 from rclpy.node import Node
 from visualization_msgs.msg import Marker
 
@@ -32,6 +36,23 @@ from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
+
+
+@dataclass(frozen=True)
+class Request:
+    """What a job plans: the messages of a goal_pose or plan_path request."""
+
+    goal: PoseStamped
+    start: Optional[PoseStamped]
+    tolerance: float
+    received: str = ''
+    """When the node's callback took the request (``sec.nanosec``, the node's clock)."""
+
+
+def replan_request(request: Request, position: Sequence[float], *, map_frame: str,
+                   stamp: Time) -> Request:
+    """Return the request of a replan: from the vehicle's ``position`` [m] to the same goal."""
+    return replace(request, start=conv.point_to_pose(position, map_frame, stamp))
 
 
 class PlanWorker:
@@ -78,6 +99,17 @@ class PlanWorker:
                 thread.join(max(t_end - time.monotonic(), 0.0))
         return not any(t.is_alive() and t is not threading.current_thread()
                        for t in (self._thread, self._watch))
+
+    def answer(self, job: Job) -> Path:
+        """Wait for the answer of a service job; an empty path if the thread stops first.
+
+        Blocks on the job's own event (set here, never by the executor), so the
+        executor's other threads keep serving topics and other calls meanwhile.
+        """
+        while not job.done.wait(0.5):
+            if self._scheduler.stopped or not self.alive:
+                break
+        return job.response or self._out.empty_path(self._node.config.map_frame)
 
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""
@@ -162,21 +194,17 @@ class PlanWorker:
         ``planner`` is the prepared one when the world's obstacles did not change.
         """
         t0 = time.perf_counter()
-        if planner is not None:
-            self._scheduler.set_prepared(state, planner)
-            self._out.status(conv.world_status(
-                name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
-                setup_time=time.perf_counter() - t0))
-            return
-        try:
-            planner = Planner(state.world)
-        except Exception as exc:  # e.g. out of memory: plans answer NO_MAP until a new world
-            self.drop_markers()
-            self._scheduler.set_prepared(state, None)
-            self._out.input_error(state.source, NoMapError(f'cannot prepare the world: {exc!r}'))
-            return
-        with self._lock:
-            self._markers_due = state
+        if planner is None:
+            try:
+                planner = Planner(state.world)
+            except Exception as exc:  # e.g. out of memory: NO_MAP until a new world
+                self.drop_markers()
+                self._scheduler.set_prepared(state, None)
+                self._out.input_error(state.source,
+                                      NoMapError(f'cannot prepare the world: {exc!r}'))
+                return
+            with self._lock:                  # built when idle or with the next plan
+                self._markers_due = state
         self._scheduler.set_prepared(state, planner)
         self._out.status(conv.world_status(
             name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,

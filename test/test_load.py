@@ -18,7 +18,8 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
-from planner_harness import SMALL, Spinner
+from pfaco_ros.spinner import Spinner
+from planner_harness import SMALL
 import rclpy
 
 STORM_HZ, STORM_S = 50.0, 10.0
@@ -96,7 +97,8 @@ def test_goal_storm_50hz_for_10s_plans_only_the_newest(harness):
     # No thread piles up: at most the executor's pool fills and one watchdog runs.
     most = max(n for _, n, _ in samples)
     assert most <= baseline + 9, (baseline, most)
-    assert max(p for _, _, p in samples) <= 2, 'the worker and at most one watchdog'
+    assert max(p for _, _, p in samples) <= 3, ('the planner thread, the flight watch and '
+                                                'at most one watchdog')
     early = max(n for t, n, _ in samples if t < 2.0)
     assert max(n for t, n, _ in samples if t > storm - 2.0) <= early + 1
     assert h.node.scheduler.waiting_goal is None
