@@ -7,6 +7,7 @@ import sys
 
 from setuptools import find_packages, setup
 from setuptools.command.install_lib import install_lib
+from setuptools.command.install_scripts import install_scripts
 
 package_name = 'pfaco_ros'
 
@@ -32,6 +33,49 @@ class InstallLibWithKernels(install_lib):
                   'plan will compile them', file=sys.stderr)
 
 
+#: planner_node starts with SIGINT and SIGTERM blocked (coreutils' env, 8.31 or newer).
+BLOCKING_ENV = ['/usr/bin/env', '-S', '--block-signal=INT,TERM']
+
+
+class InstallScriptsBlockingSignals(install_scripts):
+    """Install the scripts; start planner_node through ``env --block-signal=INT,TERM``.
+
+    A signal sent while the interpreter starts (the ~10-30 ms before any line of the
+    script runs) took the default action: SIGTERM killed the node, SIGINT inherited as
+    ignored was lost and the node ran on. Blocked from the exec on (env is a small C
+    program, then execs Python with the mask), it stays pending until
+    ``pfaco_ros.node_process`` has installed its handlers and unblocks it. Kept as
+    setuptools wrote it (``#!python -S``) where env cannot block signals or the line
+    would pass the kernel's 255-byte limit.
+    """
+
+    def run(self):
+        super().run()
+        for path in self.get_outputs():
+            if os.path.basename(path) == 'planner_node':
+                self._block_signals(path)
+
+    @staticmethod
+    def _block_signals(path):
+        with open(path, encoding='utf-8') as f:
+            shebang, rest = f.read().split('\n', 1)
+        if shebang.startswith('#!' + ' '.join(BLOCKING_ENV)):
+            return      # installed before and not copied again (it is newer than the build)
+        line = '#!' + ' '.join(BLOCKING_ENV) + ' ' + shebang[2:].strip()
+        try:
+            usable = subprocess.run(BLOCKING_ENV[:1] + BLOCKING_ENV[2:] + ['true'],
+                                    timeout=10).returncode == 0
+        except (OSError, subprocess.SubprocessError):
+            usable = False
+        if not usable or len(line) > 255:
+            print(f'pfaco_ros: {path} starts without blocking signals ({line!r} is not '
+                  'usable here): a signal in its first milliseconds takes the default '
+                  'action', file=sys.stderr)
+            return
+        with open(path, 'w', encoding='utf-8') as f:
+            f.write(line + '\n' + rest)
+
+
 setup(
     name=package_name,
     version='0.1.0',
@@ -44,7 +88,8 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=True,
-    cmdclass={'install_lib': InstallLibWithKernels},
+    cmdclass={'install_lib': InstallLibWithKernels,
+              'install_scripts': InstallScriptsBlockingSignals},
     maintainer='pfaco_ros maintainers',
     maintainer_email='maintainers@pfaco-ros.org',
     description='PFACO path planner for UAVs as a ROS 2 Jazzy node',

@@ -243,14 +243,35 @@ def test_signal_while_the_node_is_constructed_exits_0_without_traceback(dds, sig
 BASH_JOB = '"$@" >/dev/null & echo "$!"; wait "$!"'
 
 
+def wait_for_python(pid: int, timeout: float = 10.0) -> None:
+    """Wait until process ``pid`` runs Python (``env`` has blocked the signals and exec'd it).
+
+    Before that a signal meets bash between its fork and exec, or env's own start (1-2
+    ms): windows of the shell and the kernel that no program's code can close
+    (docs/robustness.md, "Signals"; ``bench/signals.py --window`` measures them).
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as f:
+                argv0 = f.read().split(b'\0', 1)[0]
+        except OSError:          # it has already exited
+            return
+        if os.path.basename(argv0).startswith(b'python'):
+            return
+        time.sleep(0.0005)
+    raise AssertionError(f'process {pid} did not start Python within {timeout} s')
+
+
 def _signal_cycle(exe, env, via_bash, sig, delay):
-    """Start the node, signal it after ``delay`` seconds; return (exit code, stderr)."""
+    """Start the node, signal it ``delay`` s after Python started; return (exit code, stderr)."""
     argv = [exe] + ARGS
     if via_bash:
         argv = ['bash', '-c', BASH_JOB, 'bash'] + argv
     proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE if via_bash else
                             subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     pid = int(proc.stdout.readline()) if via_bash else proc.pid
+    wait_for_python(pid)
     time.sleep(delay)                 # the random moment of the signal is the point here
     os.kill(pid, sig)
     try:
@@ -263,13 +284,15 @@ def _signal_cycle(exe, env, via_bash, sig, delay):
 
 
 def test_one_signal_always_stops_the_node_at_any_moment(dds):
-    """30 cycles: start-up or idle, SIGINT or SIGTERM, a Python parent or a bash job."""
+    """30 cycles: SIGINT or SIGTERM, a Python parent or a bash job, from Python's first moment."""
     _, env, _ = dds
     exe = executable('planner_node')
     rng = random.Random(12)
-    # From 0.5 s on: before that, on a busy machine, the interpreter itself may still be
-    # starting, and no program's code can take a signal yet (docs/robustness.md, "Signals").
-    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2], rng.uniform(0.5, 3.0))
+    # A third in the interpreter's first 30 ms, before any line of the script has run (the
+    # signals are blocked from env on: without that, SIGTERM killed the node and SIGINT
+    # inherited as ignored was lost); the others during the start-up or idle.
+    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2],
+               rng.uniform(0.0, 0.03) if k % 3 == 0 else rng.uniform(0.03, 3.0))
               for k in range(30)]
     with ThreadPoolExecutor(3) as pool:   # three nodes at a time keep the test short
         results = list(pool.map(lambda c: _signal_cycle(exe, env, *c), cycles))
