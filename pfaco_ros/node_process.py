@@ -56,9 +56,9 @@ class ExitTimer:
     A POSIX timer of the kernel with ``SIGEV_THREAD`` notification: when it expires,
     glibc starts a thread of its own that calls the C function ``_exit`` with the timer's
     value, so the exit needs neither the GIL nor any Python thread to be scheduled (a
-    ``threading.Timer`` does). Only arming it runs Python. ``_exit`` takes the ``union sigval`` the timer
-    passes as the ``int`` it holds: on Linux's ABIs (x86-64, aarch64) both arrive in the
-    first integer register.
+    ``threading.Timer`` does). Only arming it runs Python. ``_exit`` takes the ``union
+    sigval`` the timer passes as the ``int`` it holds: on Linux's ABIs (x86-64, aarch64)
+    both arrive in the first integer register.
     """
 
     _SIGEV_THREAD = 2

@@ -261,7 +261,12 @@ class PlanWorker:
                 self._world_markers, conv.plan_markers(result.path, frame_id=cfg.map_frame,
                                                        stamp=stamp,
                                                        resolution=state.world.resolution)))
-            if not quiet:
+            if not quiet and result.stopped_by:
+                # Cut short (the time budget, a cancel): the best path so far, not the
+                # plan the colony would have converged to. Two call sites: rclpy refuses
+                # one call site with two severities.
+                self._out.log.warn(plan_text(job, result))
+            elif not quiet:
                 self._out.log.info(plan_text(job, result))
         elif not quiet:
             assert error is not None

@@ -157,6 +157,20 @@ def test_signal_during_a_plan_exits_promptly_with_0(dds, sig):
     _clean(err)
 
 
+def test_a_plan_cut_short_by_its_time_budget_logs_warn(dds):
+    peer, env, start = dds
+    node = start([executable('planner_node'), '--ros-args', '-p', 'colony.ants:=10',
+                  '-p', 'colony.iterations:=1000000', '-p', 'max_planning_time:=0.3'])
+    world = load_world_file(default_world_path())
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    path_msg, _ = peer.call(world.start, world.goal, timeout=FIRST_PLAN_TIMEOUT)
+    assert path_msg.poses
+    assert node.stop(signal.SIGTERM) == 0
+    _, err = node.output()
+    cut = [line for line in err.splitlines() if '(stopped by timeout)' in line]
+    assert cut and all(line.startswith('[WARN]') for line in cut), err
+
+
 @pytest.mark.parametrize('override, reason', [
     ('colony.ants:=0', 'out of range'),
     ('colony.tau_min:=20.0', 'tau_min < tau_max'),
@@ -236,6 +250,37 @@ def test_signal_while_the_node_is_constructed_exits_0_without_traceback(dds, sig
     assert proc.returncode == 0, proc.stderr
     _clean(proc.stderr)
     assert 'RCLError' not in proc.stderr
+
+
+HOG_SCRIPT = textwrap.dedent("""
+    import ctypes, sys
+    from pfaco_ros import node, node_process
+
+    def stuck(self, timeout=5.0):
+        # A stop that holds the interpreter for 60 s: a C call through PyDLL keeps the GIL.
+        ctypes.PyDLL(None).sleep(60)
+
+    node.PlannerNode.stop = stuck
+    sys.exit(node_process.main([]))
+""")
+
+
+def test_a_stop_stuck_holding_the_interpreter_still_ends_the_process_with_0(dds):
+    """The forced exit needs no Python thread: a kernel timer calls _exit (ExitTimer)."""
+    _, env, _ = dds
+    proc = subprocess.Popen([sys.executable, '-c', HOG_SCRIPT], env=env, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    for line in proc.stderr:                  # the node is up once it says what it serves
+        if 'planning with' in line:
+            break
+    proc.send_signal(signal.SIGTERM)
+    try:
+        # Far less than the 60 s the stop holds the interpreter; a threading.Timer would
+        # wait for all of them.
+        assert proc.wait(timeout=20.0) == 0   # no plan ran: the forced exit is 0
+    finally:
+        proc.kill()
+        proc.wait()
 
 
 #: A bash script's background job (so the node inherits SIGINT ignored); bash prints the
