@@ -58,9 +58,9 @@ import time
 from typing import Dict, List, NamedTuple, Optional
 
 from _machine import command_line
-from _spinner import Spinner
-from _tables import fmt_time, progress, Table
+from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
+from pfaco_ros.spinner import Spinner
 from soak import node_executable
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
@@ -185,10 +185,10 @@ class Peer:
     def __init__(self) -> None:
         import rclpy
         from rclpy.context import Context
+        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray
         from nav_msgs.srv import GetPlan
 
-        from rclpy.signals import SignalHandlerOptions
         self.context = Context()
         # No rclpy signal handler: Ctrl-C raises KeyboardInterrupt here, and the bench ends.
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
@@ -197,7 +197,7 @@ class Peer:
         self.samples = threading.Event()
         self.node.create_subscription(Float64MultiArray, '/planner_node/convergence',
                                       lambda _: self.samples.set(), 100)
-        self._spinner = Spinner(self.context, self.node)
+        self._spinner = Spinner(self.context, [self.node], threads=1)
 
     def call(self, start, goal):
         """Send a plan_path call; return an Event set when it is answered."""
@@ -270,8 +270,7 @@ def exec_window(exe: str, trials: int = 10) -> int:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = bench_parser(__doc__, argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument('--cycles', type=int, default=500)
     p.add_argument('--kinds', default=','.join(KINDS), help='comma-separated subset')
     p.add_argument('--hang', type=float, default=10.0, help='a stop longer than this hangs [s]')

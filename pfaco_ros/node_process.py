@@ -212,6 +212,9 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
 
     from . import node as planner
     from .core.errors import SettingsError
+    from .core.pages import small_pages
+
+    small_pages()                        # fresh arrays of a large map fault in faster
 
     stop.nothing_to_clean = False
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
