@@ -169,8 +169,8 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
     assert r.stopped_by is None and r.length < r.grid_length     # no budget, no deadline
 
 
-def test_the_smoothers_grid_test_agrees_with_fcl():
-    """The grid test settles segments without fcl only where fcl gives the same answer."""
+def test_the_smoothers_grid_test_accepts_only_what_fcl_accepts():
+    """The grid test (used instead of fcl) accepts no colliding segment, refuses few free."""
     rng = np.random.default_rng(5)
     raw = np.zeros((60, 50), dtype=bool)
     raw[rng.integers(0, 60, 12), rng.integers(0, 50, 12)] = True      # 12 posts
@@ -178,12 +178,13 @@ def test_the_smoothers_grid_test_agrees_with_fcl():
     world = World.from_voxels(raw, origin=[0.0, 0.0], resolution=0.1, robot_radius=0.25)
     p = Planner(world)
     grid = smoothing.GridTest(world)
-    settled = {True: 0, False: 0}
+    counts = {(True, True): 0, (False, True): 0, (False, False): 0}
     for _ in range(3000):
         a = rng.uniform([0, 0], [6, 5])
         b = np.clip(a + rng.normal(0.0, 1.0, 2), [0, 0], [6, 5])
-        known = grid.settle(a, b)
-        if known is not None:
-            settled[known] += 1
-            assert known == p.checker.segment_free(a, b, smoothing.MARGIN), (a, b)
-    assert settled[True] > 50 and settled[False] > 500
+        known, exact = grid.settle(a, b), p.checker.segment_free(a, b, smoothing.MARGIN)
+        assert known is not None and (exact or not known), (a, b)
+        counts[known, exact] += 1
+    # Refused although free: only segments that graze an obstacle within 1/16 cell.
+    assert counts[False, True] <= 0.02 * counts[True, True], counts
+    assert counts[True, True] > 500 and counts[False, False] > 500, counts

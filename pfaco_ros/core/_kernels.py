@@ -488,6 +488,26 @@ def line_moves(g, a, b, out):
 
 
 @numba.njit(cache=True, nogil=True)
+def _octile(ca, cb, res):
+    """Length [m] of the shortest move path from cell ``ca`` to ``cb``: a bound on any line.
+
+    With the axis distances sorted a >= b >= c: (a - b) + √2 (b - c) + √3 c cells.
+    """
+    a = 0
+    b = 0
+    c = 0
+    for k in range(ca.size):
+        d = abs(cb[k] - ca[k])
+        if d > a:
+            a, b, c = d, a, b
+        elif d > b:
+            b, c = d, b
+        elif d > c:
+            c = d
+    return res * ((a - b) + np.sqrt(2.0) * (b - c) + np.sqrt(3.0) * c)
+
+
+@numba.njit(cache=True, nogil=True)
 def straighten(g, path, window, stop):
     """Local search: replace sub-paths by shorter free grid lines (farthest first).
 
@@ -509,6 +529,10 @@ def straighten(g, path, window, stop):
     buf = np.empty(n + 8, dtype=np.int64)
     best_moves = np.empty(n + 8, dtype=np.int64)
     out = np.empty(n * 2 + 8, dtype=np.int64)
+    ndim = g.strides.size
+    coords = np.empty((n, ndim), dtype=np.int64)
+    for i in range(n):
+        unravel(path[i], g.strides, coords[i])
     n_out = 1
     out[0] = path[0]
     total = 0.0
@@ -521,6 +545,10 @@ def straighten(g, path, window, stop):
             window = 0                       # stopped: copy the rest unchanged
         for k in range(min(n - 1, i + window), i + 1, -1):
             old = prefix[k] - prefix[i]
+            # No line is shorter than the octile distance: skip those that cannot win
+            # (the 1e-6 m keeps float rounding from skipping one that would).
+            if _octile(coords[i], coords[k], g.res) > old - 1e-9 + 1e-6:
+                continue
             cnt, c = line_moves(g, path[i], path[k], buf)
             if cnt > 0 and c < old - 1e-9:
                 jump = k
@@ -548,29 +576,88 @@ def straighten(g, path, window, stop):
 
 # ------------------------------------------------------------ smoothing's grid test
 @numba.njit(cache=True, nogil=True)
-def settle_segment(hit, free, shape, origin, res, a, b):
-    """Sample segment ``a``-``b`` [m] every res/2 and classify it by the samples' cells.
+def _clearance(raw, shape, origin, res, reach, p, cell, cap):
+    """Distance [m] from point ``p`` to the nearest obstacle voxel (a box of side res).
 
-    Returns 0 if a sample's cell is in ``hit``, 1 if every sample's cell is in
-    ``free``, 2 otherwise or if a sample is outside the grid. ``hit`` and ``free``
-    are C-ordered flat masks of a grid of ``shape`` at ``origin`` [m].
+    Exact up to ``cap`` [m]: the voxels within ``reach`` cells (L∞) of ``cell``
+    (``p``'s cell) are scanned, and a voxel farther out is at least reach·res away.
+    """
+    ndim = p.size
+    lo = np.empty(ndim, dtype=np.int64)
+    hi = np.empty(ndim, dtype=np.int64)
+    for k in range(ndim):
+        lo[k] = max(cell[k] - reach, 0)
+        hi[k] = min(cell[k] + reach, shape[k] - 1)
+    best = cap * cap
+    idx = lo.copy()
+    while True:
+        flat = 0
+        for k in range(ndim):
+            flat = flat * shape[k] + idx[k]
+        if raw[flat]:
+            d2 = 0.0
+            for k in range(ndim):
+                low = origin[k] + idx[k] * res
+                gap = max(low - p[k], p[k] - low - res, 0.0)
+                d2 += gap * gap
+            if d2 < best:
+                best = d2
+        k = ndim - 1                          # odometer over the window, last axis fastest
+        while k >= 0:
+            idx[k] += 1
+            if idx[k] <= hi[k]:
+                break
+            idx[k] = lo[k]
+            k -= 1
+        if k < 0:
+            break
+    return np.sqrt(best)
+
+
+@numba.njit(cache=True, nogil=True)
+def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
+    """Return True if every point of segment ``a``-``b`` [m] is > ``radius`` from all voxels.
+
+    Sphere tracing: at a point of clearance D > radius the ball of radius
+    D - radius is free, so the next point is that far along the segment. D is
+    ``near`` (a lower bound per cell [m]) where that is large, else the exact
+    distance to the voxels around (:func:`_clearance`). A point with
+    D <= radius + ``tol`` [m] ends the trace with False: it collides, or comes
+    so close that the segment is not worth settling (conservative); so does an
+    endpoint outside the grid (as for fcl). ``raw`` and ``near`` are C-ordered
+    flat arrays of a grid of ``shape`` at ``origin``.
     """
     ndim = a.size
     length = 0.0
     for k in range(ndim):
+        top = origin[k] + shape[k] * res + 1e-9
+        if min(a[k], b[k]) < origin[k] - 1e-9 or max(a[k], b[k]) > top:
+            return False
         length += (b[k] - a[k]) ** 2
-    n = int(np.ceil(np.sqrt(length) / (0.5 * res))) + 1
-    all_free = True
-    for s in range(n + 1):
-        t = s / n
+    length = np.sqrt(length)
+    reach = int(np.ceil(radius / res)) + 1
+    cap = reach * res                         # exact clearances reach this far
+    p = np.empty(ndim)
+    cell = np.empty(ndim, dtype=np.int64)
+    t = 0.0
+    while True:
+        u = t / length if length > 0.0 else 0.0
         flat = 0
+        off2 = 0.0
         for k in range(ndim):
-            i = int(np.floor((a[k] + t * (b[k] - a[k]) - origin[k]) / res))
-            if i < 0 or i >= shape[k]:
-                return 2
+            p[k] = a[k] + u * (b[k] - a[k])
+            i = int(np.floor((p[k] - origin[k]) / res))
+            i = min(max(i, 0), shape[k] - 1)
+            cell[k] = i
             flat = flat * shape[k] + i
-        if hit[flat]:
-            return 0
-        if not free[flat]:
-            all_free = False
-    return 1 if all_free else 2
+            c = origin[k] + (i + 0.5) * res - p[k]
+            off2 += c * c
+        # near bounds the clearance of the cell's centre; p is off2 ** 0.5 from it.
+        gap = near[flat] - np.sqrt(off2) - radius
+        if gap < cap - radius:
+            gap = _clearance(raw, shape, origin, res, reach, p, cell, cap) - radius
+        if gap <= tol:
+            return False
+        if t >= length:
+            return True
+        t = min(t + gap, length)

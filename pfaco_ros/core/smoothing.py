@@ -1,7 +1,7 @@
 """Shortcut smoothing: a grid path becomes an any-angle path.
 
-Every new segment is checked with the fcl collision checker (the robot's
-sphere swept along it), so the clearance ``robot_radius`` is kept. Three
+Every new segment is checked (the robot's sphere swept along it, with fcl or
+the grid test below), so the clearance ``robot_radius`` is kept. Three
 passes, each only ever shortening the path:
 
 1. string pulling: from each kept vertex, skip ahead while the straight segment
@@ -13,13 +13,14 @@ passes, each only ever shortening the path:
 With a ``deadline`` each pass stops when it passes and keeps what it has: every
 accepted change was checked, so a smoothing cut short is still collision-free.
 
-On voxel worlds a grid test (:class:`GridTest`) first settles the segments that
-certainly collide or are certainly free, so fcl checks only the others: same
-result, fewer fcl calls (the planner's final check of the path is fcl's).
+On voxel worlds the segments are tested on the obstacle voxels instead
+(:class:`GridTest`, compiled and conservative: what it accepts fcl accepts), and
+fcl checks only the final path (the planner does).
 """
 
 from __future__ import annotations
 
+import math
 from time import perf_counter
 from typing import Optional
 
@@ -27,9 +28,9 @@ import numpy as np
 
 from scipy import ndimage
 
-from ._kernels import settle_segment
+from ._kernels import clear_segment
 from .collision import CollisionChecker
-from .polyline import drop_zero_segments, path_length
+from .polyline import drop_zero_segments
 from .world import World
 
 #: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
@@ -38,48 +39,47 @@ MARGIN = 1e-3
 
 
 class GridTest:
-    """Segments the grid settles without fcl, on voxel worlds (same answers as fcl).
+    """Segment tests on the obstacle voxels, compiled (voxel worlds; conservative vs fcl).
 
-    * Sure hits: the obstacle voxels grown by m = floor(robot_radius / res) face
-      steps (an L1 ball): every point of a cell i, j (, k) cells from an obstacle
-      voxel is within sqrt(i² + j² + k²)·res <= m·res <= robot_radius of it.
-    * Sure free: the cells more than K - 1 cells (L∞) from every obstacle voxel,
-      K = ceil((robot_radius + MARGIN) / res + 1/4) + 1: every point within res/4
-      of such a cell is more than robot_radius + MARGIN from every obstacle.
-
-    A segment sampled every res/2 with a sample in a sure-hit cell collides; one
-    with every sample in a sure-free cell is free; fcl decides the rest. Worlds of
-    boxes (no voxels) get no test.
+    fcl's obstacles on a voxel world are its obstacle voxels (merged into boxes),
+    so a segment is free when each of its points is more than robot_radius from
+    every voxel's box. :func:`_kernels.clear_segment` traces the segment from
+    point to point: at a point of clearance D the ball of radius
+    D - robot_radius is free, D being the exact distance to the voxels nearby,
+    or, far from them, a lower bound from the chessboard distance transform
+    (``near``: a voxel d cells (L∞) from a cell's centre is at least
+    (d - √ndim / 2)·res from it). A point within ``MARGIN`` + ``TOLERANCE`` of
+    touching counts as a collision: a segment it accepts is free for fcl too
+    (checked in test_planner), one it refuses may graze fcl-free by < 1/16 of a
+    cell. Worlds of boxes (no voxels) and worlds without obstacles get no test.
     """
+
+    #: Clearance beyond ``robot_radius + MARGIN`` below which a segment is refused
+    #: rather than traced on [cells]: tracing steps shrink with the clearance.
+    TOLERANCE = 1.0 / 16.0
 
     def __init__(self, world: World):
         self.world = world
-        self.hit: Optional[np.ndarray] = None
-        self.free: Optional[np.ndarray] = None
+        self.near: Optional[np.ndarray] = None
         if world.raw is not None and world.raw.any():
             res = world.resolution
-            m = int(np.floor(world.robot_radius / res + 1e-9))
-            cross = ndimage.generate_binary_structure(world.ndim, 1)
-            self.hit = (ndimage.binary_dilation(world.raw, cross, iterations=m)
-                        if m > 0 else world.raw.copy())
-            k = int(np.ceil((world.robot_radius + MARGIN) / res + 0.25)) + 1
-            cube = ndimage.generate_binary_structure(world.ndim, world.ndim)
-            self.free = ~ndimage.binary_dilation(world.raw, cube, iterations=k - 1)
-            self._hit_flat, self._free_flat = self.hit.reshape(-1), self.free.reshape(-1)
+            cells = ndimage.distance_transform_cdt(~world.raw, metric='chessboard')
+            self.near = ((cells - 0.5 * np.sqrt(world.ndim)) * res).reshape(-1)
+            self._raw = np.ascontiguousarray(world.raw).reshape(-1)
             self._shape = np.asarray(world.shape, dtype=np.int64)
 
     def settle(self, a: np.ndarray, b: np.ndarray) -> Optional[bool]:
-        """Return False (collides), True (free) or None (ask fcl) for segment ``a``-``b``."""
-        if self.hit is None:
+        """Return whether segment ``a``-``b`` [m] is free, or None (no test: ask fcl)."""
+        if self.near is None:
             return None
         w = self.world
-        state = settle_segment(self._hit_flat, self._free_flat, self._shape, w.origin,
-                               float(w.resolution), a, b)
-        return None if state == 2 else bool(state)
+        return bool(clear_segment(self._raw, self.near, self._shape, w.origin,
+                                  float(w.resolution), w.robot_radius + MARGIN,
+                                  self.TOLERANCE * w.resolution, a, b))
 
 
 def _free(checker: CollisionChecker, grid: Optional[GridTest], a, b) -> bool:
-    """Test a segment for the smoother: the grid's sure answers first, then fcl."""
+    """Test a segment for the smoother: on the grid where it has a test, else with fcl."""
     if grid is not None:
         known = grid.settle(np.asarray(a, float), np.asarray(b, float))
         if known is not None:
@@ -109,7 +109,7 @@ def smooth_path_within(points: np.ndarray, checker: CollisionChecker, *,
 
     ``complete`` is False when the deadline stopped a pass early; the path is
     then the partly smoothed one (still collision-free). ``grid`` (a
-    :class:`GridTest` of the checker's world) saves fcl calls.
+    :class:`GridTest` of the checker's world) tests the segments instead of fcl.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) <= 2:
@@ -154,23 +154,32 @@ def _string_pull(pts: np.ndarray, checker: CollisionChecker, grid: Optional[Grid
 
 def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
                       rng: np.random.Generator, tries: int, late: _Deadline) -> np.ndarray:
-    for _ in range(tries):
+    # All random numbers in one draw (two segments, a point on each): the pass
+    # costs its segment tests, not its bookkeeping.
+    seg, cum = _arc_lengths(pts)
+    for u, v, ti, tj in rng.random((tries, 4)).tolist():
         n = len(pts)
         if n < 3 or late():
             break
-        i, j = sorted(rng.choice(n - 1, size=2, replace=False))
-        if j == i:
-            continue
-        ti, tj = rng.random(2)
+        i, j = int(u * (n - 1)), int(v * (n - 2))   # two distinct segments, uniform
+        j += j >= i
+        if i > j:
+            i, j, ti, tj = j, i, tj, ti
+        old = cum[j] - cum[i] - ti * seg[i] + tj * seg[j]
         a = pts[i] + ti * (pts[i + 1] - pts[i])
         b = pts[j] + tj * (pts[j + 1] - pts[j])
-        old = (np.linalg.norm(pts[i + 1] - a) + path_length(pts[i + 1:j + 1])
-               + np.linalg.norm(b - pts[j]))
-        if np.linalg.norm(b - a) >= old - 1e-9:
+        if math.dist(a.tolist(), b.tolist()) >= old - 1e-9:
             continue
         if _free(checker, grid, a, b):
             pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
+            seg, cum = _arc_lengths(pts)
     return drop_zero_segments(pts)
+
+
+def _arc_lengths(pts: np.ndarray) -> tuple:
+    """Return the segment lengths [m] of ``pts`` and the arc length [m] at each vertex."""
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    return seg.tolist(), np.concatenate([[0.0], np.cumsum(seg)]).tolist()
 
 
 def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
