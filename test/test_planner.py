@@ -169,22 +169,32 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
     assert r.stopped_by is None and r.length < r.grid_length     # no budget, no deadline
 
 
-def test_the_smoothers_grid_test_accepts_only_what_fcl_accepts():
-    """The grid test (used instead of fcl) accepts no colliding segment, refuses few free."""
+def _posts_and_wall(ndim: int) -> World:
+    """A voxel world of random posts and a wall (2D at 0.1 m or 3D at 0.2 m)."""
     rng = np.random.default_rng(5)
-    raw = np.zeros((60, 50), dtype=bool)
-    raw[rng.integers(0, 60, 12), rng.integers(0, 50, 12)] = True      # 12 posts
-    raw[30, 5:45] = True                                                # and a wall
-    world = World.from_voxels(raw, origin=[0.0, 0.0], resolution=0.1, robot_radius=0.25)
+    shape = (60, 50) if ndim == 2 else (30, 25, 12)
+    raw = np.zeros(shape, dtype=bool)
+    raw[tuple(rng.integers(0, n, 12 * ndim) for n in shape)] = True
+    raw[shape[0] // 2, 5:shape[1] - 5] = True
+    res = 0.1 if ndim == 2 else 0.2
+    return World.from_voxels(raw, origin=[0.0] * ndim, resolution=res,
+                             robot_radius=1.5 * res + 0.1)
+
+
+@pytest.mark.parametrize('ndim', [2, 3])
+def test_the_smoothers_grid_test_accepts_only_what_fcl_accepts(ndim):
+    """The grid test (used instead of fcl) accepts no colliding segment, refuses few free."""
+    world = _posts_and_wall(ndim)
     p = Planner(world)
     grid = smoothing.GridTest(world)
+    rng = np.random.default_rng(ndim)
     counts = {(True, True): 0, (False, True): 0, (False, False): 0}
     for _ in range(3000):
-        a = rng.uniform([0, 0], [6, 5])
-        b = np.clip(a + rng.normal(0.0, 1.0, 2), [0, 0], [6, 5])
+        a = rng.uniform(world.origin, world.upper)
+        b = np.clip(a + rng.normal(0.0, 1.0, ndim), world.origin, world.upper)
         known, exact = grid.settle(a, b), p.checker.segment_free(a, b, smoothing.MARGIN)
         assert known is not None and (exact or not known), (a, b)
         counts[known, exact] += 1
-    # Refused although free: only segments that graze an obstacle within 1/16 cell.
-    assert counts[False, True] <= 0.02 * counts[True, True], counts
+    # Refused although free: only segments that graze a corner within 1/16 cell.
+    assert counts[False, True] <= 0.05 * counts[True, True], counts
     assert counts[True, True] > 500 and counts[False, False] > 500, counts

@@ -576,11 +576,15 @@ def straighten(g, path, window, stop):
 
 # ------------------------------------------------------------ smoothing's grid test
 @numba.njit(cache=True, nogil=True)
-def _clearance(raw, shape, origin, res, reach, p, cell, cap):
-    """Distance [m] from point ``p`` to the nearest obstacle voxel (a box of side res).
+def _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap):
+    """Clearance of point ``p`` [m] among the voxels near it, and how far ahead is free.
 
-    Exact up to ``cap`` [m]: the voxels within ``reach`` cells (L∞) of ``cell``
-    (``p``'s cell) are scanned, and a voxel farther out is at least reach·res away.
+    Returns (D, s): D the distance [m] from ``p`` to the nearest obstacle voxel (a
+    box of side res), exact up to ``cap``; s [m] the distance along the unit
+    direction ``u`` at which ``p`` enters the first voxel box grown by ``radius``
+    on every side (0 if it is in one, inf if none): before it the robot's ball
+    touches no voxel. Only the voxels within ``reach`` cells (L∞) of ``cell``
+    (``p``'s cell) are scanned; a voxel farther out is at least reach·res away.
     """
     ndim = p.size
     lo = np.empty(ndim, dtype=np.int64)
@@ -589,6 +593,7 @@ def _clearance(raw, shape, origin, res, reach, p, cell, cap):
         lo[k] = max(cell[k] - reach, 0)
         hi[k] = min(cell[k] + reach, shape[k] - 1)
     best = cap * cap
+    entry = np.inf
     idx = lo.copy()
     while True:
         flat = 0
@@ -596,12 +601,24 @@ def _clearance(raw, shape, origin, res, reach, p, cell, cap):
             flat = flat * shape[k] + idx[k]
         if raw[flat]:
             d2 = 0.0
+            t_in, t_out = 0.0, np.inf
             for k in range(ndim):
                 low = origin[k] + idx[k] * res
                 gap = max(low - p[k], p[k] - low - res, 0.0)
                 d2 += gap * gap
+                # Slab of the grown box along axis k, met by the ray p + s u.
+                a_k, b_k = low - radius - p[k], low + res + radius - p[k]
+                if abs(u[k]) < 1e-12:
+                    if a_k > 0.0 or b_k < 0.0:
+                        t_in = np.inf
+                else:
+                    t1, t2 = a_k / u[k], b_k / u[k]
+                    t_in = max(t_in, min(t1, t2))
+                    t_out = min(t_out, max(t1, t2))
             if d2 < best:
                 best = d2
+            if t_in <= t_out and t_in < entry:
+                entry = t_in
         k = ndim - 1                          # odometer over the window, last axis fastest
         while k >= 0:
             idx[k] += 1
@@ -611,21 +628,22 @@ def _clearance(raw, shape, origin, res, reach, p, cell, cap):
             k -= 1
         if k < 0:
             break
-    return np.sqrt(best)
+    return np.sqrt(best), entry
 
 
 @numba.njit(cache=True, nogil=True)
 def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
     """Return True if every point of segment ``a``-``b`` [m] is > ``radius`` from all voxels.
 
-    Sphere tracing: at a point of clearance D > radius the ball of radius
-    D - radius is free, so the next point is that far along the segment. D is
-    ``near`` (a lower bound per cell [m]) where that is large, else the exact
-    distance to the voxels around (:func:`_clearance`). A point with
-    D <= radius + ``tol`` [m] ends the trace with False: it collides, or comes
-    so close that the segment is not worth settling (conservative); so does an
-    endpoint outside the grid (as for fcl). ``raw`` and ``near`` are C-ordered
-    flat arrays of a grid of ``shape`` at ``origin``.
+    Traced from point to point. At a point of clearance D > radius the ball of
+    radius D - radius is free; and the segment is free up to where it enters the
+    first voxel box grown by ``radius`` (:func:`_clearance`); the next point is
+    the farther of the two. D is ``near`` (a lower bound per cell [m]) where that
+    is large, else exact. A point with D <= radius + ``tol`` [m] where the grown
+    boxes give no step ends the trace with False: it collides, or it grazes a
+    corner so closely that the segment is not worth settling (conservative); so
+    does an endpoint outside the grid (as for fcl). ``raw`` and ``near`` are
+    C-ordered flat arrays of a grid of ``shape`` at ``origin``.
     """
     ndim = a.size
     length = 0.0
@@ -635,17 +653,20 @@ def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
             return False
         length += (b[k] - a[k]) ** 2
     length = np.sqrt(length)
-    reach = int(np.ceil(radius / res)) + 1
+    reach = int(np.ceil(radius / res)) + 2
     cap = reach * res                         # exact clearances reach this far
     p = np.empty(ndim)
+    u = np.zeros(ndim)
+    if length > 0.0:
+        for k in range(ndim):
+            u[k] = (b[k] - a[k]) / length
     cell = np.empty(ndim, dtype=np.int64)
     t = 0.0
     while True:
-        u = t / length if length > 0.0 else 0.0
         flat = 0
         off2 = 0.0
         for k in range(ndim):
-            p[k] = a[k] + u * (b[k] - a[k])
+            p[k] = a[k] + t * u[k]
             i = int(np.floor((p[k] - origin[k]) / res))
             i = min(max(i, 0), shape[k] - 1)
             cell[k] = i
@@ -653,11 +674,16 @@ def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
             c = origin[k] + (i + 0.5) * res - p[k]
             off2 += c * c
         # near bounds the clearance of the cell's centre; p is off2 ** 0.5 from it.
-        gap = near[flat] - np.sqrt(off2) - radius
-        if gap < cap - radius:
-            gap = _clearance(raw, shape, origin, res, reach, p, cell, cap) - radius
-        if gap <= tol:
-            return False
+        step = near[flat] - np.sqrt(off2) - radius
+        if step < cap - radius:
+            clear, entry = _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap)
+            if clear <= radius:
+                return False
+            # Voxels outside the window are >= cap away: a step below cap - radius
+            # cannot reach them.
+            step = max(clear - radius, min(entry, cap - radius) * (1.0 - 1e-9))
+            if step <= tol:
+                return False
         if t >= length:
             return True
-        t = min(t + gap, length)
+        t = min(t + step, length)
