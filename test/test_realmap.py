@@ -46,3 +46,26 @@ def test_pfaco_paths_are_valid_and_near_the_grid_optimum(depot):
         smooth_ratio.append(r.length / opt)
     assert max(smooth_ratio) <= 1.03, smooth_ratio
     assert np.median(grid_ratio) <= 1.01 and max(grid_ratio) <= 1.05, grid_ratio
+
+
+SANDBOX = os.path.join(os.path.dirname(CROP), 'tb3_sandbox.yaml')
+#: Pairs [m] across Nav2's TurtleBot3 sandbox, round its pillars: many ways round, a few
+#: of them within 10 % of the optimum; one colony on the blocks often kept one of those.
+SANDBOX_PAIRS = [((2.08, 0.43), (-2.17, -0.17)), ((-1.57, -1.57), (-0.57, 1.62)),
+                 ((1.73, -1.12), (-1.47, 1.33)), ((0.62, -2.17), (-1.53, 0.68))]
+
+
+def test_the_coarse_route_is_the_best_of_independent_colonies():
+    """Coarse restarts: the route round the pillars is the short one for nearly every seed."""
+    p = Planner(load_world_file(SANDBOX, robot_radius=0.2))
+    grid_ratio, smooth_ratio = [], []
+    for a, b in SANDBOX_PAIRS:
+        opt = p.plan(a, b, planner='astar').grid_length
+        for seed in range(4):
+            r = p.plan(a, b, settings=PRESETS['default'], seed=seed, smooth=True)
+            assert p.checker.path_free(r.path)
+            grid_ratio.append(r.grid_length / opt)
+            smooth_ratio.append(r.length / opt)
+    assert max(smooth_ratio) <= 1.03, smooth_ratio
+    assert np.median(grid_ratio) <= 1.01, grid_ratio
+    assert sum(x > 1.05 for x in grid_ratio) <= 1, grid_ratio

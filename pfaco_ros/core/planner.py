@@ -276,10 +276,8 @@ class Planner:
         if settings.time_budget > 0:              # what preparing the blocks left
             settings = _remaining(settings, t0)
             t0 = time.perf_counter()
-        route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
-                       repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
-        route.keep_routes = True
-        stopped = route.run(cancel=cancel, callback=callback)
+        route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
+                                             fields.get(key), cancel, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
@@ -335,6 +333,43 @@ class Planner:
         tau.reshape(self.graph.shape)[crop] = (colony.tau * colony.scale).reshape(sg.shape)[inner]
         colony.full_warm = WarmStart(tau, colony.best_path.copy())
         return colony
+
+    @staticmethod
+    def _coarse_routes(cg: GridGraph, start: int, goal: int, settings: Settings, rng,
+                       field, cancel, callback) -> tuple:
+        """Run ``settings.coarse_restarts`` independent colonies on the blocks, in turn.
+
+        They share ``settings.iterations`` (a colony's best path stops improving after
+        a few iterations; a fresh colony may take another way round, where one colony
+        stays with its first good route). Returns (the colony with the best route, its
+        ``history``, ``ant_steps`` and ``routes`` those of all runs, iterations numbered
+        on; the reason a run stopped early or None).
+        """
+        runs = max(1, min(settings.coarse_restarts, settings.iterations))
+        t0 = time.perf_counter()
+        best, history, steps, routes, stopped = None, [], 0, [], None
+        for k in range(runs):
+            n, low = len(history), min([h.best_length for h in history] or [np.inf])
+            since = time.perf_counter() - t0
+
+            def renumbered(h, n=n, low=low, since=since):
+                return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + since,
+                               best_length=min(h.best_length, low))
+            share = settings.iterations // runs + (k < settings.iterations % runs)
+            colony = Colony(cg, start, goal, _remaining(settings, t0, iterations=share),
+                            seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
+            colony.keep_routes = True
+            stopped = colony.run(cancel=cancel, callback=None if callback is None else
+                                 (lambda h, f=renumbered: callback(f(h))))
+            history += [renumbered(h) for h in colony.history]
+            steps += colony.ant_steps
+            routes += colony.routes
+            if best is None or colony.best_length < best.best_length:
+                best = colony
+            if stopped is not None:               # cancelled or out of time: no more runs
+                break
+        best.history, best.ant_steps, best.routes = history, steps, routes
+        return best, stopped
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:
