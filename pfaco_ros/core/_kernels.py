@@ -576,7 +576,7 @@ def straighten(g, path, window, stop):
 
 # ------------------------------------------------------------ smoothing's grid test
 @numba.njit(cache=True, nogil=True)
-def _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap):
+def _clearance(raw, rows, shape, origin, res, reach, p, u, radius, cell, cap):
     """Clearance of point ``p`` [m] among the voxels near it, and how far ahead is free.
 
     Returns (D, s): D the distance [m] from ``p`` to the nearest obstacle voxel (a
@@ -585,8 +585,12 @@ def _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap):
     on every side (0 if it is in one, inf if none): before it the robot's ball
     touches no voxel. Only the voxels within ``reach`` cells (L∞) of ``cell``
     (``p``'s cell) are scanned; a voxel farther out is at least reach·res away.
+    ``rows`` counts the voxels along the last axis (prefix sums, one more entry
+    per row than ``raw``), so rows of the window without any are skipped.
     """
     ndim = p.size
+    last = ndim - 1
+    n_last = shape[last]
     lo = np.empty(ndim, dtype=np.int64)
     hi = np.empty(ndim, dtype=np.int64)
     for k in range(ndim):
@@ -596,30 +600,34 @@ def _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap):
     entry = np.inf
     idx = lo.copy()
     while True:
-        flat = 0
-        for k in range(ndim):
-            flat = flat * shape[k] + idx[k]
-        if raw[flat]:
-            d2 = 0.0
-            t_in, t_out = 0.0, np.inf
-            for k in range(ndim):
-                low = origin[k] + idx[k] * res
-                gap = max(low - p[k], p[k] - low - res, 0.0)
-                d2 += gap * gap
-                # Slab of the grown box along axis k, met by the ray p + s u.
-                a_k, b_k = low - radius - p[k], low + res + radius - p[k]
-                if abs(u[k]) < 1e-12:
-                    if a_k > 0.0 or b_k < 0.0:
-                        t_in = np.inf
-                else:
-                    t1, t2 = a_k / u[k], b_k / u[k]
-                    t_in = max(t_in, min(t1, t2))
-                    t_out = min(t_out, max(t1, t2))
-            if d2 < best:
-                best = d2
-            if t_in <= t_out and t_in < entry:
-                entry = t_in
-        k = ndim - 1                          # odometer over the window, last axis fastest
+        row = 0
+        for k in range(last):
+            row = row * shape[k] + idx[k]
+        if rows[row * (n_last + 1) + hi[last] + 1] > rows[row * (n_last + 1) + lo[last]]:
+            for j in range(lo[last], hi[last] + 1):
+                if not raw[row * n_last + j]:
+                    continue
+                idx[last] = j
+                d2 = 0.0
+                t_in, t_out = 0.0, np.inf
+                for k in range(ndim):
+                    low = origin[k] + idx[k] * res
+                    gap = max(low - p[k], p[k] - low - res, 0.0)
+                    d2 += gap * gap
+                    # Slab of the grown box along axis k, met by the ray p + s u.
+                    a_k, b_k = low - radius - p[k], low + res + radius - p[k]
+                    if abs(u[k]) < 1e-12:
+                        if a_k > 0.0 or b_k < 0.0:
+                            t_in = np.inf
+                    else:
+                        t1, t2 = a_k / u[k], b_k / u[k]
+                        t_in = max(t_in, min(t1, t2))
+                        t_out = min(t_out, max(t1, t2))
+                if d2 < best:
+                    best = d2
+                if t_in <= t_out and t_in < entry:
+                    entry = t_in
+        k = last - 1                          # odometer over the window's rows
         while k >= 0:
             idx[k] += 1
             if idx[k] <= hi[k]:
@@ -632,7 +640,7 @@ def _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap):
 
 
 @numba.njit(cache=True, nogil=True)
-def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
+def clear_segment(raw, rows, near, shape, origin, res, radius, tol, a, b):
     """Return True if every point of segment ``a``-``b`` [m] is > ``radius`` from all voxels.
 
     Traced from point to point. At a point of clearance D > radius the ball of
@@ -643,7 +651,8 @@ def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
     boxes give no step ends the trace with False: it collides, or it grazes a
     corner so closely that the segment is not worth settling (conservative); so
     does an endpoint outside the grid (as for fcl). ``raw`` and ``near`` are
-    C-ordered flat arrays of a grid of ``shape`` at ``origin``.
+    C-ordered flat arrays of a grid of ``shape`` at ``origin``, ``rows`` as in
+    :func:`_clearance`.
     """
     ndim = a.size
     length = 0.0
@@ -676,7 +685,8 @@ def clear_segment(raw, near, shape, origin, res, radius, tol, a, b):
         # near bounds the clearance of the cell's centre; p is off2 ** 0.5 from it.
         step = near[flat] - np.sqrt(off2) - radius
         if step < cap - radius:
-            clear, entry = _clearance(raw, shape, origin, res, reach, p, u, radius, cell, cap)
+            clear, entry = _clearance(raw, rows, shape, origin, res, reach, p, u, radius, cell,
+                                      cap)
             if clear <= radius:
                 return False
             # Voxels outside the window are >= cap away: a step below cap - radius

@@ -178,12 +178,19 @@ class CollisionChecker:
                                           _to3(np.asarray(b, float), 0.0),
                                           self.radius + margin)
 
-    def first_collision(self, path: np.ndarray) -> Optional[int]:
-        """Index of the first colliding segment of ``path`` (N, ndim), or None."""
+    def first_collision(self, path: np.ndarray, sure_free=None) -> Optional[int]:
+        """Index of the first colliding segment of ``path`` (N, ndim), or None.
+
+        ``sure_free(a, b)``, optional, is a stricter test than fcl's (True only for
+        segments fcl finds free, as ``smoothing.GridTest.settle``): fcl checks only
+        the segments it does not pass.
+        """
         path = np.asarray(path, dtype=float)
         if len(path) == 1:
             return None if self.point_free(path[0]) else 0
         for i in range(len(path) - 1):
+            if sure_free is not None and sure_free(path[i], path[i + 1]) is True:
+                continue
             if not self.segment_free(path[i], path[i + 1]):
                 return i
         return None

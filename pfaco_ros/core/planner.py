@@ -2,7 +2,8 @@
 
 :class:`Planner` prepares a world once (move graph, connected components,
 collision checker) and then answers any number of start-goal queries with A*,
-ACO or PFACO. Every path it returns has been checked with fcl.
+ACO or PFACO. Every path it returns has been checked for collisions: with fcl,
+or segment by segment with the smoother's grid test, which is stricter.
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ class Planner:
         improved : callable, optional
             Anytime output: called after each iteration that improved the best path,
             with that path [m], shape (K, ndim): the grid path with the exact
-            endpoints joined and every segment checked with fcl (not smoothed).
+            endpoints joined and every segment checked (not smoothed).
             ``warm`` and ``improved`` run the colony at full resolution (no coarse
             to fine).
 
@@ -373,14 +374,19 @@ class Planner:
 
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:
-        """Join the exact endpoints to the cell path, checking every segment with fcl.
+        """Join the exact endpoints to the cell path, checking every segment (see below).
 
         An endpoint whose segment to its cell centre touches an obstacle (it sits in
         a corner of its cell close to one) is joined to the next centres instead;
-        if none of the first few is reachable the endpoint is refused.
+        if none of the first few is reachable the endpoint is refused. Segments are
+        checked with fcl, or passed by the smoother's grid test (stricter than fcl)
+        once a smoothed plan has prepared it for this world.
         """
         grid = _with_endpoints(centres, start, goal)
-        bad = self.checker.first_collision(grid)
+        # The smoother's grid test, where it is ready, passes most grid segments
+        # without fcl (it is stricter than fcl); fcl checks the rest.
+        test = self._grid_test.settle if self._grid_test is not None else None
+        bad = self.checker.first_collision(grid, test)
         if bad is None:
             return grid
         if len(centres) == 1:                 # same cell: through its centre instead

@@ -177,9 +177,10 @@ class Settings:
     time_budget: float = setting(0.0, 'Stop after this wall time with the best path so far (0: '
                                  'no limit)', unit='s', low=0.0, high=MAX_MAGNITUDE)
     # --- coarse to fine (not in the paper; core/coarse.py, docs/algorithm.md)
-    coarse_cell: float = setting(0.25, 'Coarse to fine: a colony on blocks of f = floor('
-                                 'coarse_cell / resolution) cells per axis chooses the route, '
-                                 'a fine colony refines it in a corridor; off if f < 2 or 0',
+    coarse_cell: float = setting(0.4, 'Coarse to fine: a colony on blocks of f = floor('
+                                 'coarse_cell / resolution) cells per axis (at most the '
+                                 'inflation reach + 1) chooses the route, a fine colony '
+                                 'refines it in a corridor; off if f < 2 or 0',
                                  unit='m', low=0.0, high=MAX_DISTANCE)
     coarse_restarts: int = setting(3, 'Coarse to fine: independent coarse colonies sharing the '
                                    'iterations; the best route is refined, the others\' close '

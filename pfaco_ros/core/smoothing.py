@@ -66,6 +66,11 @@ class GridTest:
             cells = ndimage.distance_transform_cdt(~world.raw, metric='chessboard')
             self.near = ((cells - 0.5 * np.sqrt(world.ndim)) * res).reshape(-1)
             self._raw = np.ascontiguousarray(world.raw).reshape(-1)
+            # Obstacle voxels along the last axis, counted (prefix sums): the test
+            # skips the rows of its window that hold none.
+            counts = np.cumsum(world.raw, axis=-1, dtype=np.int32)
+            pad = [(0, 0)] * (world.ndim - 1) + [(1, 0)]
+            self._rows = np.pad(counts, pad).reshape(-1)
             self._shape = np.asarray(world.shape, dtype=np.int64)
 
     def settle(self, a: np.ndarray, b: np.ndarray) -> Optional[bool]:
@@ -73,7 +78,7 @@ class GridTest:
         if self.near is None:
             return None
         w = self.world
-        return bool(clear_segment(self._raw, self.near, self._shape, w.origin,
+        return bool(clear_segment(self._raw, self._rows, self.near, self._shape, w.origin,
                                   float(w.resolution), w.robot_radius + MARGIN,
                                   self.TOLERANCE * w.resolution, a, b))
 
