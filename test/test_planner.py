@@ -170,7 +170,7 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
 
 
 def _posts_and_wall(ndim: int) -> World:
-    """A voxel world of random posts and a wall (2D at 0.1 m or 3D at 0.2 m)."""
+    """Return a voxel world of random posts and a wall (2D at 0.1 m or 3D at 0.2 m)."""
     rng = np.random.default_rng(5)
     shape = (60, 50) if ndim == 2 else (30, 25, 12)
     raw = np.zeros(shape, dtype=bool)

@@ -183,7 +183,7 @@ class Settings:
                                  'refines it in a corridor; off if f < 2 or 0',
                                  unit='m', low=0.0, high=MAX_DISTANCE)
     coarse_restarts: int = setting(3, 'Coarse to fine: independent coarse colonies sharing the '
-                                   'iterations; the best route is refined, the others\' close '
+                                   "iterations; the best route is refined, the others' close "
                                    'routes join its corridor', low=1, high=MAX_ITERATIONS)
     refine_iterations: int = setting(10, 'Coarse to fine: iterations of the full-resolution '
                                      'colony in the corridor', low=1, high=MAX_ITERATIONS)
