@@ -132,11 +132,7 @@ def corridor_world(world: World, route: np.ndarray, f: int, width: int,
     lo = np.minimum((route.min(axis=0) - width) * f, ends.min(axis=0))
     hi = np.maximum((route.max(axis=0) + width + 1) * f, ends.max(axis=0) + 1)
     lo, hi = np.maximum(lo, 0), np.minimum(hi, shape)
-    inside = np.zeros(tuple(hi - lo), dtype=bool)
-    for c in route:
-        a = np.maximum((c - width) * f - lo, 0)
-        b = np.minimum((c + width + 1) * f - lo, hi - lo)
-        inside[tuple(slice(i, j) for i, j in zip(a, b))] = True
+    inside = route_tube(route, f, lo, tuple(hi - lo), width)
     box = tuple(slice(i, j) for i, j in zip(lo, hi))
     origin = world.origin + lo * world.resolution
     upper = origin + (hi - lo) * world.resolution
@@ -148,13 +144,18 @@ def corridor_world(world: World, route: np.ndarray, f: int, width: int,
     return crop(world.occupied[box] | ~inside), crop(world.occupied[box]), lo
 
 
-def route_tube(route: np.ndarray, f: int, lo: np.ndarray, shape: tuple) -> np.ndarray:
-    """Return the cells (bool, ``shape``) of a crop at ``lo`` that lie in the route's blocks."""
+def route_tube(route: np.ndarray, f: int, lo: np.ndarray, shape: tuple,
+               width: int = 0) -> np.ndarray:
+    """Return the cells (bool, ``shape``) of a crop at ``lo`` within ``width`` blocks of a route.
+
+    ``route`` holds coarse cells (N, ndim) of blocks of ``f`` cells; ``width`` 0 gives
+    the route's own blocks.
+    """
     tube = np.zeros(shape, dtype=bool)
     top = np.asarray(shape)
     for c in route:
-        a = np.clip(c * f - lo, 0, top)
-        b = np.clip((c + 1) * f - lo, 0, top)
+        a = np.clip((c - width) * f - lo, 0, top)
+        b = np.clip((c + width + 1) * f - lo, 0, top)
         tube[tuple(slice(i, j) for i, j in zip(a, b))] = True
     return tube
 
