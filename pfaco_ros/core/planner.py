@@ -2,7 +2,8 @@
 
 :class:`Planner` prepares a world once (move graph, connected components,
 collision checker) and then answers any number of start-goal queries with A*,
-ACO or PFACO. Every path it returns has been checked with fcl.
+ACO or PFACO. Every path it returns has been checked for collisions: with fcl,
+or segment by segment with the smoother's grid test, which is stricter.
 """
 
 from __future__ import annotations
@@ -130,10 +131,10 @@ class Planner:
         improved : callable, optional
             Anytime output: called after each iteration that improved the best path,
             with that path [m], shape (K, ndim): the grid path with the exact
-            endpoints joined and every segment checked with fcl (not smoothed),
-            and False; first, before the colony runs, with a warm run's repaired
-            previous path and True. ``warm`` and ``improved`` run the colony at
-            full resolution (no coarse to fine).
+            endpoints joined and every segment checked (not smoothed), and False;
+            first, before the colony runs, with a warm run's repaired previous path
+            and True. ``warm`` and ``improved`` run the colony at full resolution
+            (no coarse to fine).
 
         Raises
         ------
@@ -268,10 +269,10 @@ class Planner:
     def _hand_over(self, nodes: np.ndarray, start: np.ndarray, goal: np.ndarray,
                    improved: Callable[[np.ndarray, bool], None], repaired: bool = False
                    ) -> None:
-        """Join the exact endpoints to a cell path (fcl-checked) and hand it to ``improved``.
+        """Join the exact endpoints to a cell path (every segment checked), hand it over.
 
         The path's straight runs are one segment each (the same polyline, a tenth of the
-        fcl checks and poses on a fine map). A path whose endpoint cannot be joined is not
+        checks and poses on a fine map). A path whose endpoint cannot be joined is not
         handed over: wait for a better one.
         """
         try:
@@ -313,10 +314,8 @@ class Planner:
         if settings.time_budget > 0:              # what preparing the blocks left
             settings = _remaining(settings, t0)
             t0 = time.perf_counter()
-        route = Colony(cg, cg.flat(cs), cg.flat(cgoal), settings, seed=rng,
-                       repulsion=fields.get(key), scratch=Scratch(cg.mask.size))
-        route.keep_routes = True
-        stopped = route.run(cancel=cancel, callback=callback)
+        route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
+                                             fields.get(key), cancel, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
@@ -373,16 +372,58 @@ class Planner:
         colony.full_warm = WarmStart(tau, colony.best_path.copy())
         return colony
 
+    @staticmethod
+    def _coarse_routes(cg: GridGraph, start: int, goal: int, settings: Settings, rng,
+                       field, cancel, callback) -> tuple:
+        """Run ``settings.coarse_restarts`` independent colonies on the blocks, in turn.
+
+        They share ``settings.iterations`` (a colony's best path stops improving after
+        a few iterations; a fresh colony may take another way round, where one colony
+        stays with its first good route). Returns (the colony with the best route, its
+        ``history``, ``ant_steps`` and ``routes`` those of all runs, iterations numbered
+        on; the reason a run stopped early or None).
+        """
+        runs = max(1, min(settings.coarse_restarts, settings.iterations))
+        t0 = time.perf_counter()
+        best, history, steps, routes, stopped = None, [], 0, [], None
+        for k in range(runs):
+            n, low = len(history), min([h.best_length for h in history] or [np.inf])
+            since = time.perf_counter() - t0
+
+            def renumbered(h, n=n, low=low, since=since):
+                return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + since,
+                               best_length=min(h.best_length, low))
+            share = settings.iterations // runs + (k < settings.iterations % runs)
+            colony = Colony(cg, start, goal, _remaining(settings, t0, iterations=share),
+                            seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
+            colony.keep_routes = True
+            stopped = colony.run(cancel=cancel, callback=None if callback is None else
+                                 (lambda h, f=renumbered: callback(f(h))))
+            history += [renumbered(h) for h in colony.history]
+            steps += colony.ant_steps
+            routes += colony.routes
+            if best is None or colony.best_length < best.best_length:
+                best = colony
+            if stopped is not None:               # cancelled or out of time: no more runs
+                break
+        best.history, best.ant_steps, best.routes = history, steps, routes
+        return best, stopped
+
     def _join_endpoints(self, centres: np.ndarray, start: np.ndarray,
                         goal: np.ndarray) -> np.ndarray:
-        """Join the exact endpoints to the cell path, checking every segment with fcl.
+        """Join the exact endpoints to the cell path, checking every segment (see below).
 
         An endpoint whose segment to its cell centre touches an obstacle (it sits in
         a corner of its cell close to one) is joined to the next centres instead;
-        if none of the first few is reachable the endpoint is refused.
+        if none of the first few is reachable the endpoint is refused. Segments are
+        checked with fcl, or passed by the smoother's grid test (stricter than fcl)
+        once a smoothed plan has prepared it for this world.
         """
         grid = _with_endpoints(centres, start, goal)
-        bad = self.checker.first_collision(grid)
+        # The smoother's grid test, where it is ready, passes most grid segments
+        # without fcl (it is stricter than fcl); fcl checks the rest.
+        test = self._grid_test.settle if self._grid_test is not None else None
+        bad = self.checker.first_collision(grid, test)
         if bad is None:
             return grid
         if len(centres) == 1:                 # same cell: through its centre instead
