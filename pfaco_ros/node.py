@@ -153,7 +153,8 @@ class PlannerNode(ManagedPlanner):
                                                    callback_group=self._topics)
 
         self._start_lifecycle(autostart=self._config.autostart)
-        self._worker = PlanWorker(self, self._scheduler, self._out, self._refusal)
+        self._worker = PlanWorker(self, self._scheduler, self._out, self._refusal,
+                                  threads=self._config.planner_threads)
         self._worker.start()
         self.get_logger().info(
             f'planning with {self._config.planner} in frame {self._config.map_frame!r}; '

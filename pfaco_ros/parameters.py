@@ -18,7 +18,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 
 from .core.errors import SettingsError, WorldError
 from .core.planner import PLANNERS
-from .core.scheduler import FlightSettings
+from .core.scheduler import FlightSettings, usable_cores
 from .core.settings import Settings, spec_of
 from .core.world import check_bounds, DEFAULT_MAX_CELLS, grid_shape
 
@@ -148,6 +148,12 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
         ParamSpec('anytime_period', 0.1,
                   'With anytime: at most one improved path per this period on plan [s].',
                   low=0.0, high=3600.0),
+        ParamSpec('planner_threads', 0,
+                  'Plans that run at the same time, one per thread (service calls, a topic '
+                  'goal, replans); the compiled kernels release the interpreter, so each '
+                  'thread can use a core. 0: the number of CPU cores this process may use. '
+                  'The thread count never changes a plan (same seed, same path).',
+                  read_only=True, low=0, high=64),
         ParamSpec('lifecycle', False,
                   'A managed (lifecycle) node, as Nav2 servers are: ~/change_state, '
                   '~/get_state, ~/get_available_transitions; it plans only when active '
@@ -206,6 +212,8 @@ class NodeConfig:
     flight: FlightSettings
     anytime: bool
     anytime_period: float
+    planner_threads: int
+    """Planner threads to start (0 in the parameter: the usable cores)."""
     lifecycle: bool
     autostart: bool
 
@@ -266,6 +274,7 @@ class NodeConfig:
                        replan_period=float(v['replan_period']),
                        switch_threshold=float(v['switch_threshold'])),
                    anytime=bool(v['anytime']), anytime_period=float(v['anytime_period']),
+                   planner_threads=int(v['planner_threads']) or usable_cores(),
                    lifecycle=bool(v['lifecycle']), autostart=bool(v['autostart']))
 
 

@@ -1,10 +1,14 @@
-"""The planner thread: runs what the scheduler hands out and publishes the answers.
+"""The planner threads: run what the scheduler hands out and publish the answers.
 
-One thread per node (``pfaco-planner``). It prepares new worlds (move graph, components,
-fcl, markers), warms the kernels up once, runs jobs and checks the flown plan against
-new worlds. What a job does apart from messages is in :mod:`pfaco_ros.core.runner`;
-what runs when is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here
-is reported on the job (code ``UNKNOWN``) and the thread goes on.
+``planner_threads`` threads per node (``pfaco-planner``, ``pfaco-planner-2``, ...), all
+alike: each asks the scheduler for the next task, so several plans (service calls, a
+topic goal beside them) run at once, one per thread. The colony's kernels release the
+interpreter, so two plans really use two cores. A thread prepares new worlds (move
+graph, components, fcl, markers), warms the kernels up (the first one, once), runs jobs
+and checks the flown plan against new worlds. What a job does apart from messages is in
+:mod:`pfaco_ros.core.runner`; what runs when is decided by
+:class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here is reported on the job (code
+``UNKNOWN``) and the thread goes on.
 """
 
 from __future__ import annotations
@@ -32,40 +36,49 @@ from .parameters import NodeConfig
 
 
 class PlanWorker:
-    """The node's planner thread.
+    """The node's planner threads.
 
     ``node.config`` is read at the start of each job (parameters apply from the next
     plan); ``refusal('plan')`` says whether the node takes plans now (lifecycle).
+    ``threads`` planner threads run jobs at once.
     """
 
     def __init__(self, node: Node, scheduler: Scheduler, outputs: Outputs,
-                 refusal: Callable[[str], Optional[PlanningError]]) -> None:
+                 refusal: Callable[[str], Optional[PlanningError]], threads: int = 1) -> None:
         self._node = node
         self._scheduler = scheduler
         self._out = outputs
         self._refusal = refusal
         self._lock = threading.Lock()
         self._world_markers: List[Marker] = []
-        self._thread = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
+        self._warm = threading.Lock()     # the first thread to prepare a world warms up
+        self._warmed = False
+        self._threads = [threading.Thread(target=self._work, daemon=True,
+                                          name='pfaco-planner' + (f'-{k + 1}' if k else ''))
+                         for k in range(max(int(threads), 1))]
 
     def start(self) -> None:
-        """Start the thread."""
-        self._thread.start()
+        """Start the threads."""
+        for thread in self._threads:
+            thread.start()
 
     @property
     def alive(self) -> bool:
-        """Return True while the thread runs (it ends when the scheduler stops)."""
-        return self._thread.is_alive()
+        """Return True while a thread runs (they end when the scheduler stops)."""
+        return any(thread.is_alive() for thread in self._threads)
 
     def join(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` [s] for the thread to end; False if it is still running.
+        """Wait up to ``timeout`` [s] for the threads to end; False if one still runs.
 
-        Called from the thread itself it returns True at once (it cannot wait for itself).
+        Called from a planner thread it does not wait for that thread (it cannot wait
+        for itself).
         """
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-            return not self._thread.is_alive()
-        return True
+        deadline = time.monotonic() + timeout
+        me = threading.current_thread()
+        for thread in self._threads:
+            if thread.is_alive() and thread is not me:
+                thread.join(max(deadline - time.monotonic(), 0.0))
+        return not any(t.is_alive() for t in self._threads if t is not me)
 
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""
@@ -74,20 +87,20 @@ class PlanWorker:
 
     def _work(self) -> None:
         """Run the scheduler's tasks until it stops."""
-        warmed = False
         while (task := self._scheduler.next_task()) is not None:
             try:
                 if task.kind is TaskKind.PREPARE:
                     self._prepare(task.state, task.planner)
-                    if not warmed:
+                    with self._warm:
+                        warm, self._warmed = not self._warmed, True
+                    if warm:
                         self._warm_up()
-                        warmed = True
                 elif task.kind is TaskKind.MONITOR:
                     self._monitor(task)
                 else:
                     self._run(task.job, task.state, task.planner)
             except Exception as exc:  # the worker must survive any bug
-                self._internal_error(task.job, task.state, exc)
+                self._internal_error(task, exc)
 
     def _monitor(self, task: Task) -> None:
         """Check the rest of the active plan against the new world (fcl)."""
@@ -97,10 +110,10 @@ class PlanWorker:
                 self._out.log.info(f'goal {task.goal}: the plan is blocked in world '
                                    f'{task.state.key}: replanning from the vehicle')
 
-    def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
-                        exc: Exception) -> None:
+    def _internal_error(self, task: Task, exc: Exception) -> None:
         """Report a bug met by the worker and answer the job; never raise."""
-        self._scheduler.release()
+        job, state = task.job, task.state
+        self._scheduler.release(task)
         try:
             if self._out.ok():
                 self._out.log.error(f'internal error in the planner thread: {exc!r}')
@@ -200,7 +213,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
+            cancel=job.cancelled, time_budget=cfg.max_planning_time,
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)

@@ -96,7 +96,8 @@ def test_goal_storm_50hz_for_10s_plans_only_the_newest(harness):
     # No thread piles up: at most the executor's pool fills and one watchdog runs.
     most = max(n for _, n, _ in samples)
     assert most <= baseline + 9, (baseline, most)
-    assert max(p for _, _, p in samples) <= 2, 'the worker and at most one watchdog'
+    assert max(p for _, _, p in samples) <= 2 * h.node.config.planner_threads, \
+        'the planner threads and at most one watchdog beside each'
     early = max(n for t, n, _ in samples if t < 2.0)
     assert max(n for t, n, _ in samples if t > storm - 2.0) <= early + 1
     assert h.node.scheduler.waiting_goal is None

@@ -184,8 +184,9 @@ def test_goal_storm_plans_only_the_newest(harness):
         time.sleep(0.01)  # 100 Hz
     h.peer.wait_for(lambda: any(_ends_at(p, goals[-1]) for p in h.peer.plans), 60,
                     'the newest goal')
+    # No pile-up: the planner threads and at most one colony watchdog beside each.
     planner_threads = [t.name for t in threading.enumerate() if t.name.startswith('pfaco')]
-    assert len(planner_threads) <= 2, planner_threads  # the worker and one colony watchdog
+    assert len(planner_threads) <= 2 * h.node.config.planner_threads, planner_threads
     for plan in h.peer.plans:
         pts = conv.path_to_points(plan)
         assert any(np.allclose(pts[-1], g) for g in goals), 'a plan answers one of the goals'

@@ -1,16 +1,21 @@
 """Which plan runs next: the node's scheduling policy, free of ROS.
 
 The node feeds a :class:`Scheduler` with requests (topic goals, service calls), worlds
-and the vehicle's position, and one worker thread asks it for :class:`Task` after
-:class:`Task`. Everything that decides *what* runs lives here and is tested without DDS
-(test/test_scheduler.py); the node only converts messages and publishes results.
+and the vehicle's position, and its planner threads (one or more) ask it for
+:class:`Task` after :class:`Task`. Everything that decides *what* runs lives here and
+is tested without DDS (test/test_scheduler.py); the node only converts messages and
+publishes results.
 
 The rules:
 
 * Service calls first, in order of arrival; then the newest topic goal (a newer topic
   goal replaces a waiting one and cancels a running one: preemption). A topic goal
   never cancels a service call.
-* A new world is prepared (move graph, components, fcl) before the next plan starts.
+* Several planner threads run several jobs at once, each on the world prepared when it
+  started; every running job has its own cancel flag (:meth:`Job.cancelled`), and
+  every rule below that cancels "the running plan" applies to each running job.
+* A new world is prepared (move graph, components, fcl) before the next plan starts;
+  one thread prepares it, the others start no plan meanwhile.
   A world that plans exactly like the current one (a map republished unchanged) gets a
   version of its own but reuses the prepared planner and cancels nothing. A world
   with other cells (another shape, origin or resolution) cancels the running plan,
@@ -38,6 +43,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum, StrEnum
 import itertools
+import os
 import threading
 import time
 from typing import Any, Callable, Deque, Optional
@@ -135,6 +141,14 @@ class Job:
     """The active goal's number this job plans for (0: not a flight goal)."""
     periodic: bool = False
     """A periodic replan: its plan must be shorter by ``switch_threshold`` to be taken."""
+    stop: threading.Event = field(default_factory=threading.Event)
+    """Set when this job's run should stop (see :meth:`cancelled`)."""
+    reason: Optional['CancelReason'] = None
+    """Why this job's run was cancelled (None while it is not)."""
+
+    def cancelled(self) -> bool:
+        """Return True if this job's run should stop (polled by the colony)."""
+        return self.stop.is_set()
 
 
 @dataclass(frozen=True)
@@ -238,9 +252,10 @@ class Scheduler:
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
-        self._cancel = threading.Event()
-        self._reason: Optional[CancelReason] = None
-        self._current: Optional[Job] = None
+        #: The jobs running now, in the order they started (one per busy thread).
+        self._running: list = []
+        #: The world a thread is preparing now (no other thread prepares it too).
+        self._preparing: Optional[WorldState] = None
         self._topic_job: Optional[Job] = None
         self._service_jobs: Deque[Job] = deque()
         self._ids = itertools.count(1)
@@ -279,8 +294,9 @@ class Scheduler:
             if point is not None:
                 self._activate_locked(job, point, reach)
             self._topic_job = job
-            if self._current is not None and self._current.source is not Source.SERVICE:
-                self._cancel_locked(CancelReason.GOAL)
+            for running in self._running:
+                if running.source is not Source.SERVICE:
+                    self._cancel_locked(running, CancelReason.GOAL)
             self._wake.notify_all()
             return job
 
@@ -315,10 +331,10 @@ class Scheduler:
             self._world = state
             if self._active is not None and self._active.plan is not None:
                 self._schedule_monitor_locked()
-            running = self._current
-            if (running is not None and running.reruns < self.max_world_reruns
-                    and (old is None or not old.world.same_geometry(world))):
-                self._cancel_locked(CancelReason.WORLD)
+            if old is None or not old.world.same_geometry(world):
+                for running in self._running:
+                    if running.reruns < self.max_world_reruns:
+                        self._cancel_locked(running, CancelReason.WORLD)
             self._wake.notify_all()
             return state
 
@@ -326,7 +342,8 @@ class Scheduler:
         """Cancel the running plan and release every waiting request (empty answers)."""
         with self._wake:
             self._stop.set()
-            self._cancel_locked(CancelReason.SHUTDOWN)
+            for running in self._running:
+                self._cancel_locked(running, CancelReason.SHUTDOWN)
             pending = list(self._service_jobs)
             self._service_jobs.clear()
             self._topic_job = self._urgent = None
@@ -352,20 +369,30 @@ class Scheduler:
 
     @property
     def running(self) -> Optional[Job]:
-        """Return the job that runs now, if any (read without the lock: a snapshot)."""
-        return self._current
+        """Return the job that runs now (the oldest if several), if any (a snapshot)."""
+        running = self._running
+        return running[0] if running else None
+
+    @property
+    def running_jobs(self) -> tuple:
+        """Return the jobs running now, oldest first (read without the lock: a snapshot)."""
+        return tuple(self._running)
 
     @property
     def waiting_goal(self) -> Optional[Job]:
         """Return the topic goal waiting to run, if any."""
         return self._topic_job
 
-    def cancelled(self) -> bool:
-        """Return True if the running plan should stop (polled by the colony)."""
-        return self._cancel.is_set()
+    def cancelled(self, job: Optional[Job] = None) -> bool:
+        """Return True if ``job``'s run (default: any running job) should stop."""
+        if job is not None:
+            return job.cancelled()
+        return any(j.cancelled() for j in self._running)
 
     # ------------------------------------------------------------ worker
     def _has_work_locked(self) -> bool:
+        if self._preparing is not None:   # another thread prepares: the next plan waits
+            return False
         unprepared = self._world is not None and self._world is not self._prepared
         due = self._due_locked()
         return bool(self._service_jobs or self._topic_job or self._urgent or unprepared
@@ -420,18 +447,19 @@ class Scheduler:
             job, self._topic_job = self._topic_job, None
         else:
             return None
-        self._current = job
-        self._cancel.clear()
-        self._reason = None
+        self._running.append(job)
+        job.stop.clear()
+        job.reason = None
         return Task(TaskKind.RUN, self._prepared, job, self._planner)
 
     def _prepare_task_locked(self) -> Optional[Task]:
         state = self._world
-        if state is None or state is self._prepared:
+        if state is None or state is self._prepared or self._preparing is not None:
             return None
         # Unchanged obstacles: the prepared planner serves the new version too.
         reuse = (self._planner if self._prepared is not None
                  and self._prepared.world.same_obstacles(state.world) else None)
+        self._preparing = state
         return Task(TaskKind.PREPARE, state, planner=reuse)
 
     def _monitor_task_locked(self) -> Optional[Task]:
@@ -464,8 +492,11 @@ class Scheduler:
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
         """Record that ``state`` is prepared (``planner`` None: it could not be)."""
-        with self._lock:
+        with self._wake:
             self._prepared, self._planner = state, planner
+            if self._preparing is state:
+                self._preparing = None
+            self._wake.notify_all()          # the other threads may start plans again
 
     def settle(self, job: Job) -> Verdict:
         """Decide what a returned run means: answer it, or queue it again.
@@ -475,8 +506,8 @@ class Scheduler:
         that its convergence samples do not mix with the cancelled run's.
         """
         with self._lock:
-            reason = self._reason if self._cancel.is_set() else None
-            self._current = None
+            reason = job.reason if job.stop.is_set() else None
+            self._forget_locked(job)
             if reason is CancelReason.WORLD and not self._stop.is_set():
                 if job.source is Source.SERVICE or self._topic_job is None:
                     job.id = next(self._ids)
@@ -497,10 +528,22 @@ class Scheduler:
             return Verdict.DEACTIVATED
         return Verdict.FINISH
 
-    def release(self) -> None:
-        """Forget the running job after a failure that skipped :meth:`settle`."""
-        with self._lock:
-            self._current = None
+    def release(self, task: Task) -> None:
+        """Forget ``task`` after a failure that skipped :meth:`settle` or :meth:`set_prepared`.
+
+        A world whose preparation failed counts as prepared without a planner (plans
+        answer NO_MAP until the next world), so that it is not prepared again forever.
+        """
+        with self._wake:
+            if task.job is not None:
+                self._forget_locked(task.job)
+            if task.kind is TaskKind.PREPARE and self._preparing is task.state:
+                self._prepared, self._planner, self._preparing = task.state, None, None
+            self._wake.notify_all()
+
+    def _forget_locked(self, job: Job) -> None:
+        if job in self._running:
+            self._running.remove(job)
 
     def drop_world(self) -> None:
         """Forget the world, its planner, the last start and the active goal.
@@ -512,15 +555,16 @@ class Scheduler:
             self._world = self._prepared = self._planner = self._start = None
 
     def cancel_running(self, reason: CancelReason) -> None:
-        """Cancel the running plan (if any) for ``reason``."""
+        """Cancel every running plan for ``reason``."""
         with self._lock:
-            if self._current is not None:
-                self._cancel_locked(reason)
+            for running in self._running:
+                self._cancel_locked(running, reason)
 
-    def _cancel_locked(self, reason: CancelReason) -> None:
-        if self._reason is None or reason is CancelReason.SHUTDOWN:
-            self._reason = reason
-        self._cancel.set()
+    @staticmethod
+    def _cancel_locked(job: Job, reason: CancelReason) -> None:
+        if job.reason is None or reason is CancelReason.SHUTDOWN:
+            job.reason = reason
+        job.stop.set()
 
     # ------------------------------------------------------- the flight loop
     @property
@@ -562,8 +606,9 @@ class Scheduler:
         self._urgent = None
         if self._topic_job is not None and self._topic_job.goal == old.number:
             self._topic_job = None
-        if self._current is not None and self._current.goal == old.number:
-            self._cancel_locked(CancelReason.GOAL)
+        for running in self._running:
+            if running.goal == old.number:
+                self._cancel_locked(running, CancelReason.GOAL)
         return old
 
     def set_position(self, position: np.ndarray) -> Optional[ActiveGoal]:
@@ -637,10 +682,9 @@ class Scheduler:
                 self._urgent = self._replan_job_locked(active, periodic=False)
                 if self._topic_job is not None and self._topic_job.goal == active.number:
                     self._topic_job = None             # the urgent replan supersedes it
-                running = self._current
-                if (running is not None and running.goal == active.number
-                        and running.source is not Source.SERVICE):
-                    self._cancel_locked(CancelReason.GOAL)
+                for running in self._running:
+                    if running.goal == active.number and running.source is not Source.SERVICE:
+                        self._cancel_locked(running, CancelReason.GOAL)
             else:                                     # no position: plan from the start
                 self._urgent = Job(next(self._ids), Source.REPLAN, active.request,
                                    goal=active.number)
@@ -660,6 +704,14 @@ class Scheduler:
     def _next_replan_locked(self) -> Optional[float]:
         period = self.flight.replan_period
         return self.clock() + period if period > 0 else None
+
+
+def usable_cores() -> int:
+    """Return the CPU cores this process may run on (its affinity mask), at least 1."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:          # no affinity masks on this platform
+        return max(os.cpu_count() or 1, 1)
 
 
 def path_blocked(planner: Planner, path: np.ndarray) -> bool:
