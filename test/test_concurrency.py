@@ -139,3 +139,22 @@ def test_two_calls_are_planned_at_the_same_time_with_two_threads(harness, paper_
                     + float(s['planning_time_s'])) for s in statuses)
     assert all(s['error_code'] == 'NONE' for s in statuses), statuses
     assert spans[1][0] < spans[0][1] - 0.5, f'the second plan waited for the first: {spans}'
+
+
+def test_a_plan_cancelled_after_its_search_skips_the_smoothing(paper_city):
+    # A preempted plan's answer is dropped: it must free its thread for the next goal
+    # at once, not after ~3,000 fcl calls of smoothing.
+    planner = Planner(paper_city)
+    settings = Settings(ants=10, iterations=5)
+    searched = threading.Event()
+
+    def last_iteration(stats):
+        if stats.iteration == settings.iterations:
+            searched.set()
+    r = planner.plan(paper_city.start, paper_city.goal, settings=settings, seed=1, smooth=True,
+                     cancel=searched.is_set, callback=last_iteration)
+    assert r.stopped_by == 'cancel'
+    assert_array_equal(r.path, r.grid_path)
+    smoothed = planner.plan(paper_city.start, paper_city.goal, settings=settings, seed=1,
+                            smooth=True)
+    assert smoothed.stopped_by is None and len(smoothed.path) < len(smoothed.grid_path)

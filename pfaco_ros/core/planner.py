@@ -208,9 +208,9 @@ class Planner:
             rng = as_rng(seed)
             path, complete = smooth_path_within(
                 grid, self.checker, rng=rng, grid=self._grid_test,
-                deadline=None if deadline is None else deadline - t_join)
+                deadline=None if deadline is None else deadline - t_join, cancel=cancel)
             if not complete and stopped is None:
-                stopped = 'timeout'
+                stopped = 'cancel' if cancel is not None and cancel() else 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
                 path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,

@@ -21,7 +21,7 @@ result, fewer fcl calls (the planner's final check of the path is fcl's).
 from __future__ import annotations
 
 from time import perf_counter
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -104,17 +104,19 @@ def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
 def smooth_path_within(points: np.ndarray, checker: CollisionChecker, *,
                        rng: Optional[np.random.Generator] = None, shortcuts: int = 1000,
                        deadline: Optional[float] = None,
-                       grid: Optional[GridTest] = None) -> tuple:
+                       grid: Optional[GridTest] = None,
+                       cancel: Optional[Callable[[], bool]] = None) -> tuple:
     """Return (smoothed path, complete): :func:`smooth_path` with a wall-time deadline.
 
-    ``complete`` is False when the deadline stopped a pass early; the path is
-    then the partly smoothed one (still collision-free). ``grid`` (a
-    :class:`GridTest` of the checker's world) saves fcl calls.
+    ``complete`` is False when the deadline stopped a pass early, or ``cancel``
+    returned True (polled as often as the deadline); the path is then the partly
+    smoothed one (still collision-free). ``grid`` (a :class:`GridTest` of the
+    checker's world) saves fcl calls.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) <= 2:
         return pts.copy(), True
-    late = _Deadline(deadline)
+    late = _Deadline(deadline, cancel)
     rng = rng if rng is not None else np.random.default_rng(0)
     pts = _string_pull(pts, checker, grid, late)
     pts = _random_shortcuts(pts, checker, grid, rng, shortcuts, late)
@@ -123,15 +125,21 @@ def smooth_path_within(points: np.ndarray, checker: CollisionChecker, *,
 
 
 class _Deadline:
-    """A wall-time deadline that remembers whether it was ever found passed."""
+    """A wall-time deadline (or a cancel hook) that remembers whether it was ever passed."""
 
-    def __init__(self, deadline: Optional[float]):
+    def __init__(self, deadline: Optional[float],
+                 cancel: Optional[Callable[[], bool]] = None):
         self.deadline = deadline
+        self.cancel = cancel
         self.passed = False
 
     def __call__(self) -> bool:
         if self.deadline is not None and not self.passed:
             self.passed = perf_counter() >= self.deadline
+        if self.cancel is not None and not self.passed:
+            # A preempted plan stops smoothing too: its answer is dropped anyway, and
+            # the next plan waits for this thread (issue 12, goal latency).
+            self.passed = bool(self.cancel())
         return self.passed
 
 
