@@ -7,14 +7,17 @@ iterations, smoothing on) on paper_city, streams the paper_city boxes on
 ``plan_path`` ``--calls`` times in a row (the paper's start and goal). The stream is
 ``unchanged`` (the same boxes every time), ``changing`` (one small box off the route
 moves between two places: other obstacles, same cells) or ``none``. Prints the
-latency of every call (request sent -> answer received) as median / p90 / p99 / max
-and how many answers were empty.
+latency of every call (request sent -> answer received) as median / p90 / p99 / max,
+how many answers were empty, and the load average at the start and end of each run.
+``--planner-threads`` sets the node's ``planner_threads`` (default: the node's, the
+usable cores).
 
 Usage (after ``make build``; loopback DDS only)::
 
     source .venv/bin/activate && source install/setup.bash
     export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=74
     python3 bench/service_load.py --stream unchanged changing
+    python3 bench/service_load.py --stream unchanged changing --planner-threads 1
 """
 
 from __future__ import annotations
@@ -60,8 +63,10 @@ def run(args, stream: str, exe: str, world) -> List[float]:
     """Run one node and one load; return the latencies [s] (inf for no answer)."""
     import rclpy
     from visualization_msgs.msg import MarkerArray
-    node, ctx, client = start_session(exe, ['--ros-args', '--params-file', args.params,
-                                            '-p', f'world_file:={PAPER_WORLD}'], Client)
+    node_args = ['--ros-args', '--params-file', args.params, '-p', f'world_file:={PAPER_WORLD}']
+    if args.planner_threads is not None:
+        node_args += ['-p', f'planner_threads:={args.planner_threads}']
+    node, ctx, client = start_session(exe, node_args, Client)
     markers_pub = client.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
     latencies: List[float] = []
     empty = [0]
@@ -113,19 +118,24 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--calls', type=int, default=25, help='calls per client')
     p.add_argument('--rate', type=float, default=5.0, help='stream rate [Hz]')
     p.add_argument('--node', help='planner_node executable (default: the installed one)')
+    p.add_argument('--planner-threads', type=int, default=None,
+                   help="the node's planner_threads (default: the node's default)")
     p.add_argument('--params', default=os.path.join(os.path.dirname(PAPER_WORLD), '..',
                                                     'planner.yaml'))
     args = p.parse_args(argv)
     from pfaco_ros.core.world import load_world_file
     world = load_world_file(str(PAPER_WORLD))
     exe = node_executable(args.node)
-    table = Table(['stream', 'calls', 'median [s]', 'p90 [s]', 'p99 [s]', 'max [s]'],
+    table = Table(['stream', 'calls', 'median [s]', 'p90 [s]', 'p99 [s]', 'max [s]',
+                   'load average at start / end'],
                   f'plan_path latency, {args.clients} clients x {args.calls} calls, '
                   f'obstacle_markers at {args.rate:g} Hz, paper_city')
     for stream in args.stream:
+        load = os.getloadavg()[0]
         lat = np.asarray(run(args, stream, exe, world))
         q = np.quantile(lat, [0.5, 0.9, 0.99]) if len(lat) else [np.nan] * 3
-        table.add(stream, len(lat), *(f'{x:.3f}' for x in q), f'{lat.max():.3f}')
+        table.add(stream, len(lat), *(f'{x:.3f}' for x in q), f'{lat.max():.3f}',
+                  f'{load:.2f} / {os.getloadavg()[0]:.2f}')
     print(table.text())
     print(f'command: {command_line()}')
     return 0

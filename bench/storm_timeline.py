@@ -14,7 +14,13 @@ at that rate beside the goals, as a mapper would. Every plan status carries the 
 stamp, when the node's callback took it (``goal_received``) and when its plan started
 (``plan_started``), so the summary gives, over every goal whose plan started, the delay
 from publication to callback and from publication to the plan's start (median, p90, p99,
-max), and the bursts whose newest goal got no plan.
+max), and the bursts whose newest goal got no plan. Where the time goes, stage by stage:
+a probe subscriber of this process (its own idle executor) also takes every goal, so
+"publication -> the probe" is DDS's share (loopback, reliable), "the probe ... the
+callback" what the node adds before its callback runs (executor threads, the interpreter
+held by its other threads, CPU), and "the callback -> the plan start" the wait for a
+planner thread (a plan before it finishing or stopping). The load average is printed
+at the start and the end (a shared machine inflates every tail).
 
 Usage (after ``make build``; loopback DDS only)::
 
@@ -22,6 +28,7 @@ Usage (after ``make build``; loopback DDS only)::
     python3 bench/storm_timeline.py                  # 100 bursts of 10 at 200 Hz (~1 min)
     python3 bench/storm_timeline.py --map-rate 5     # ... with the map republished at 5 Hz
     python3 bench/storm_timeline.py --minutes 5 --map-rate 5    # the 5-minute run
+    python3 bench/storm_timeline.py --map-rate 5 --planner-threads 1    # one thread
 """
 
 from __future__ import annotations
@@ -51,6 +58,14 @@ class TimelineClient(Client):
         from visualization_msgs.msg import MarkerArray
         self.markers_pub = self.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
         self.start_pub = self.node.create_publisher(PoseStamped, '/start_pose', 10)
+        #: goal_stamp -> when the probe subscriber took the goal (``sec.nanosec``).
+        self.probed: dict = {}
+        self.node.create_subscription(PoseStamped, '/goal_pose', self._on_probe, 100)
+
+    def _on_probe(self, msg) -> None:
+        from pfaco_ros import conversions as conv
+        self.probed[conv.format_stamp(msg.header.stamp)] = conv.format_stamp(
+            self.node.get_clock().now().to_msg())
 
     def _on_diagnostics(self, msg) -> None:
         now = time.perf_counter()
@@ -83,21 +98,34 @@ def seconds(stamp: str) -> float:
     return int(sec) + int(nsec) * 1e-9
 
 
-def delay_table(delays: List[dict], stamps: set) -> Table:
-    """Return the publication-to-callback and -to-plan-start delays of our goals."""
+def delay_table(delays: List[dict], stamps: set, probed: Optional[dict] = None) -> Table:
+    """Return the delays of our goals whose plan started, stage by stage.
+
+    ``probed`` maps a goal's stamp to when this process's probe subscriber took it.
+    """
     got = {}
     for v in delays:   # a rerun on a new world repeats a goal: keep its first start
         g = v.get('goal_stamp')
         if g in stamps and v.get('plan_started') and g not in got:
-            got[g] = v
-    table = Table(['from publication to', 'goals', 'median', 'p90', 'p99', 'max'],
+            got[g] = {**v, 'goal_stamp': g, 'probe': (probed or {}).get(g)}
+    table = Table(['from', 'to', 'goals', 'median', 'p90', 'p99', 'max'],
                   title='Delays of goals whose plan started')
-    for key, what in (('goal_received', 'the callback'), ('plan_started', 'the plan start')):
-        d = np.array([seconds(v[key]) - seconds(g) for g, v in got.items() if v.get(key)])
+    for a, b, what in (('goal_stamp', 'goal_received', ('publication', 'the callback')),
+                       ('goal_stamp', 'plan_started', ('publication', 'the plan start')),
+                       ('goal_stamp', 'probe', ('publication', 'the probe (DDS)')),
+                       ('probe', 'goal_received', ('the probe', 'the callback')),
+                       ('goal_received', 'plan_started', ('the callback', 'the plan start'))):
+        d = np.array([seconds(v[b]) - seconds(v[a]) for v in got.values()
+                      if v.get(a) and v.get(b)])
         if d.size:
-            table.add(what, d.size, *(f'{1000 * x:.0f} ms' for x in (
+            table.add(*what, d.size, *(f'{1000 * x:.0f} ms' for x in (
                 np.median(d), np.percentile(d, 90), np.percentile(d, 99), d.max())))
     return table
+
+
+def load_average() -> str:
+    """Return the 1, 5 and 15 minute load averages."""
+    return ', '.join(f'{x:.2f}' for x in os.getloadavg())
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -112,6 +140,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--slow', type=float, default=1.0, help='report batches slower than [s]')
     p.add_argument('--seed', type=int, default=1)
     p.add_argument('--domain', type=int, default=231, help='ROS_DOMAIN_ID (at most 232)')
+    p.add_argument('--planner-threads', type=int, default=None,
+                   help="the node's planner_threads (default: the node's default)")
     args = p.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)
@@ -125,9 +155,13 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     world = load_world_file(default_world_path())
     planner = Planner(world)
-    node, ctx, client = start_session(node_executable(None), [
-        '--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10',
-        '-p', 'max_planning_time:=10.0'], TimelineClient, domain=args.domain)
+    node_args = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10',
+                 '-p', 'max_planning_time:=10.0']
+    if args.planner_threads is not None:
+        node_args += ['-p', f'planner_threads:={args.planner_threads}']
+    load_start = load_average()
+    node, ctx, client = start_session(node_executable(None), node_args, TimelineClient,
+                                      domain=args.domain)
     rng = np.random.default_rng(args.seed)
     batches = []
     try:
@@ -193,13 +227,14 @@ def main(argv: Optional[List[str]] = None) -> int:
     print()
     print(table.text())
     print()
-    print(delay_table(client.delays, {s for b in batches for s in b[2]}).text())
+    print(delay_table(client.delays, {s for b in batches for s in b[2]}, client.probed).text())
     setup = np.array([t for _, t in client.worlds])
     if setup.size:
         print(f'worlds prepared by the node: {setup.size}, Planner(world) median '
               f'{1000 * np.median(setup):.0f} ms, max {1000 * setup.max():.0f} ms')
     print(f'bursts without a plan for their newest goal: {sum(not b[3] for b in batches)} of '
-          f'{len(batches)}; measured while the machine was shared')
+          f'{len(batches)}; load average (1, 5, 15 min) at the start {load_start}, at the '
+          f'end {load_average()}')
     print(f'command: {command_line()}')
     return 0
 

@@ -547,7 +547,9 @@ def test_every_parameter_rule_is_refused_with_a_reason_and_keeps_the_old_value(h
     ranged = 0
     for spec in all_specs():
         for value in _just_outside(spec):
-            rejected(spec.name, type(spec.default)(value), 'out of range')
+            # A read-only parameter (planner_threads) is refused before its range.
+            rejected(spec.name, type(spec.default)(value),
+                     'read-only' if spec.read_only else 'out of range')
             ranged += 1
     assert ranged >= 40, ranged
     for name, value, match in RULES:
