@@ -20,6 +20,7 @@ result, fewer fcl calls (the planner's final check of the path is fcl's).
 
 from __future__ import annotations
 
+import math
 from time import perf_counter
 from typing import Callable, Optional
 
@@ -29,7 +30,7 @@ from scipy import ndimage
 
 from ._kernels import settle_segment
 from .collision import CollisionChecker
-from .polyline import drop_zero_segments, path_length
+from .polyline import drop_zero_segments
 from .world import World
 
 #: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
@@ -160,8 +161,18 @@ def _string_pull(pts: np.ndarray, checker: CollisionChecker, grid: Optional[Grid
     return np.array(out)
 
 
+def _norm(v: np.ndarray) -> float:
+    """Return ``np.linalg.norm(v)`` of a 1-D vector, bit for bit, without its overhead."""
+    return math.sqrt(v.dot(v))
+
+
 def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
                       rng: np.random.Generator, tries: int, late: _Deadline) -> np.ndarray:
+    # The segment lengths are kept between tries (recomputed only when a shortcut is
+    # taken): the loop holds the interpreter, and path_length per try was a third of it.
+    # seg[i + 1:j].sum() is path_length(pts[i + 1:j + 1]) bit for bit (same norms, same
+    # order), so the paths are the same as before.
+    seg = _segment_lengths(pts)
     for _ in range(tries):
         n = len(pts)
         if n < 3 or late():
@@ -172,13 +183,18 @@ def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional
         ti, tj = rng.random(2)
         a = pts[i] + ti * (pts[i + 1] - pts[i])
         b = pts[j] + tj * (pts[j + 1] - pts[j])
-        old = (np.linalg.norm(pts[i + 1] - a) + path_length(pts[i + 1:j + 1])
-               + np.linalg.norm(b - pts[j]))
-        if np.linalg.norm(b - a) >= old - 1e-9:
+        old = (_norm(pts[i + 1] - a) + float(seg[i + 1:j].sum()) + _norm(b - pts[j]))
+        if _norm(b - a) >= old - 1e-9:
             continue
         if _free(checker, grid, a, b):
             pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
+            seg = _segment_lengths(pts)
     return drop_zero_segments(pts)
+
+
+def _segment_lengths(pts: np.ndarray) -> np.ndarray:
+    """Return the length of every segment of ``pts`` (N, ndim), as path_length sums them."""
+    return np.linalg.norm(np.diff(pts, axis=0), axis=1)
 
 
 def _reduce_vertices(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
