@@ -66,6 +66,8 @@ def run(args, stream: str, exe: str, world) -> List[float]:
     node_args = ['--ros-args', '--params-file', args.params, '-p', f'world_file:={PAPER_WORLD}']
     if args.planner_threads is not None:
         node_args += ['-p', f'planner_threads:={args.planner_threads}']
+    for param in args.param:
+        node_args += ['-p', param]
     node, ctx, client = start_session(exe, node_args, Client)
     markers_pub = client.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
     latencies: List[float] = []
@@ -120,6 +122,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--node', help='planner_node executable (default: the installed one)')
     p.add_argument('--planner-threads', type=int, default=None,
                    help="the node's planner_threads (default: the node's default)")
+    p.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                   help='another node parameter (repeatable), e.g. planner_threads:=1')
     p.add_argument('--params', default=os.path.join(os.path.dirname(PAPER_WORLD), '..',
                                                     'planner.yaml'))
     args = p.parse_args(argv)

@@ -142,6 +142,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--domain', type=int, default=231, help='ROS_DOMAIN_ID (at most 232)')
     p.add_argument('--planner-threads', type=int, default=None,
                    help="the node's planner_threads (default: the node's default)")
+    p.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
+                   help='another node parameter (repeatable), e.g. planner_threads:=1')
     args = p.parse_args(argv)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)
@@ -159,6 +161,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                  '-p', 'max_planning_time:=10.0']
     if args.planner_threads is not None:
         node_args += ['-p', f'planner_threads:={args.planner_threads}']
+    for param in args.param:
+        node_args += ['-p', param]
     load_start = load_average()
     node, ctx, client = start_session(node_executable(None), node_args, TimelineClient,
                                       domain=args.domain)
