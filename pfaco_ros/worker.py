@@ -295,6 +295,7 @@ class PlanWorker:
     def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
         self._out.publish(self._out.convergence, conv.convergence_msg(plan_id, stats))
         # A new world is checked against the flown plan now, not after this run.
+        task = None
         try:
             while (task := self._scheduler.side_task()) is not None:
                 if task.kind is TaskKind.PREPARE:
@@ -302,6 +303,8 @@ class PlanWorker:
                 else:
                     self._monitor(task)
         except Exception as exc:  # the running plan must not die of it
+            if task is not None:  # a half-done preparation must not hold the other threads
+                self._scheduler.release(task)
             if self._out.ok():
                 self._out.log.error(f'plan monitoring failed: {exc!r}')
         if self._out.ok():
