@@ -33,7 +33,7 @@ from _machine import command_line
 from _planning import PAPER_WORLD
 from _tables import Table
 import numpy as np
-from soak import Client, node_executable, start_session
+from soak import Client, cpu_seconds, node_executable, start_session
 
 
 def paper_markers(world, extra: Optional[tuple]):
@@ -59,8 +59,11 @@ def paper_markers(world, extra: Optional[tuple]):
 OFF_ROUTE = [((9.0, -5.5, 5.0), (9.5, -5.0, 5.5)), ((9.0, 19.0, 5.0), (9.5, 19.5, 5.5))]
 
 
-def run(args, stream: str, exe: str, world) -> List[float]:
-    """Run one node and one load; return the latencies [s] (inf for no answer)."""
+def run(args, stream: str, exe: str, world) -> tuple:
+    """Run one node and one load; return (latencies, wall time, node CPU time) [s].
+
+    A call without an answer has latency inf.
+    """
     import rclpy
     from visualization_msgs.msg import MarkerArray
     node_args = ['--ros-args', '--params-file', args.params, '-p', f'world_file:={PAPER_WORLD}']
@@ -99,17 +102,19 @@ def run(args, stream: str, exe: str, world) -> List[float]:
         if stream != 'none':
             feeder.start()
             time.sleep(0.5)
+        cpu0, t0 = cpu_seconds(node.pid), time.perf_counter()
         for t in threads:
             t.start()
         for t in threads:
             t.join()
+        wall, cpu = time.perf_counter() - t0, cpu_seconds(node.pid) - cpu0
     finally:
         halt.set()
         client.close()
         rclpy.try_shutdown(context=ctx)
         node.stop()
     print(f'  {stream}: {len(latencies)} calls, {empty[0]} empty', file=sys.stderr)
-    return latencies
+    return latencies, wall, cpu
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -131,14 +136,18 @@ def main(argv: Optional[List[str]] = None) -> int:
     world = load_world_file(str(PAPER_WORLD))
     exe = node_executable(args.node)
     table = Table(['stream', 'calls', 'median [s]', 'p90 [s]', 'p99 [s]', 'max [s]',
-                   'load average at start / end'],
+                   'calls/s', 'node CPU/call', 'load average at start / end'],
                   f'plan_path latency, {args.clients} clients x {args.calls} calls, '
                   f'obstacle_markers at {args.rate:g} Hz, paper_city')
     for stream in args.stream:
         load = os.getloadavg()[0]
-        lat = np.asarray(run(args, stream, exe, world))
+        lat, wall, cpu = run(args, stream, exe, world)
+        lat = np.asarray(lat)
         q = np.quantile(lat, [0.5, 0.9, 0.99]) if len(lat) else [np.nan] * 3
+        # CPU per call (the stream's conversions included) does not depend on how
+        # busy the machine is; latency does.
         table.add(stream, len(lat), *(f'{x:.3f}' for x in q), f'{lat.max():.3f}',
+                  f'{len(lat) / wall:.1f}', f'{1000 * cpu / max(len(lat), 1):.0f} ms',
                   f'{load:.2f} / {os.getloadavg()[0]:.2f}')
     print(table.text())
     print(f'command: {command_line()}')
