@@ -13,21 +13,8 @@ from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.scheduler import (CancelReason, Scheduler, TaskKind, usable_cores,
                                       Verdict, WorldSource)
 from pfaco_ros.core.settings import Settings
-from pfaco_ros.core.world import World
 from planner_harness import SMALL
-
-
-def _world(width=4.0, boxes=()):
-    return World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[width, 4.0], resolution=1.0,
-                            boxes=list(boxes))
-
-
-def _prepared(s, world=None):
-    s.set_world(world or _world(), WorldSource.MAP)
-    task = s.next_task(timeout=1.0)
-    assert task.kind is TaskKind.PREPARE
-    s.set_prepared(task.state, Planner(task.state.world))
-    return task.state
+from test_scheduler import _prepared, _world   # the scheduler tests' tiny worlds
 
 
 def test_two_threads_run_two_calls_at_once_each_with_its_own_cancel():
@@ -135,8 +122,8 @@ def test_two_calls_are_planned_at_the_same_time_with_two_threads(harness, paper_
     def seconds(stamp):                                  # the node's 'sec.nanosec'
         sec, _, nsec = stamp.partition('.')
         return int(sec) + int(nsec) * 1e-9
-    spans = sorted((seconds(s['plan_started']), seconds(s['plan_started'])
-                    + float(s['planning_time_s'])) for s in statuses)
+    starts = [seconds(s['plan_started']) for s in statuses]
+    spans = sorted((t, t + float(s['planning_time_s'])) for t, s in zip(starts, statuses))
     assert all(s['error_code'] == 'NONE' for s in statuses), statuses
     assert spans[1][0] < spans[0][1] - 0.5, f'the second plan waited for the first: {spans}'
 
