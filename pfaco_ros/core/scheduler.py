@@ -339,7 +339,7 @@ class Scheduler:
             return state
 
     def stop(self) -> None:
-        """Cancel the running plan and release every waiting request (empty answers)."""
+        """Cancel the running plans and release every waiting request (empty answers)."""
         with self._wake:
             self._stop.set()
             for running in self._running:
@@ -370,7 +370,7 @@ class Scheduler:
     @property
     def running(self) -> Optional[Job]:
         """Return the job that runs now (the oldest if several), if any (a snapshot)."""
-        running = self._running
+        running = tuple(self._running)     # a copy: a thread may settle meanwhile
         return running[0] if running else None
 
     @property
