@@ -99,6 +99,7 @@ class PlanWorker:
                     self._monitor(task)
                 else:
                     self._run(task.job, task.state, task.planner)
+                    self._scheduler.finished(task.job)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task, exc)
 

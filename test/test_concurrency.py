@@ -38,6 +38,23 @@ def test_two_threads_run_two_calls_at_once_each_with_its_own_cancel():
     assert s.settle(b) is Verdict.RERUN
 
 
+def test_flight_jobs_run_one_at_a_time_so_plans_come_out_in_goal_order():
+    s = Scheduler()
+    _prepared(s)
+    first = s.submit_goal('goal 1')
+    assert s.next_task(timeout=0.0).job is first
+    assert s.settle(first) is Verdict.FINISH    # finished, but not yet published
+    second = s.submit_goal('goal 2')
+    call = s.submit_call('call')
+    assert s.next_task(timeout=0.0).job is call, 'a call runs beside it'
+    assert s.next_task(timeout=0.0) is None, 'goal 2 waits until goal 1 is answered'
+    s.finished(first)
+    assert s.next_task(timeout=0.0).job is second
+    s.submit_goal('goal 3')                     # preempts goal 2: nothing of it is published
+    assert s.settle(second) is Verdict.PREEMPTED
+    assert s.next_task(timeout=0.0).job.request == 'goal 3'
+
+
 def test_one_thread_prepares_a_new_world_and_the_others_start_no_plan_meanwhile():
     s = Scheduler()
     old = _prepared(s)

@@ -212,6 +212,7 @@ def _flying(clock=None, **flight):
     path = np.array([[0.5, 0.5], [3.5, 0.5]])
     assert s.settle(job) is Verdict.FINISH
     assert s.take_plan(job, path, state.version) is FlightEvent.SWITCHED
+    s.finished(job)                          # answered: the next flight job may start
     return s, path
 
 

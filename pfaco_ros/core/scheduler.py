@@ -13,7 +13,11 @@ The rules:
   never cancels a service call.
 * Several planner threads run several jobs at once, each on the world prepared when it
   started; every running job has its own cancel flag (:meth:`Job.cancelled`), and
-  every rule below that cancels "the running plan" applies to each running job.
+  every rule below that cancels "the running plan" applies to each running job. Flight
+  jobs (topic goals and replans) run one at a time, service calls beside them: the
+  next flight job starts once the one before is answered (:meth:`finished`), so plans
+  are published in the order of their goals and the flight loop sees one plan at a
+  time. A preempted plan stops within milliseconds, so the next goal hardly waits.
 * A new world is prepared (move graph, components, fcl) before the next plan starts;
   one thread prepares it, the others start no plan meanwhile.
   A world that plans exactly like the current one (a map republished unchanged) gets a
@@ -256,6 +260,8 @@ class Scheduler:
         self._running: list = []
         #: The world a thread is preparing now (no other thread prepares it too).
         self._preparing: Optional[WorldState] = None
+        #: The flight job (topic goal or replan) started and not yet answered.
+        self._flight_job: Optional[Job] = None
         self._topic_job: Optional[Job] = None
         self._service_jobs: Deque[Job] = deque()
         self._ids = itertools.count(1)
@@ -395,7 +401,8 @@ class Scheduler:
             return False
         unprepared = self._world is not None and self._world is not self._prepared
         due = self._due_locked()
-        return bool(self._service_jobs or self._topic_job or self._urgent or unprepared
+        flight = self._flight_job is None and (self._topic_job or self._urgent)
+        return bool(self._service_jobs or flight or unprepared
                     or (due is not None and due <= self.clock()))
 
     def _due_locked(self) -> Optional[float]:
@@ -439,14 +446,17 @@ class Scheduler:
                     self._topic_job = self._replan_job_locked(active, periodic=True)
                 else:                         # another plan of this goal comes first
                     self._replan_due = self._next_replan_locked()
-        if self._urgent is not None:
+        free = self._flight_job is None       # no other flight job unanswered
+        if self._urgent is not None and free:
             job, self._urgent = self._urgent, None
         elif self._service_jobs:
             job = self._service_jobs.popleft()
-        elif self._topic_job is not None:
+        elif self._topic_job is not None and free:
             job, self._topic_job = self._topic_job, None
         else:
             return None
+        if job.source is not Source.SERVICE:
+            self._flight_job = job
         self._running.append(job)
         job.stop.clear()
         job.reason = None
@@ -503,11 +513,16 @@ class Scheduler:
 
         A run cancelled by a world with other cells is queued again (a service call
         at the front, a topic goal unless a newer one waits) under a new plan id, so
-        that its convergence samples do not mix with the cancelled run's.
+        that its convergence samples do not mix with the cancelled run's. A flight
+        job that publishes no plan (any verdict but FINISH) lets the next flight job
+        start at once; one that finishes does so at :meth:`finished`.
         """
-        with self._lock:
+        with self._wake:
             reason = job.reason if job.stop.is_set() else None
             self._forget_locked(job)
+            if reason is not None and self._flight_job is job:
+                self._flight_job = None        # nothing of it is published: next goal
+                self._wake.notify_all()
             if reason is CancelReason.WORLD and not self._stop.is_set():
                 if job.source is Source.SERVICE or self._topic_job is None:
                     job.id = next(self._ids)
@@ -537,9 +552,18 @@ class Scheduler:
         with self._wake:
             if task.job is not None:
                 self._forget_locked(task.job)
+                if self._flight_job is task.job:
+                    self._flight_job = None
             if task.kind is TaskKind.PREPARE and self._preparing is task.state:
                 self._prepared, self._planner, self._preparing = task.state, None, None
             self._wake.notify_all()
+
+    def finished(self, job: Job) -> None:
+        """Record that ``job`` is answered (or queued again): the next flight job may start."""
+        with self._wake:
+            if self._flight_job is job:
+                self._flight_job = None
+                self._wake.notify_all()
 
     def _forget_locked(self, job: Job) -> None:
         if job in self._running:
