@@ -22,7 +22,6 @@ Usage (after ``make build``; loopback DDS only)::
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import threading
@@ -31,7 +30,7 @@ from typing import List, Optional
 
 from _machine import command_line
 from _planning import PAPER_WORLD
-from _tables import Table
+from _tables import bench_parser, Table
 import numpy as np
 from soak import Client, cpu_seconds, node_executable, start_session
 
@@ -118,7 +117,7 @@ def run(args, stream: str, exe: str, world) -> tuple:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = bench_parser(__doc__)
     p.add_argument('--stream', nargs='+', default=['none', 'unchanged', 'changing'],
                    choices=['none', 'unchanged', 'changing'])
     p.add_argument('--clients', type=int, default=8)
