@@ -1,13 +1,16 @@
-"""The planner thread: runs what the scheduler hands out and publishes the answers.
+"""The planner threads: run what the scheduler hands out and publish the answers.
 
-One planner thread per node (``pfaco-planner``). It prepares new worlds (move graph,
-components, fcl), warms the kernels up once, runs jobs, checks the flown plan against
-new worlds and, when idle, publishes the world's markers. While it runs a plan, the
-flight loop's watch thread (``pfaco-flight``) prepares new worlds and checks the flown
-plan instead, so that a blocked plan is found while an iteration or the smoother runs.
-What a job does apart from messages is in :mod:`pfaco_ros.core.runner`; what runs when
-is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here is reported
-on the job (code ``UNKNOWN``) and the thread goes on.
+``planner_threads`` threads per node (``pfaco-planner``, ``pfaco-planner-2``, ...), all
+alike: each asks the scheduler for the next task, so several plans (service calls, a
+topic goal beside them) run at once, one per thread. The colony's kernels release the
+interpreter, so two plans really use two cores. A thread prepares new worlds (move
+graph, components, fcl), warms the kernels up (the first one, once), runs jobs, checks
+the flown plan against new worlds and, when idle, publishes the world's markers. While
+plans run, the flight loop's watch thread (``pfaco-flight``) prepares new worlds and
+checks the flown plan, so that a blocked plan is found while an iteration or the
+smoother runs. What a job does apart from messages is in :mod:`pfaco_ros.core.runner`;
+what runs when is decided by :class:`pfaco_ros.core.scheduler.Scheduler`. A bug met here
+is reported on the job (code ``UNKNOWN``) and the thread goes on.
 """
 
 from __future__ import annotations
@@ -56,49 +59,56 @@ def replan_request(request: Request, position: Sequence[float], *, map_frame: st
 
 
 class PlanWorker:
-    """The node's planner thread.
+    """The node's planner threads.
 
     ``node.config`` is read at the start of each job (parameters apply from the next
     plan); ``refusal('plan')`` says whether the node takes plans now (lifecycle).
+    ``threads`` planner threads run jobs at once.
     """
 
     def __init__(self, node: Node, scheduler: Scheduler, outputs: Outputs,
-                 refusal: Callable[[str], Optional[PlanningError]]) -> None:
+                 refusal: Callable[[str], Optional[PlanningError]], threads: int = 1) -> None:
         self._node = node
         self._scheduler = scheduler
         self._out = outputs
         self._refusal = refusal
         self._lock = threading.Lock()
         self._world_markers: List[Marker] = []
-        #: The prepared world whose markers are not built yet: they wait until the worker
+        #: The prepared world whose markers are not built yet: they wait until a thread
         #: is idle or a plan was published (a blocked plan's replan must not wait for them).
         self._markers_due: Optional[WorldState] = None
-        self._thread = threading.Thread(target=self._work, name='pfaco-planner', daemon=True)
-        # The flight loop's watch: new worlds prepared and checked while a plan runs.
+        self._warm = threading.Lock()     # the first thread to prepare a world warms up
+        self._warmed = False
+        self._threads = [threading.Thread(target=self._work, daemon=True,
+                                          name='pfaco-planner' + (f'-{k + 1}' if k else ''))
+                         for k in range(max(int(threads), 1))]
+        # The flight loop's watch: new worlds prepared and checked while plans run.
         self._watch = threading.Thread(target=self._watch_flight, name='pfaco-flight',
                                        daemon=True)
 
     def start(self) -> None:
         """Start the threads."""
-        self._thread.start()
-        self._watch.start()
+        for thread in self._threads + [self._watch]:
+            thread.start()
 
     @property
     def alive(self) -> bool:
-        """Return True while the thread runs (it ends when the scheduler stops)."""
-        return self._thread.is_alive()
+        """Return True while a thread runs (they end when the scheduler stops)."""
+        return any(thread.is_alive() for thread in self._threads)
 
     def join(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` [s] for the thread to end; False if it is still running.
+        """Wait up to ``timeout`` [s] for the threads to end; False if one still runs.
 
-        Called from the thread itself it returns True at once (it cannot wait for itself).
+        Called from a planner thread it does not wait for that thread (it cannot wait
+        for itself).
         """
-        t_end = time.monotonic() + timeout
-        for thread in (self._thread, self._watch):
-            if thread.is_alive() and thread is not threading.current_thread():
-                thread.join(max(t_end - time.monotonic(), 0.0))
-        return not any(t.is_alive() and t is not threading.current_thread()
-                       for t in (self._thread, self._watch))
+        deadline = time.monotonic() + timeout
+        me = threading.current_thread()
+        threads = self._threads + [self._watch]
+        for thread in threads:
+            if thread.is_alive() and thread is not me:
+                thread.join(max(deadline - time.monotonic(), 0.0))
+        return not any(t.is_alive() for t in threads if t is not me)
 
     def answer(self, job: Job) -> Path:
         """Wait for the answer of a service job; an empty path if the thread stops first.
@@ -126,7 +136,6 @@ class PlanWorker:
 
     def _work(self) -> None:
         """Run the scheduler's tasks until it stops; publish due world markers when idle."""
-        warmed = False
         while True:
             task = self._scheduler.next_task(timeout=0.0 if self._markers_due else None)
             if task is None:
@@ -136,14 +145,17 @@ class PlanWorker:
                 continue
             if task.kind is not TaskKind.RUN:
                 self._side(task)
-                if task.kind is TaskKind.PREPARE and not warmed:
-                    self._warm_up()
-                    warmed = True
+                if task.kind is TaskKind.PREPARE:
+                    with self._warm:
+                        warm, self._warmed = not self._warmed, True
+                    if warm:
+                        self._warm_up()
                 continue
             try:
                 self._run(task.job, task.state, task.planner)
+                self._scheduler.finished(task.job)
             except Exception as exc:  # the worker must survive any bug
-                self._internal_error(task.job, task.state, exc)
+                self._internal_error(task, exc)
 
     def _watch_flight(self) -> None:
         """Prepare and check new worlds while a plan runs, until the scheduler stops."""
@@ -157,9 +169,8 @@ class PlanWorker:
                 self._prepare(task.state, task.planner)
             else:
                 self._monitor(task)
-        except Exception as exc:  # neither thread may die of it, nor the running plan
-            if task.kind is TaskKind.PREPARE and self._scheduler.prepared is not task.state:
-                self._scheduler.set_prepared(task.state, None)   # plans answer NO_MAP
+        except Exception as exc:  # no thread may die of it, nor a running plan
+            self._scheduler.release(task)     # a half-done preparation holds no thread
             if self._out.ok():
                 self._out.log.error(f'{task.kind.value} of world {task.state.key} failed: '
                                     f'{exc!r}')
@@ -172,10 +183,10 @@ class PlanWorker:
                 self._out.log.info(f'goal {task.goal}: the plan is blocked in world '
                                    f'{task.state.key}: replanning from the vehicle')
 
-    def _internal_error(self, job: Optional[Job], state: Optional[WorldState],
-                        exc: Exception) -> None:
+    def _internal_error(self, task: Task, exc: Exception) -> None:
         """Report a bug met by the worker and answer the job; never raise."""
-        self._scheduler.release()
+        job, state = task.job, task.state
+        self._scheduler.release(task)
         try:
             if self._out.ok():
                 self._out.log.error(f'internal error in the planner thread: {exc!r}')
@@ -270,7 +281,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=self._scheduler.cancelled, time_budget=cfg.max_planning_time,
+            cancel=job.cancelled, time_budget=cfg.max_planning_time,
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)

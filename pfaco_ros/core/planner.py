@@ -232,7 +232,7 @@ class Planner:
             rng = as_rng(seed)
             path, complete = smooth_path_within(
                 grid, self.checker, rng=rng, grid=self._grid_test,
-                deadline=None if deadline is None else deadline - t_join, stop=cancel)
+                deadline=None if deadline is None else deadline - t_join, cancel=cancel)
             if not complete and stopped is None:
                 stopped = 'cancel' if cancel is not None and cancel() else 'timeout'
             if not self.checker.path_free(path):      # never return an unchecked path
