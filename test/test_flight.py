@@ -7,6 +7,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL
 from rclpy.parameter import Parameter
@@ -219,9 +220,13 @@ def test_a_blocked_plan_is_replaced_first_by_its_repair_and_markers_follow(harne
     world = _world(h)
     _fly(h)
     done = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 60, 'the plan')
-    pts = conv.path_to_points(h.peer.wait_for(
-        lambda: len(h.peer.plans) and h.peer.plans[-1], 10, 'the final plan'))
     assert done['error_code'] == 'NONE'
+
+    def final_plan():             # its message may come after its status
+        pts = conv.path_to_points(h.peer.plans[-1]) if h.peer.plans else None
+        return [pts] if pts is not None and abs(
+            path_length(pts) - float(done['length_m'])) < 1e-3 else None
+    pts = h.peer.wait_for(final_plan, 10, 'the final plan')[0]
     h.peer.start_pub.publish(pose(pts[1]))
     k = len(pts) // 2
     centre = (pts[k] + pts[k + 1]) / 2 if k + 1 < len(pts) else pts[k]

@@ -689,7 +689,9 @@ class Scheduler:
             if active is None:
                 return None
             n = self._prepared.world.ndim if self._prepared is not None else len(p)
-            if float(np.linalg.norm(p[:n] - active.point[:n])) <= active.reach:
+            # The half-cell floor of the world prepared now: a goal that came before the
+            # world was prepared got none.
+            if float(np.linalg.norm(p[:n] - active.point[:n])) <= self.reach(active.reach):
                 return self._clear_locked()
             return None
 
