@@ -158,6 +158,20 @@ def test_signal_during_a_plan_exits_promptly_with_0(dds, sig):
     _clean(err)
 
 
+def test_a_plan_cut_short_by_its_time_budget_logs_warn(dds):
+    peer, env, start = dds
+    node = start([executable('planner_node'), '--ros-args', '-p', 'colony.ants:=10',
+                  '-p', 'colony.iterations:=1000000', '-p', 'max_planning_time:=0.3'])
+    world = load_world_file(default_world_path())
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    path_msg, _ = peer.call(world.start, world.goal, timeout=FIRST_PLAN_TIMEOUT)
+    assert path_msg.poses
+    assert node.stop(signal.SIGTERM) == 0
+    _, err = node.output()
+    cut = [line for line in err.splitlines() if '(stopped by timeout)' in line]
+    assert cut and all(line.startswith('[WARN]') for line in cut), err
+
+
 @pytest.mark.parametrize('override, reason', [
     ('colony.ants:=0', 'out of range'),
     ('colony.tau_min:=20.0', 'tau_min < tau_max'),
@@ -239,19 +253,71 @@ def test_signal_while_the_node_is_constructed_exits_0_without_traceback(dds, sig
     assert 'RCLError' not in proc.stderr
 
 
+HOG_SCRIPT = textwrap.dedent("""
+    import ctypes, sys
+    from pfaco_ros import node, node_process
+
+    def stuck(self, timeout=5.0):
+        # A stop that holds the interpreter for 60 s: a C call through PyDLL keeps the GIL.
+        ctypes.PyDLL(None).sleep(60)
+
+    node.PlannerNode.stop = stuck
+    sys.exit(node_process.main([]))
+""")
+
+
+def test_a_stop_stuck_holding_the_interpreter_still_ends_the_process_with_0(dds):
+    """The forced exit needs no Python thread: a kernel timer calls _exit (ExitTimer)."""
+    _, env, _ = dds
+    proc = subprocess.Popen([sys.executable, '-c', HOG_SCRIPT], env=env, text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    for line in proc.stderr:                  # the node is up once it says what it serves
+        if 'planning with' in line:
+            break
+    proc.send_signal(signal.SIGTERM)
+    try:
+        # Far less than the 60 s the stop holds the interpreter; a threading.Timer would
+        # wait for all of them.
+        assert proc.wait(timeout=20.0) == 0   # no plan ran: the forced exit is 0
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 #: A bash script's background job (so the node inherits SIGINT ignored); bash prints the
 #: node's pid and exits with the node's exit code (128 + N after death by signal N).
 BASH_JOB = '"$@" >/dev/null & echo "$!"; wait "$!"'
 
 
+def wait_for_python(pid: int, timeout: float = 10.0) -> None:
+    """Wait until process ``pid`` runs Python (``env`` has blocked the signals and exec'd it).
+
+    Before that a signal meets bash between its fork and exec, or env's own start (1-2
+    ms): windows of the shell and the kernel that no program's code can close
+    (docs/robustness.md, "Signals"; ``bench/signals.py --window`` measures them).
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open(f'/proc/{pid}/cmdline', 'rb') as f:
+                argv0 = f.read().split(b'\0', 1)[0]
+        except OSError:          # it has already exited
+            return
+        if os.path.basename(argv0).startswith(b'python'):
+            return
+        time.sleep(0.0005)
+    raise AssertionError(f'process {pid} did not start Python within {timeout} s')
+
+
 def _signal_cycle(exe, env, via_bash, sig, delay):
-    """Start the node, signal it after ``delay`` seconds; return (exit code, stderr)."""
+    """Start the node, signal it ``delay`` s after Python started; return (exit code, stderr)."""
     argv = [exe] + ARGS
     if via_bash:
         argv = ['bash', '-c', BASH_JOB, 'bash'] + argv
     proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE if via_bash else
                             subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     pid = int(proc.stdout.readline()) if via_bash else proc.pid
+    wait_for_python(pid)
     time.sleep(delay)                 # the random moment of the signal is the point here
     os.kill(pid, sig)
     try:
@@ -264,13 +330,15 @@ def _signal_cycle(exe, env, via_bash, sig, delay):
 
 
 def test_one_signal_always_stops_the_node_at_any_moment(dds):
-    """30 cycles: start-up or idle, SIGINT or SIGTERM, a Python parent or a bash job."""
+    """30 cycles: SIGINT or SIGTERM, a Python parent or a bash job, from Python's first moment."""
     _, env, _ = dds
     exe = executable('planner_node')
     rng = random.Random(12)
-    # From 0.5 s on: before that, on a busy machine, the interpreter itself may still be
-    # starting, and no program's code can take a signal yet (docs/robustness.md, "Signals").
-    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2], rng.uniform(0.5, 3.0))
+    # A third in the interpreter's first 30 ms, before any line of the script has run (the
+    # signals are blocked from env on: without that, SIGTERM killed the node and SIGINT
+    # inherited as ignored was lost); the others during the start-up or idle.
+    cycles = [(k % 2 == 1, (signal.SIGINT, signal.SIGTERM)[k // 2 % 2],
+               rng.uniform(0.0, 0.03) if k % 3 == 0 else rng.uniform(0.03, 3.0))
               for k in range(30)]
     with ThreadPoolExecutor(3) as pool:   # three nodes at a time keep the test short
         results = list(pool.map(lambda c: _signal_cycle(exe, env, *c), cycles))
