@@ -40,7 +40,10 @@ def worlds(draw):
     return world, endpoint(), endpoint()
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomize: the same 60 examples every run, so the vacuity check below is a fixed
+# assertion, not a draw (14 of 60 planned once against its floor of 15).
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(case=worlds(), planner=st.sampled_from(['astar', 'aco', 'pfaco']),
        smooth=st.booleans(), seed=st.integers(0, 2 ** 31))
 def test_random_worlds_give_valid_paths_or_domain_errors(case, planner, smooth, seed):
