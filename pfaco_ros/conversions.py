@@ -737,6 +737,6 @@ def plan_markers(path: np.ndarray, *, frame_id: str, stamp: Time,
 def marker_array(world_part: List[Marker], plan_part: List[Marker]) -> MarkerArray:
     """Return one self-contained array: DELETEALL, then the world, then the plan."""
     clear = Marker(action=Marker.DELETEALL)
-    if world_part:
-        clear.header = world_part[0].header
+    if world_part or plan_part:
+        clear.header = (list(world_part) + list(plan_part))[0].header
     return MarkerArray(markers=[clear] + list(world_part) + list(plan_part))

@@ -113,7 +113,8 @@ class PlannerNode(ManagedPlanner):
             self, plan=publisher(self, Path, 'plan', latched()),
             convergence=publisher(self, Float64MultiArray, '~/convergence', reliable(100)),
             diagnostics=publisher(self, DiagnosticArray, '/diagnostics', reliable(10)),
-            markers=publisher(self, MarkerArray, '~/markers', latched()))
+            markers=publisher(self, MarkerArray, '~/markers', latched()),
+            plan_markers=publisher(self, MarkerArray, '~/plan_markers', latched()))
         self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
         # is repaired fragment by fragment instead of lost whole (README, QoS).

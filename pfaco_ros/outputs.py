@@ -22,11 +22,16 @@ HARDWARE_ID = 'pfaco_ros'
 class Outputs:
     """The node's publishers, with the status and error reports built on them."""
 
-    def __init__(self, node: Node, *, plan, convergence, diagnostics, markers) -> None:
+    def __init__(self, node: Node, *, plan, convergence, diagnostics, markers,
+                 plan_markers) -> None:
         self._node = node
         self.plan = plan
         self.convergence = convergence
+        # The world's markers and the plan's on two topics: a plan must not re-send a
+        # world of up to 200,000 voxels (4.8 MB, 0.2-0.3 s of serialising per plan on a
+        # warehouse map); each topic's latched message is still its whole picture.
         self.markers = markers
+        self.plan_markers = plan_markers
         self._diagnostics = diagnostics
 
     @property

@@ -18,13 +18,12 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import threading
 import time
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, Dict, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
-from visualization_msgs.msg import Marker
 
 from . import conversions as conv
 from .core.errors import NoMapError, PlanningError
@@ -73,7 +72,7 @@ class PlanWorker:
         self._out = outputs
         self._refusal = refusal
         self._lock = threading.Lock()
-        self._world_markers: List[Marker] = []
+        self._marker_order = threading.Lock()
         #: The prepared world whose markers are not built yet: they wait until a thread
         #: is idle or a plan was published (a blocked plan's replan must not wait for them).
         self._markers_due: Optional[WorldState] = None
@@ -123,16 +122,23 @@ class PlanWorker:
 
     def drop_markers(self) -> None:
         """Forget the world's markers (the world was dropped)."""
-        with self._lock:
-            self._world_markers, self._markers_due = [], None
+        with self._marker_order:
+            with self._lock:
+                self._markers_due = None
+            for topic in (self._out.markers, self._out.plan_markers):   # nothing drawn
+                self._out.publish(topic, conv.marker_array([], []))
 
-    def _markers(self) -> List[Marker]:
-        """Return the prepared world's markers, building them first if they are due."""
-        with self._lock:
-            state, self._markers_due = self._markers_due, None
-            if state is not None:
-                self._world_markers = conv.world_markers(state.world, stamp=self._out.now())
-            return self._world_markers
+    def _publish_due_markers(self) -> None:
+        """Build and publish the prepared world's markers on ``~/markers`` if they are due."""
+        # One at a time from taking to publishing: a thread still building an older
+        # world's markers cannot publish them after a newer world's (or a drop).
+        with self._marker_order:
+            with self._lock:
+                state, self._markers_due = self._markers_due, None
+            if state is None:
+                return
+            markers = conv.world_markers(state.world, stamp=self._out.now())
+            self._out.publish(self._out.markers, conv.marker_array(markers, []))
 
     def _work(self) -> None:
         """Run the scheduler's tasks until it stops; publish due world markers when idle."""
@@ -141,7 +147,7 @@ class PlanWorker:
             if task is None:
                 if self._scheduler.stopped:
                     return
-                self._out.publish(self._out.markers, conv.marker_array(self._markers(), []))
+                self._publish_due_markers()
                 continue
             if task.kind is not TaskKind.RUN:
                 self._side(task)
@@ -338,10 +344,10 @@ class PlanWorker:
             pass                      # a periodic replan not shorter enough: not flown
         elif result is not None:
             self._out.publish(self._out.plan, path_msg)
-            self._out.publish(self._out.markers, conv.marker_array(
-                self._markers(), conv.plan_markers(result.path, frame_id=cfg.map_frame,
-                                                   stamp=stamp,
-                                                   resolution=state.world.resolution)))
+            self._publish_due_markers()
+            self._out.publish(self._out.plan_markers, conv.marker_array(
+                [], conv.plan_markers(result.path, frame_id=cfg.map_frame, stamp=stamp,
+                                      resolution=state.world.resolution)))
             if not quiet and result.stopped_by:
                 # Cut short (the time budget, a cancel): the best path so far, not the
                 # plan the colony would have converged to. Two call sites: rclpy refuses

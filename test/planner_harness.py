@@ -61,6 +61,7 @@ class Peer:
         self.samples: List[tuple] = []
         self.statuses: List[dict] = []
         self.markers: List[MarkerArray] = []
+        self.plan_markers: List[MarkerArray] = []
         n = self.node
         self.map_pub = n.create_publisher(OccupancyGrid, 'map', latched())
         self.cloud_pub = n.create_publisher(PointCloud2, 'obstacles', 5)
@@ -74,6 +75,8 @@ class Peer:
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
         n.create_subscription(MarkerArray, f'{node_name}/markers',
                               self._record(self.markers), latched())
+        n.create_subscription(MarkerArray, f'{node_name}/plan_markers',
+                              self._record(self.plan_markers), latched())
         self.client = n.create_client(GetPlan, 'plan_path')
         self.cancel_client = n.create_client(Trigger, f'{node_name}/cancel')
 
@@ -175,7 +178,8 @@ class Harness:
         p = self.peer
         # The node's publishers through rclpy's public Node.publishers (which also
         # holds /rosout and /parameter_events: those are not waited for).
-        ours = {'/plan', '/diagnostics', '/planner_node/convergence', '/planner_node/markers'}
+        ours = {'/plan', '/diagnostics', '/planner_node/convergence', '/planner_node/markers',
+                '/planner_node/plan_markers'}
         pubs = [pub for pub in self.node.publishers if pub.topic_name in ours]
         assert len(pubs) == len(ours), [pub.topic_name for pub in self.node.publishers]
         pubs += [p.map_pub, p.cloud_pub, p.markers_pub, p.start_pub, p.goal_pub, p.odom_pub]

@@ -63,11 +63,16 @@ def test_service_plan_topics_and_diagnostics(harness):
     assert all(b2 <= b1 for b1, b2 in zip(best, best[1:]))
     plan = h.peer.wait_for(lambda: h.peer.plans and h.peer.plans[-1], 10, 'the plan topic')
     assert_allclose(conv.path_to_points(plan), pts)
-    arrays = h.peer.wait_for(lambda: [a for a in h.peer.markers
-                                      if any(m.ns == 'plan' for m in a.markers)], 10,
-                             'plan markers')
-    namespaces = [m.ns for m in arrays[-1].markers]
+    # The plan on ~/plan_markers, the world on ~/markers: each latched array is its
+    # whole picture, and a plan does not re-send the world.
+    arrays = h.peer.wait_for(lambda: h.peer.plan_markers, 10, 'plan markers')
+    assert {m.ns for m in arrays[-1].markers[1:]} == {'plan'}
+    assert arrays[-1].markers[0].action == Marker.DELETEALL
+    worlds = h.peer.wait_for(lambda: h.peer.markers, 10, 'world markers')
+    namespaces = [m.ns for m in worlds[-1].markers]
     assert namespaces.count('obstacles') == len(world.boxes) and 'bounds' in namespaces
+    assert 'plan' not in namespaces and all('plan' not in [m.ns for m in a.markers]
+                                            for a in h.peer.markers)
 
 
 def test_service_failures_keep_the_node_serving(harness):
