@@ -11,6 +11,7 @@ from pfaco_ros.core.graph import GridGraph
 from pfaco_ros.core.heuristic import pfaco_heuristic, transition_weights
 from pfaco_ros.core.movingai import load_map, load_scenarios
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import PAPER_ACO, PAPER_PFACO, PRESETS, Settings
 from pfaco_ros.core.world import World
 import pytest
@@ -254,3 +255,51 @@ def test_huge_and_degenerate_geometry_gives_domain_errors():
         World.from_boxes(bounds_min=[0, 0], bounds_max=[1, 1], resolution=1e-320)
     with pytest.raises(WorldTooLargeError):
         World.from_boxes(bounds_min=[-1e308, 0], bounds_max=[1e308, 1], resolution=1.0)
+
+
+@pytest.mark.parametrize('reverse', [False, True])
+def test_first_path_hook_comes_at_the_first_arrival_and_changes_nothing(paper_city, reverse):
+    # An anytime plan's first path is handed over when the first ant arrives: the first
+    # iteration walks in chunks, which must give the same run as one call (same random
+    # stream, stamps and local updates). From the paper's goal the first iteration takes
+    # ~4x the later ones, so its first ant is what an anytime plan publishes first.
+    g = GridGraph(paper_city)
+    ends = [g.flat(paper_city.cell_of(p)) for p in (paper_city.start, paper_city.goal)]
+    if reverse:
+        ends.reverse()
+    events = []
+    hooked = Colony(g, *ends, SMALL, seed=5)
+
+    def first(nodes, length):
+        events.append(('first', len(hooked.history), nodes, length))
+
+    hooked.run(first=first, callback=lambda st: events.append(('iteration', st.iteration)))
+    plain = Colony(g, *ends, SMALL, seed=5)
+    plain.run()
+    kinds = [e[0] for e in events]
+    assert kinds.count('first') == 1 and kinds[0] == 'first', kinds[:3]
+    _, done, nodes, length = events[0]
+    assert done == 0, 'handed over inside the first iteration'
+    assert nodes[0] == ends[0] and nodes[-1] == ends[1] and len(set(nodes)) == len(nodes)
+    assert length == pytest.approx(path_length(g.points(nodes)))
+    assert length >= hooked.history[0].iteration_best - 1e-9
+    assert_allclose(hooked.best_path, plain.best_path)
+    assert hooked.ant_steps == plain.ant_steps
+    assert [h.best_length for h in hooked.history] == [h.best_length for h in plain.history]
+
+
+def test_first_path_hook_runs_before_the_other_ants_walk(paper_city):
+    # Stopping the iteration from inside the hook leaves the other ants unwalked: the
+    # hook came at the first arrival, not after the iteration's walks.
+    g = GridGraph(paper_city)
+    ends = [g.flat(paper_city.cell_of(p)) for p in (paper_city.goal, paper_city.start)]
+    stop = np.zeros(1, dtype=np.uint8)
+    hooked = Colony(g, *ends, SMALL, seed=5)
+
+    def first(nodes, length):
+        stop[0] = 1
+
+    assert hooked.iterate(stop, first) is None, 'stopped mid-way'
+    plain = Colony(g, *ends, SMALL, seed=5)
+    assert plain.iterate(np.zeros(1, dtype=np.uint8)) is not None
+    assert 0 < hooked.ant_steps < plain.ant_steps / 2

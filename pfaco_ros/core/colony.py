@@ -257,8 +257,15 @@ class Colony:
             self.scale = 1.0
 
     # -------------------------------------------------------------- running
-    def iterate(self, stop: np.ndarray) -> Optional[IterationStats]:
-        """Run one iteration; return its statistics, or None if stopped mid-way."""
+    def iterate(self, stop: np.ndarray,
+                first: Optional[Callable[[np.ndarray, float], None]] = None
+                ) -> Optional[IterationStats]:
+        """Run one iteration; return its statistics, or None if stopped mid-way.
+
+        ``first``, while the colony has no path yet, is called with the first arriving
+        ant's loop-free cell path and its length [m] as soon as that ant arrives, before
+        the iteration's other ants walk (see :meth:`_walk`).
+        """
         s = self.settings
         g = self.graph
         it = len(self.history) + 1
@@ -282,9 +289,8 @@ class Colony:
             tau_max=s.tau_max, reset_value=reset_value, shrink=s.tau_shrink, n_ants=s.ants,
             step_limit=limit)
         work = kn.Work(visited=sc.visited, rng=self.rng_state, stop=stop)
-        lengths, steps, flat, offsets, sc.stamp, ran = kn.walk_ants(
-            self.arrays, self.repulsion, params, self._pheromone(), work, self.start, self.goal,
-            sc.stamp)
+        lengths, steps, flat, offsets, sc.stamp, ran = self._walk(
+            params, work, first if not np.isfinite(self.best_length) else None)
         self.ant_steps += int(steps.sum())
         paths = [flat[offsets[a]:offsets[a + 1]] for a in range(s.ants)]
         if s.local_search and not stop[0]:
@@ -316,6 +322,48 @@ class Colony:
             mean_length=float(lens.mean()) if lens.size else np.inf,
             worst_length=float(lens.max()) if lens.size else np.inf,
             arrived=int(arrived.sum()), rho=float(rho), elapsed=0.0)
+
+    def _walk(self, params: kn.AntParams, work: kn.Work,
+              first: Optional[Callable[[np.ndarray, float], None]]) -> tuple:
+        """Walk the iteration's ants: :func:`_kernels.walk_ants`, its return values.
+
+        With ``first``, the ants walk in chunks of 1, 1, 2, 4, ... until one arrives, and
+        ``first`` gets that ant's path at once (an anytime plan's first path need not wait
+        for the rest of a first iteration, whose ants search the whole map); then the
+        others walk in one call. The chunks share the random stream, the stamps and the
+        local updates in the same order, so the iteration is the same as in one call.
+        """
+        pher, scratch = self._pheromone(), self.scratch
+        if first is None:
+            return kn.walk_ants(self.arrays, self.repulsion, params, pher, work, self.start,
+                                self.goal, scratch.stamp)
+        n, done, size, stamp, parts = params.n_ants, 0, 1, scratch.stamp, []
+        while done < n:
+            k = n - done if first is None else min(size, n - done)
+            part = kn.walk_ants(self.arrays, self.repulsion, params._replace(n_ants=k), pher,
+                                work, self.start, self.goal, stamp)
+            parts.append(part)
+            lengths, _, flat, offsets, stamp, ran = part
+            done += ran
+            if ran < k:
+                break                                  # stopped mid-way
+            if first is not None and np.isfinite(lengths).any():
+                a = int(np.argmax(np.isfinite(lengths)))
+                first(flat[offsets[a]:offsets[a + 1]].copy(), float(lengths[a]))
+                first = None
+            size *= 2
+        lengths = np.full(n, np.inf)
+        steps = np.zeros(n, dtype=np.int64)
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        at, base = 0, 0
+        for part_lengths, part_steps, part_flat, part_offsets, _, ran in parts:
+            lengths[at:at + ran] = part_lengths[:ran]
+            steps[at:at + ran] = part_steps[:ran]
+            offsets[at + 1:at + ran + 1] = part_offsets[1:ran + 1] + base
+            at, base = at + ran, base + part_flat.size
+        offsets[at + 1:] = base
+        flat = np.concatenate([part[2] for part in parts])
+        return lengths, steps, flat, offsets, stamp, done
 
     def _take_best(self, lengths, paths) -> None:
         if not np.isfinite(lengths).any():
@@ -379,13 +427,15 @@ class Colony:
             self.rho = max(s.rho_decay * self.rho, s.rho_min)
 
     def run(self, *, cancel: Optional[Callable[[], bool]] = None,
-            callback: Optional[Callable[[IterationStats], None]] = None):
+            callback: Optional[Callable[[IterationStats], None]] = None,
+            first: Optional[Callable[[np.ndarray, float], None]] = None):
         """Run up to ``settings.iterations`` iterations.
 
         ``cancel`` is polled every iteration (and, while an iteration runs, every
         few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
-        run the same way. Returns 'cancel', 'timeout' or None (completed), also kept
-        as ``stopped_by``.
+        run the same way. ``first`` is handed the first path as soon as an ant finds
+        it (see :meth:`iterate`). Returns 'cancel', 'timeout' or None (completed), also
+        kept as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
@@ -393,7 +443,7 @@ class Colony:
             for _ in range(s.iterations):
                 if stop.check():
                     break
-                stats = self.iterate(stop.flag)
+                stats = self.iterate(stop.flag, first)
                 if np.isfinite(self.best_length) and np.isnan(self.first_path_time):
                     self.first_path_time = time.perf_counter() - t0
                 if stats is None:

@@ -203,8 +203,9 @@ class Planner:
                 try:
                     colony = Colony(g, s_flat, g_flat, settings, seed=seed,
                                     repulsion=repulsion, scratch=scratch, warm=warm)
-                    colony.run(cancel=cancel, callback=self._anytime(
-                        colony, start, goal, callback, improved, handed[0]))
+                    on_iteration, on_first = self._anytime(colony, start, goal, callback,
+                                                           improved, handed[0])
+                    colony.run(cancel=cancel, callback=on_iteration, first=on_first)
                 finally:
                     if owned:
                         self._scratch.lock.release()
@@ -247,16 +248,23 @@ class Planner:
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
                  callback: Optional[Callable[[IterationStats], None]],
                  improved: Optional[Callable[[np.ndarray, bool], None]],
-                 handed: float = np.inf
-                 ) -> Optional[Callable[[IterationStats], None]]:
-        """Wrap ``callback`` to also hand each improved best path to ``improved``.
+                 handed: float = np.inf) -> tuple:
+        """Return the colony's (iteration callback, first-path hook) for ``improved``.
 
-        ``handed`` is the length [m] of the grid path already handed over (a repaired
-        warm path), so that the same path is not handed over twice.
+        The callback wraps ``callback`` to also hand each improved best path to
+        ``improved``; the hook hands over the first ant's path the moment it arrives
+        (before its iteration ends). ``handed`` is the length [m] of the grid path
+        already handed over (a repaired warm path), so that the same path is not
+        handed over twice. Without ``improved``: (``callback``, None).
         """
         if improved is None:
-            return callback
+            return callback, None
         best = [handed]
+
+        def on_first(nodes: np.ndarray, length: float) -> None:
+            if length < best[0]:
+                best[0] = length
+                self._hand_over(nodes, start, goal, improved)
 
         def on_iteration(stats: IterationStats) -> None:
             if colony.best_length < best[0]:
@@ -264,7 +272,7 @@ class Planner:
                 self._hand_over(colony.best_path, start, goal, improved)
             if callback is not None:
                 callback(stats)
-        return on_iteration
+        return on_iteration, on_first
 
     def _hand_over(self, nodes: np.ndarray, start: np.ndarray, goal: np.ndarray,
                    improved: Callable[[np.ndarray, bool], None], repaired: bool = False
