@@ -147,11 +147,11 @@ class Peer(Client):
             self.timed_plans.append((now, self.plans[-1][:, :self.ndim]))
 
     def _on_diagnostics(self, msg) -> None:
+        from pfaco_ros.conversions import status_values
         now = time.perf_counter()
         super()._on_diagnostics(msg)
         with self._cond:
-            self.heard += [(now, s.name, {kv.key: kv.value for kv in s.values})
-                           for s in msg.status]
+            self.heard += [(now, s.name, status_values(s)) for s in msg.status]
 
     def wait_value(self, predicate, timeout: float):
         """Wait until ``predicate()`` is truthy; return its value (None on timeout)."""
@@ -201,17 +201,13 @@ def _along(path: np.ndarray, distance: float) -> np.ndarray:
     return path[-1].copy()
 
 
-def _length(path: np.ndarray) -> float:
-    from pfaco_ros.core.polyline import path_length
-    return path_length(path)
-
-
 # ------------------------------------------------------------------- flight
 def fly(args, exe: str, scene: Scene, rng) -> dict:
     """Fly back and forth with ``args.drops`` obstacles dropped on the route (over DDS)."""
     import rclpy
     from rclpy.context import Context
     from pfaco_ros.core.planner import Planner
+    from pfaco_ros.core.polyline import path_length
     from pfaco_ros.core.scheduler import path_blocked, remaining_path
     node = NodeProcess(exe, scene.node_args(anytime=True))
     ctx = Context()
@@ -252,7 +248,7 @@ def fly(args, exe: str, scene: Scene, rng) -> dict:
             if np.linalg.norm(position[:n] - np.asarray(goal)[:n]) < 0.3:
                 start, goal = goal, start                  # turn round
                 peer.goal_pub.publish(peer.pose(goal))
-            elif pending is None and tick >= next_drop and _length(ahead) > 5.0:
+            elif pending is None and tick >= next_drop and path_length(ahead) > 5.0:
                 centre = _along(ahead, rng.uniform(2.0, 4.0))
                 if np.linalg.norm(centre - np.asarray(goal)[:n]) > 1.5:
                     world = scene.world([centre])
@@ -328,6 +324,7 @@ def hover(args, peer: Peer, scene: Scene, rng) -> tuple:
 def warm_vs_cold(args, scene: Scene, rng) -> List[float]:
     """Return, per change, warm time to the cold final length / cold time (inf: never)."""
     from pfaco_ros.core.planner import Planner
+    from pfaco_ros.core.polyline import path_length
     from pfaco_ros.core.scheduler import path_blocked
     from pfaco_ros.core.settings import Settings
     settings = Settings() if scene.kind == 'paper_city' else Settings(ants=20, iterations=30)
@@ -340,7 +337,7 @@ def warm_vs_cold(args, scene: Scene, rng) -> List[float]:
     while len(ratios) < args.changes and tries < 20 * args.changes:
         tries += 1
         grid = prev.grid_path
-        ahead = [j for j in range(1, len(grid) - 1) if _length(grid[j:]) >= 5.0]
+        ahead = [j for j in range(1, len(grid) - 1) if path_length(grid[j:]) >= 5.0]
         if not ahead:                      # near the goal: fly the route again
             prev, drops = initial, []
             continue

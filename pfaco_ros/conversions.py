@@ -738,5 +738,5 @@ def marker_array(world_part: List[Marker], plan_part: List[Marker]) -> MarkerArr
     """Return one self-contained array: DELETEALL, then the world, then the plan."""
     clear = Marker(action=Marker.DELETEALL)
     if world_part or plan_part:
-        clear.header = (list(world_part) + list(plan_part))[0].header
+        clear.header = (world_part or plan_part)[0].header
     return MarkerArray(markers=[clear] + list(world_part) + list(plan_part))

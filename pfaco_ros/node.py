@@ -262,10 +262,9 @@ class PlannerNode(ManagedPlanner):
 
     def _vehicle_at(self, msg: PoseStamped, topic: str) -> None:
         """Take the vehicle's position: the next start, and the flight loop's position."""
-        conv.check_pose(msg, map_frame=self._config.map_frame, what=topic)
+        point = conv.pose_to_point(msg, map_frame=self._config.map_frame, ndim=3, what=topic)
         self._scheduler.set_start(msg)
-        p = msg.pose.position
-        reached = self._scheduler.set_position([p.x, p.y, p.z])
+        reached = self._scheduler.set_position(point)
         if reached is not None:
             self._out.flight(FlightEvent.REACHED, reached.number)
 
@@ -282,12 +281,11 @@ class PlannerNode(ManagedPlanner):
     @_guarded('goal_pose')
     def _on_goal(self, msg: PoseStamped) -> None:
         cfg = self._config
-        conv.check_pose(msg, map_frame=cfg.map_frame, what='goal_pose')
-        p = msg.pose.position
+        point = conv.pose_to_point(msg, map_frame=cfg.map_frame, ndim=3, what='goal_pose')
         job = self._scheduler.submit_goal(
             Request(msg, self._scheduler.start, cfg.goal_tolerance,
                     conv.format_stamp(self._out.now())),
-            point=[p.x, p.y, p.z], reach=self._scheduler.reach(cfg.goal_tolerance))
+            point=point, reach=self._scheduler.reach(cfg.goal_tolerance))
         if job is not None:
             self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
 

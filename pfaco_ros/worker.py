@@ -300,6 +300,7 @@ class PlanWorker:
         monitored) until a better one comes.
         """
         gate = AnytimeGate(cfg.anytime_period, leg)
+        job_part = self._job_values(job, cfg)      # the same for every path of the run
 
         def improved(path, repaired: bool) -> None:
             if (passed := gate.offer(path, repaired)) is None:
@@ -311,7 +312,7 @@ class PlanWorker:
                 pitch=cfg.path_orientation == 'yaw_pitch'))
             self._out.status(conv.anytime_status(
                 name=self._out.name('anytime'), hardware_id=HARDWARE_ID, kind=kind,
-                values={**self._job_values(job, cfg), 'length_m': f'{path_length(path):.4f}',
+                values={**job_part, 'length_m': f'{path_length(path):.4f}',
                         'elapsed_s': f'{elapsed:.4f}'}))
         return improved
 
@@ -326,7 +327,7 @@ class PlanWorker:
         """Answer a job: response or plan topic, markers, diagnostics and the log."""
         cfg = self._node.config
         stamp = self._out.now()
-        path_msg = self._out.empty_path(cfg.map_frame)
+        path_msg = None
         # After SIGINT the context is gone and /rosout with it: stay quiet then.
         quiet = not self._out.ok()
         event = None
@@ -366,7 +367,7 @@ class PlanWorker:
             else:
                 self._out.log.error(text)
         if job.source is Source.SERVICE:
-            job.response = path_msg
+            job.response = path_msg or self._out.empty_path(cfg.map_frame)
             job.done.set()
         self._out.status(conv.plan_status(name=self._out.name('plan'), hardware_id=HARDWARE_ID,
                                           values=values, result=result, error=error))

@@ -308,7 +308,7 @@ class Planner:
                 if len(self._coarse) >= 4:
                     self._coarse.pop(next(iter(self._coarse)))
                 cw = coarse.coarse_world(self.world, f)
-                self._coarse[f] = (cw, GridGraph(cw), ndimage.label(~cw.occupied)[0], {})
+                self._coarse[f] = (cw, GridGraph(cw), component_labels(cw.occupied)[0], {})
             cw, cg, labels, fields = self._coarse[f]
             key = (settings.eta_rep, settings.repulsion_range)
             if settings.algorithm == 'pfaco' and key not in fields:

@@ -92,30 +92,19 @@ def _free(checker: CollisionChecker, grid: Optional[GridTest], a, b) -> bool:
     return checker.segment_free(a, b, MARGIN)
 
 
-def smooth_path(points: np.ndarray, checker: CollisionChecker, *,
-                rng: Optional[np.random.Generator] = None, shortcuts: int = 1000,
-                deadline: Optional[float] = None) -> np.ndarray:
-    """Return a shortened, collision-free version of ``points`` (N, ndim) [m].
-
-    The endpoints never move. ``shortcuts`` random shortcut attempts are made
-    (0 disables the random pass). The input must itself be collision-free.
-    ``deadline`` (a ``time.perf_counter()`` value) cuts the work short; see
-    :func:`smooth_path_within`.
-    """
-    return smooth_path_within(points, checker, rng=rng, shortcuts=shortcuts,
-                              deadline=deadline)[0]
-
-
 def smooth_path_within(points: np.ndarray, checker: CollisionChecker, *,
                        rng: Optional[np.random.Generator] = None, shortcuts: int = 1000,
                        deadline: Optional[float] = None,
                        grid: Optional[GridTest] = None,
                        cancel: Optional[Callable[[], bool]] = None) -> tuple:
-    """Return (smoothed path, complete): :func:`smooth_path` with a wall-time deadline.
+    """Return (a shortened, collision-free version of ``points`` (N, ndim) [m], complete).
 
-    ``complete`` is False when the deadline stopped a pass early, or ``cancel``
-    returned True (polled as often as the deadline); the path is then the partly
-    smoothed one (still collision-free). ``grid`` (a :class:`GridTest` of the
+    The endpoints never move. ``shortcuts`` random shortcut attempts are made
+    (0 disables the random pass). The input must itself be collision-free.
+    ``deadline`` (a ``time.perf_counter()`` value) cuts the work short: ``complete``
+    is False when the deadline stopped a pass early, or ``cancel`` returned True
+    (polled as often as the deadline); the path is then the partly smoothed one (still
+    collision-free). ``grid`` (a :class:`GridTest` of the
     checker's world) tests the segments instead of fcl.
     """
     pts = np.asarray(points, dtype=float)
