@@ -65,11 +65,7 @@ def coarse_world(world: World, f: int) -> World:
     for c in shape:
         split += [c, f]
     blocks = occ.reshape(split).all(axis=tuple(range(1, 2 * world.ndim, 2)))
-    res = world.resolution * f
-    return World(occupied=blocks, origin=world.origin.copy(),
-                 upper=world.origin + np.asarray(shape, dtype=float) * res, resolution=res,
-                 robot_radius=world.robot_radius, frame_id=world.frame_id,
-                 name=f'{world.name} in blocks of {f}')
+    return world.sub_grid(blocks, scale=f, name=f'{world.name} in blocks of {f}')
 
 
 def free_block(coarse: World, labels: np.ndarray, cell: tuple, f: int,
@@ -134,14 +130,9 @@ def corridor_world(world: World, route: np.ndarray, f: int, width: int,
     lo, hi = np.maximum(lo, 0), np.minimum(hi, shape)
     inside = route_tube(route, f, lo, tuple(hi - lo), width)
     box = tuple(slice(i, j) for i, j in zip(lo, hi))
-    origin = world.origin + lo * world.resolution
-    upper = origin + (hi - lo) * world.resolution
-
-    def crop(occ):
-        return World(occupied=occ, origin=origin, upper=upper, resolution=world.resolution,
-                     robot_radius=world.robot_radius, frame_id=world.frame_id,
-                     name=f'{world.name} corridor')
-    return crop(world.occupied[box] | ~inside), crop(world.occupied[box]), lo
+    name = f'{world.name} corridor'
+    return (world.sub_grid(world.occupied[box] | ~inside, lo=lo, name=name),
+            world.sub_grid(world.occupied[box], lo=lo, name=name), lo)
 
 
 def route_tube(route: np.ndarray, f: int, lo: np.ndarray, shape: tuple,

@@ -25,7 +25,6 @@ from .colony import WarmStart
 from .errors import NoPathError, PlanningError
 from .graph import GridGraph
 from .settings import Settings
-from .world import World
 
 #: How many windows (each twice as wide as the last) a repair tries before A* runs on
 #: the whole grid [-].
@@ -154,11 +153,7 @@ def _astar_within(graph: GridGraph, start: int, target: int, cells: np.ndarray, 
         for c in np.vstack([cells[::k], cells[-1:]]) - lo:
             inside[tuple(slice(max(i - width - k, 0), i + width + k + 1) for i in c)] = True
         occupied = occupied | ~inside
-    origin = world.origin + lo * world.resolution
-    sub = GridGraph(World(occupied=occupied, origin=origin,
-                          upper=origin + (hi - lo) * world.resolution,
-                          resolution=world.resolution, robot_radius=world.robot_radius,
-                          frame_id=world.frame_id))
+    sub = GridGraph(world.sub_grid(occupied, lo=lo))
     ends = graph.cells(np.array([start, target])) - lo
     try:
         nodes, _, _ = astar(sub, sub.flat(ends[0]), sub.flat(ends[1]), cancel=cancel)

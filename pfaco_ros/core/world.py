@@ -283,6 +283,23 @@ class World:
                    frame_id=frame_id, raw=raw, start=_opt_point(start, lo.size, 'start'),
                    goal=_opt_point(goal, lo.size, 'goal'), name=name)
 
+    def sub_grid(self, occupied: np.ndarray, *, lo: Sequence[int] = (), scale: int = 1,
+                 name: str = '') -> 'World':
+        """Return an occupancy-only world laid on this one's grid.
+
+        ``occupied`` is a grid of cells ``scale`` times this world's cell edge, whose
+        first cell starts at this world's cell ``lo`` (none: its first cell); the
+        bounds follow from its shape. The robot radius and frame are this world's
+        (the grid is already inflated); no boxes, raw voxels, start or goal.
+        """
+        res = self.resolution * scale
+        shift = np.asarray(lo, dtype=float) if len(lo) else 0.0
+        origin = self.origin + shift * self.resolution
+        return World(occupied=occupied, origin=origin,
+                     upper=origin + np.asarray(occupied.shape, dtype=float) * res,
+                     resolution=res, robot_radius=self.robot_radius, frame_id=self.frame_id,
+                     name=name)
+
     def obstacle_boxes(self) -> np.ndarray:
         """Return the obstacles as boxes ``(B, 2, ndim)`` [m] before inflation.
 
