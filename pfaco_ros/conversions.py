@@ -106,6 +106,10 @@ def pose_to_point(msg: PoseStamped, *, map_frame: str, ndim: int, what: str) -> 
     non-unit quaternion.
     """
     check_pose(msg, map_frame=map_frame, what=what)
+    return _position(msg, ndim)
+
+
+def _position(msg: PoseStamped, ndim: int) -> np.ndarray:
     p = msg.pose.position
     return np.array([p.x, p.y, p.z][:ndim], dtype=float)
 
@@ -120,15 +124,21 @@ def check_pose(msg: PoseStamped, *, map_frame: str, what: str) -> np.ndarray:
 
 def request_points(goal: PoseStamped, start: Optional[PoseStamped], *, map_frame: str,
                    ndim: int, default_start: Optional[np.ndarray]
-                   ) -> Tuple[np.ndarray, np.ndarray]:
-    """Return a request's start and goal [m]; no start pose: the world's default start."""
-    goal_point = pose_to_point(goal, map_frame=map_frame, ndim=ndim, what='goal')
+                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return a request's start and goal [m] and the goal's unit quaternion (x, y, z, w).
+
+    No start pose: the world's default start. Each pose is checked once, here.
+    """
+    goal_q = check_pose(goal, map_frame=map_frame, what='goal')
+    goal_point = _position(goal, ndim)
     if start is not None:
-        return pose_to_point(start, map_frame=map_frame, ndim=ndim, what='start'), goal_point
-    if default_start is None:
+        start_point = pose_to_point(start, map_frame=map_frame, ndim=ndim, what='start')
+    elif default_start is None:
         raise InvalidPoseError('no start: publish start_pose first (this world has no '
                                'default start)')
-    return np.asarray(default_start, dtype=float), goal_point
+    else:
+        start_point = np.asarray(default_start, dtype=float)
+    return start_point, goal_point, goal_q
 
 
 def point_to_pose(point: Sequence[float], frame_id: str, stamp: Time) -> PoseStamped:
@@ -554,6 +564,14 @@ def convergence_from_msg(msg: Float64MultiArray) -> Tuple[int, IterationStats]:
 
 
 # ------------------------------------------------------------------ diagnostics
+def diagnostic_status(*, level: int, name: str, hardware_id: str, message: str,
+                      values: Optional[Dict[str, object]] = None) -> DiagnosticStatus:
+    """Return one ``/diagnostics`` status; ``values`` become key-values (``str`` of each)."""
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+                            values=[KeyValue(key=k, value=str(v))
+                                    for k, v in (values or {}).items()])
+
+
 def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
                 result: Optional[PlanResult] = None,
                 error: Optional[PlanningError] = None) -> DiagnosticStatus:
@@ -564,7 +582,7 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
     shutdown); ERROR: no path (``error_code`` holds the reason). ``values`` are extra
     key-values (plan id, source, start, goal, ...).
     """
-    kv = {k: str(v) for k, v in values.items()}
+    kv = dict(values)
     if error is not None:
         level = DiagnosticStatus.WARN if error.code == 'CANCELLED' else DiagnosticStatus.ERROR
         message = f'{error.code}: {error}'
@@ -589,62 +607,17 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
             planning_time_s=f'{result.planning_time:.4f}',
             first_path_time_s=f'{result.first_path_time:.4f}',
             stopped_by=str(stopped or ''))
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
-                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+    return diagnostic_status(level=level, name=name, hardware_id=hardware_id, message=message,
+                             values=kv)
 
 
-def world_status(*, name: str, hardware_id: str, state: WorldState,
-                 setup_time: float) -> DiagnosticStatus:
-    """Return the ``/diagnostics`` status of a world the node has prepared (OK)."""
+def world_values(state: WorldState, setup_time: float) -> Dict[str, object]:
+    """Return the key-values of the status of a world the node has prepared."""
     world = state.world
-    return DiagnosticStatus(
-        level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
-        message=f'{world.ndim}D world from {state.label}',
-        values=[KeyValue(key=k, value=str(v)) for k, v in (
-            ('source', state.label), ('version', state.version), ('frame_id', world.frame_id),
-            ('cells', 'x'.join(map(str, world.shape))), ('free_cells', world.free_count),
-            ('resolution_m', world.resolution), ('robot_radius_m', world.robot_radius),
-            ('summary', state.summary), ('setup_time_s', f'{setup_time:.4f}'))])
-
-
-def input_status(*, name: str, hardware_id: str, topic: str,
-                 error: PlanningError) -> DiagnosticStatus:
-    """Return the ``/diagnostics`` status of a refused input (ERROR, with its code)."""
-    return DiagnosticStatus(level=DiagnosticStatus.ERROR, name=name, hardware_id=hardware_id,
-                            message=f'{topic} refused: {error.code}: {error}',
-                            values=[KeyValue(key='topic', value=topic),
-                                    KeyValue(key='error_code', value=error.code)])
-
-
-def anytime_status(*, name: str, hardware_id: str, kind: str,
-                   values: Dict[str, object]) -> DiagnosticStatus:
-    """Return the status of an anytime path on ``plan`` (kind: repaired, first, improvement).
-
-    The plan's own status (``<node>: plan``, ``anytime`` = 'final') follows the last.
-    """
-    kv = {**{k: str(v) for k, v in values.items()}, 'anytime': kind}
-    return DiagnosticStatus(level=DiagnosticStatus.OK, name=name, hardware_id=hardware_id,
-                            message=f"{kind} path of {kv.get('length_m', '?')} m (anytime)",
-                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
-
-
-def flight_status(*, name: str, hardware_id: str, event: str,
-                  values: Dict[str, object]) -> DiagnosticStatus:
-    """Return the status of a flight-loop event (WARN for a blocked plan, else OK)."""
-    kv = {**{k: str(v) for k, v in values.items()}, 'event': str(event)}
-    level = DiagnosticStatus.WARN if event == 'blocked' else DiagnosticStatus.OK
-    return DiagnosticStatus(level=level, name=name, hardware_id=hardware_id,
-                            message=f"goal {kv.get('flight_goal', '?')}: {event}",
-                            values=[KeyValue(key=k, value=v) for k, v in kv.items()])
-
-
-def input_warning_status(*, name: str, hardware_id: str, topic: str, text: str,
-                         values: Dict[str, str]) -> DiagnosticStatus:
-    """Return the WARN status of an input that cannot arrive (QoS, lost messages)."""
-    return DiagnosticStatus(level=DiagnosticStatus.WARN, name=name, hardware_id=hardware_id,
-                            message=text,
-                            values=[KeyValue(key='topic', value=topic)] + [
-                                KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    return {'source': state.label, 'version': state.version, 'frame_id': world.frame_id,
+            'cells': 'x'.join(map(str, world.shape)), 'free_cells': world.free_count,
+            'resolution_m': world.resolution, 'robot_radius_m': world.robot_radius,
+            'summary': state.summary, 'setup_time_s': f'{setup_time:.4f}'}
 
 
 def status_values(status: DiagnosticStatus) -> Dict[str, str]:

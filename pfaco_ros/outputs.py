@@ -7,6 +7,8 @@ gone and ``/rosout`` with it: nothing is published or logged then.
 
 from __future__ import annotations
 
+from typing import Dict, Optional
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Path
 from rclpy.node import Node
@@ -74,18 +76,24 @@ class Outputs:
         msg.header.stamp = self.now()
         self.publish(self._diagnostics, msg)
 
+    def report(self, part: str, level: int, message: str,
+               values: Optional[Dict[str, object]] = None) -> None:
+        """Publish the status ``<node>: part`` (``level`` a DiagnosticStatus level)."""
+        self.status(conv.diagnostic_status(level=level, name=self.name(part),
+                                           hardware_id=HARDWARE_ID, message=message,
+                                           values=values))
+
     def input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
         self.log.error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
-        self.status(conv.input_status(name=self.name('input'), hardware_id=HARDWARE_ID,
-                                      topic=str(topic), error=exc))
+        self.report('input', DiagnosticStatus.ERROR, f'{topic} refused: {exc.code}: {exc}',
+                    {'topic': topic, 'error_code': exc.code})
 
     def input_warning(self, topic: str, text: str, **values: str) -> None:
         """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
         self.log.warn(f'{topic}: {text}', throttle_duration_sec=1.0)
-        self.status(conv.input_warning_status(
-            name=self.name('input'), hardware_id=HARDWARE_ID,
-            topic=self._node.resolve_topic_name(topic), text=f'{topic}: {text}', values=values))
+        self.report('input', DiagnosticStatus.WARN, f'{topic}: {text}',
+                    {'topic': self._node.resolve_topic_name(topic), **values})
 
     def callback_error(self, what: str, exc: Exception) -> None:
         """Report a bug met by a callback as a refused input; never raise."""
@@ -96,5 +104,7 @@ class Outputs:
 
     def flight(self, event: FlightEvent, goal: int, **values: object) -> None:
         """Publish the status of a flight-loop event of goal number ``goal``."""
-        self.status(conv.flight_status(name=self.name('flight'), hardware_id=HARDWARE_ID,
-                                       event=event, values={'flight_goal': goal, **values}))
+        # WARN for a blocked plan: the vehicle must not fly on into the obstacle.
+        level = DiagnosticStatus.WARN if event == FlightEvent.BLOCKED else DiagnosticStatus.OK
+        self.report('flight', level, f'goal {goal}: {event}',
+                    {'flight_goal': goal, **values, 'event': event})

@@ -21,8 +21,10 @@ import time
 from typing import Callable, Dict, Optional, Sequence
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+import numpy as np
 from rclpy.node import Node
 
 from . import conversions as conv
@@ -223,9 +225,9 @@ class PlanWorker:
             with self._lock:                  # built when idle or with the next plan
                 self._markers_due = state
         self._scheduler.set_prepared(state, planner)
-        self._out.status(conv.world_status(
-            name=self._out.name('world'), hardware_id=HARDWARE_ID, state=state,
-            setup_time=time.perf_counter() - t0))
+        self._out.report('world', DiagnosticStatus.OK,
+                         f'{state.world.ndim}D world from {state.label}',
+                         conv.world_values(state, time.perf_counter() - t0))
 
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) the kernels before the first real plan."""
@@ -255,8 +257,10 @@ class PlanWorker:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
             values['world'] = state.key
-            goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
-            result = self._plan(job, state, planner, cfg, values, goal_q)
+            start, goal, goal_q = conv.request_points(
+                job.request.goal, job.request.start, map_frame=cfg.map_frame,
+                ndim=planner.world.ndim, default_start=planner.world.start)
+            result = self._plan(job, state, planner, cfg, values, start, goal, goal_q)
         except PlanningError as exc:
             error = exc
         verdict = self._scheduler.settle(job)
@@ -272,11 +276,9 @@ class PlanWorker:
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object], goal_q) -> PlanResult:
-        """Convert the request to core points and plan; raise the core's domain errors."""
-        start, goal = conv.request_points(job.request.goal, job.request.start,
-                                          map_frame=cfg.map_frame, ndim=planner.world.ndim,
-                                          default_start=planner.world.start)
+              values: Dict[str, object], start: np.ndarray, goal: np.ndarray,
+              goal_q) -> PlanResult:
+        """Plan from ``start`` to ``goal`` [m]; raise the core's domain errors."""
         ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
                                  source=job.source, values=values)
         plan_id = job.id
@@ -310,10 +312,12 @@ class PlanWorker:
             self._out.publish(self._out.plan, conv.path_to_msg(
                 path, frame_id=cfg.map_frame, stamp=self._out.now(), goal_orientation=goal_q,
                 pitch=cfg.path_orientation == 'yaw_pitch'))
-            self._out.status(conv.anytime_status(
-                name=self._out.name('anytime'), hardware_id=HARDWARE_ID, kind=kind,
-                values={**job_part, 'length_m': f'{path_length(path):.4f}',
-                        'elapsed_s': f'{elapsed:.4f}'}))
+            length = f'{path_length(path):.4f}'
+            # The plan's own status (``anytime`` = 'final') follows the last of these.
+            self._out.report('anytime', DiagnosticStatus.OK,
+                             f'{kind} path of {length} m (anytime)',
+                             {**job_part, 'length_m': length, 'elapsed_s': f'{elapsed:.4f}',
+                              'anytime': kind})
         return improved
 
     def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:

@@ -129,12 +129,13 @@ def test_a_tolerance_that_is_not_a_finite_number_at_least_0_is_refused():
 def test_request_points_take_the_default_start_without_a_start_pose():
     from messages import pose
     from pfaco_ros import conversions as conv
-    start, goal = conv.request_points(pose(GOAL), None, map_frame='map', ndim=3,
-                                      default_start=np.array(START))
+    start, goal, goal_q = conv.request_points(pose(GOAL), None, map_frame='map', ndim=3,
+                                              default_start=np.array(START))
     assert_allclose(start, START)
     assert_allclose(goal, GOAL)
-    start, goal = conv.request_points(pose(GOAL), pose([2.0, 2.0, 1.0]), map_frame='map',
-                                      ndim=2, default_start=None)
+    assert_allclose(goal_q, [0.0, 0.0, 0.0, 1.0])
+    start, goal, _ = conv.request_points(pose(GOAL), pose([2.0, 2.0, 1.0]), map_frame='map',
+                                         ndim=2, default_start=None)
     assert_allclose(start, [2.0, 2.0])
     assert_allclose(goal, GOAL[:2])
     with pytest.raises(InvalidPoseError, match='no start'):
