@@ -60,6 +60,7 @@ from typing import Dict, List, NamedTuple, Optional
 from _machine import command_line
 from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
+from pfaco_ros.service_client import RESEND_AFTER
 from pfaco_ros.spinner import Spinner
 from soak import node_executable
 
@@ -188,12 +189,15 @@ class Peer:
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray
         from nav_msgs.srv import GetPlan
+        from pfaco_ros.service_client import ResendingClient
 
         self.context = Context()
         # No rclpy signal handler: Ctrl-C raises KeyboardInterrupt here, and the bench ends.
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('signals_bench', context=self.context)
-        self.client = self.node.create_client(GetPlan, '/plan_path')
+        # Re-sends until the node's first answer arrives (a fresh server's first response
+        # can be lost in DDS discovery, pfaco_ros.service_client); ``resends`` counts it.
+        self.client = ResendingClient(self.node, GetPlan, '/plan_path')
         self.samples = threading.Event()
         self.node.create_subscription(Float64MultiArray, '/planner_node/convergence',
                                       lambda _: self.samples.set(), 100)
@@ -301,6 +305,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         for n in range(args.cycles):
             kind, phase = rng.choice(kinds), rng.choice(PHASES)
             node = Node(exe, via_bash=kind.endswith('&'))
+            peer.client.expect_new_server()
             missed = bring_to(phase, node.pid, peer, rng, world.start, world.goal,
                               args.startup_max)
             sig = signal.SIGINT if kind.startswith('SIGINT') else signal.SIGTERM
@@ -353,6 +358,8 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(table.text())
     for text in problems[:20]:
         print('PROBLEM', text)
+    print(f'\nplan_path requests sent again (no answer within {RESEND_AFTER:g} s, then twice '
+          f'as long, ...; a lost first response or a slow first plan): {peer.client.resends}')
     load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
     print(f'\nresult: {"PASS" if ok else "FAIL"}; load average at the end {load}')
     print(f'command: {command_line()}')

@@ -46,6 +46,8 @@ import numpy as np
 from pfaco_ros.spinner import Spinner
 
 DIAGNOSTICS_DEPTH = 1000
+#: How rclpy reports (a RuntimeWarning on stderr) a response rmw_fastrtps refused to send.
+SEND_TIMEOUT = 'failed to send response (timeout)'
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -142,6 +144,8 @@ class NodeProcess:
         self.pid = self.proc.pid
         #: stderr lines of the node that show a traceback or a C++ terminate.
         self.errors_tail: List[str] = []
+        #: Responses rmw refused to send: the client's response reader was not matched.
+        self.send_timeouts = 0
         self._drain = threading.Thread(target=self._scan, daemon=True)
         self._drain.start()
 
@@ -149,6 +153,8 @@ class NodeProcess:
         for line in self.proc.stderr:
             if 'Traceback' in line or 'terminate' in line:
                 self.errors_tail.append(line)
+            elif SEND_TIMEOUT in line:
+                self.send_timeouts += 1
 
     def stop(self) -> Tuple[Optional[int], float]:
         """Stop the node with SIGINT (killed after 10 s); return exit code and seconds."""
@@ -197,11 +203,12 @@ class Client:
         from nav_msgs.msg import OccupancyGrid, Path
         from nav_msgs.srv import GetPlan
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from pfaco_ros.service_client import ResendingClient
 
         self.node = rclpy.create_node('soak_client', context=context)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.client = self.node.create_client(GetPlan, '/plan_path')
+        self.client = ResendingClient(self.node, GetPlan, '/plan_path')
         self.goal_pub = self.node.create_publisher(PoseStamped, '/goal_pose', 100)
         self.map_pub = self.node.create_publisher(OccupancyGrid, '/map', latched)
         self._cond = threading.Condition()
@@ -254,7 +261,7 @@ class Client:
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         if not done.wait(timeout):
-            self.client.remove_pending_request(future)
+            future.cancel()
             return None
         return conv.path_to_points(future.result().plan)
 

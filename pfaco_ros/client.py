@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray
 from . import conversions as conv
 from .core.polyline import path_length
 from .core.result import IterationStats
+from .service_client import ResendingClient
 
 EXIT_OK, EXIT_NO_PATH, EXIT_NO_ANSWER = 0, 1, 2
 
@@ -142,7 +143,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 def _call(node: Node, args) -> int:
     listener = _Listener(node, args.node)
-    client = node.create_client(GetPlan, args.service)
+    # Re-sends until the node's first answer arrives: a fresh client's first response can
+    # be lost in DDS discovery (pfaco_ros.service_client).
+    client = ResendingClient(node, GetPlan, args.service)
     t0 = time.monotonic()
     if not client.wait_for_service(timeout_sec=args.timeout):
         print(f'plan_client: service {client.srv_name} not available after {args.timeout} s',
@@ -160,7 +163,7 @@ def _call(node: Node, args) -> int:
     left = max(0.1, args.timeout - (time.monotonic() - t0))
     rclpy.spin_until_future_complete(node, future, timeout_sec=left)
     if not future.done():
-        client.remove_pending_request(future)
+        future.cancel()
         print(f'plan_client: no answer from {client.srv_name} within {args.timeout} s',
               file=sys.stderr)
         return EXIT_NO_ANSWER

@@ -33,6 +33,7 @@ import sys
 import threading
 import time
 from typing import Callable, List, Optional, Sequence, Tuple
+import warnings
 
 #: Longest single wait of the spin loop [s]: a stop request is seen within this time.
 SPIN_PERIOD = 0.1
@@ -199,6 +200,11 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
     """
     stop = StopRequest()
     stop.install()                       # before importing site, numba, rclpy and the core
+    # rclpy warns when rmw_fastrtps drops a response because the client's response reader
+    # is not matched yet (docs/robustness.md, "A call that gets no answer"); Python shows a
+    # warning once per process by default: show every one, each is an unanswered call.
+    warnings.filterwarnings('always', message='failed to send response',
+                            category=RuntimeWarning)
     if early_signals:
         stop.request(early_signals[0])
     if sys.flags.no_site:                # scripts/planner_node runs ``python -S``

@@ -15,6 +15,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from pfaco_ros import conversions as conv
 from pfaco_ros.node import PlannerNode
+from pfaco_ros.service_client import ResendingClient
 from pfaco_ros.spinner import Spinner
 import rclpy
 from rclpy.context import Context
@@ -77,7 +78,7 @@ class Peer:
                               self._record(self.markers), latched())
         n.create_subscription(MarkerArray, f'{node_name}/plan_markers',
                               self._record(self.plan_markers), latched())
-        self.client = n.create_client(GetPlan, 'plan_path')
+        self.client = ResendingClient(n, GetPlan, 'plan_path')
         self.cancel_client = n.create_client(Trigger, f'{node_name}/cancel')
 
     def _record(self, store):

@@ -1,0 +1,114 @@
+"""ResendingClient: a call whose first response is lost still gets its answer.
+
+The loss itself (a DDS discovery race, docs/robustness.md) cannot be produced on demand,
+so the client here drops the future of the first copy it sends: the response to it has
+nowhere to go, exactly as when it never arrives.
+"""
+
+import threading
+
+from pfaco_ros.service_client import ResendingClient
+from pfaco_ros.spinner import Spinner
+from planner_harness import dds_domain, isolate_dds
+import pytest
+import rclpy
+from rclpy.client import Client
+from rclpy.context import Context
+from std_srvs.srv import Trigger
+
+RESEND_AFTER = 0.2     # [s], short: the test waits for the copies
+
+
+@pytest.fixture
+def peers():
+    """Yield (client node, server's answered-request counter) spun in one fresh context."""
+    domain = dds_domain(57)
+    isolate_dds(domain)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    server = rclpy.create_node('trigger_server', context=ctx)
+    taken = []
+
+    def serve(request, response):
+        taken.append(request)
+        response.success = True
+        response.message = f'answer {len(taken)}'
+        return response
+
+    server.create_service(Trigger, 'resend_test', serve)
+    node = rclpy.create_node('resend_client', context=ctx)
+    spinner = Spinner(ctx, [server, node], threads=2)
+    yield node, taken
+    spinner.close(2.0)
+    node.destroy_node()
+    server.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _losing_first_response(monkeypatch, lost: int = 1):
+    """Make the first ``lost`` requests of any rclpy client lose their response."""
+    original = Client.call_async
+    count = [0]
+
+    def call_async(self, request):
+        future = original(self, request)
+        count[0] += 1
+        if count[0] <= lost:
+            self.remove_pending_request(future)   # its response will find no one
+        return future
+    monkeypatch.setattr(Client, 'call_async', call_async)
+
+
+def _wait(future, timeout: float) -> bool:
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    return done.wait(timeout)
+
+
+def test_a_lost_first_response_is_answered_through_a_copy(peers, monkeypatch):
+    node, taken = peers
+    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
+    assert client.wait_for_service(timeout_sec=10.0)
+    _losing_first_response(monkeypatch, lost=2)
+    future = client.call_async(Trigger.Request())
+    assert _wait(future, 10.0), 'no answer: the lost response was not re-requested'
+    assert future.result().success
+    assert client.resends == 2             # after 0.2 s and 0.4 s more: the third answered
+    assert future.result().message == 'answer 3'
+
+
+def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given_up(
+        peers, monkeypatch):
+    node, taken = peers
+    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
+    assert client.wait_for_service(timeout_sec=10.0)
+    first = client.call_async(Trigger.Request())
+    assert _wait(first, 10.0)
+    # The server has answered this client: a later call is not copied, even unanswered.
+    _losing_first_response(monkeypatch, lost=1)
+    second = client.call_async(Trigger.Request())
+    assert not _wait(second, 5 * RESEND_AFTER)
+    assert client.resends == 0 and len(taken) == 2
+    second.cancel()                         # given up: nothing is pending any more
+    assert not client.client._pending_requests
+
+
+def test_a_slow_answer_completes_the_call_once(peers):
+    node, taken = peers
+    client = ResendingClient(node, Trigger, 'resend_test', resend_after=0.001)
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(Trigger.Request())
+    assert _wait(future, 10.0)
+    answers = future.result().message
+    assert answers.startswith('answer ')
+    # Whatever copies went out, one answer completed the call and none is left pending.
+    assert _wait_empty(client, 5.0)
+
+
+def _wait_empty(client, timeout: float) -> bool:
+    done = threading.Event()
+    for _ in range(int(timeout / 0.05)):
+        if not client.client._pending_requests:
+            return True
+        done.wait(0.05)
+    return False
