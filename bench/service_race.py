@@ -69,8 +69,7 @@ def one_client(k: int, args, out: dict) -> None:
             return
         time.sleep(args.delay)
         stamp = node.get_clock().now().to_msg()
-        request = GetPlan.Request(start=conv.point_to_pose((1.0, -4.0, 1.0), 'map', stamp),
-                                  goal=conv.point_to_pose(FAR_GOAL, 'map', stamp))
+        request = conv.plan_request((1.0, -4.0, 1.0), FAR_GOAL, frame_id='map', stamp=stamp)
         future = client.call_async(request)
         executor.spin_until_future_complete(future, timeout_sec=args.timeout)
         if future.done():

@@ -25,7 +25,10 @@ table per kind gives cycles, hangs, the exit codes seen, the stop time (signal t
 median, p99, max), how many stops took over 2 s or printed a traceback, and where the
 time went: the node runs with ``PFACO_STOP_TRACE=1`` and prints the monotonic times of
 its stop's steps (signal handled, planner thread stopped, node destroyed), which are set
-against the time the signal was sent.
+against the time the signal was sent. The bench's ``plan_path`` client re-sends a call
+the fresh node has not answered within 2 s (4 s more, ...; a fresh server's first response
+can be lost in DDS discovery, docs/robustness.md, "A call that gets no answer"); the
+report counts the copies.
 
 ``--window`` measures instead how soon after the start a signal is taken at all: the
 kernel delivers it from the exec on, and until the first instructions of ``env`` block
@@ -205,12 +208,9 @@ class Peer:
 
     def call(self, start, goal):
         """Send a plan_path call; return an Event set when it is answered."""
-        from nav_msgs.srv import GetPlan
         from pfaco_ros import conversions as conv
-        stamp = self.node.get_clock().now().to_msg()
-        future = self.client.call_async(GetPlan.Request(
-            start=conv.point_to_pose(start, 'map', stamp),
-            goal=conv.point_to_pose(goal, 'map', stamp)))
+        future = self.client.call_async(conv.plan_request(
+            start, goal, frame_id='map', stamp=self.node.get_clock().now().to_msg()))
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())
         return done

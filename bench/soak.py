@@ -252,11 +252,9 @@ class Client:
         return True
 
     def call(self, start, goal, timeout: float):
-        from nav_msgs.srv import GetPlan
         from pfaco_ros import conversions as conv
         stamp = self.node.get_clock().now().to_msg()
-        req = GetPlan.Request(start=conv.point_to_pose(start, 'map', stamp),
-                              goal=conv.point_to_pose(goal, 'map', stamp))
+        req = conv.plan_request(start, goal, frame_id='map', stamp=stamp)
         future = self.client.call_async(req)
         done = threading.Event()
         future.add_done_callback(lambda _: done.set())

@@ -154,12 +154,9 @@ def _call(node: Node, args) -> int:
     # Let the diagnostics and convergence subscriptions match before asking.
     _spin_until(node, lambda: (node.count_publishers('/diagnostics') > 0
                                and node.count_publishers(listener.topic) > 0), 2.0)
-    request = GetPlan.Request()
     stamp = node.get_clock().now().to_msg()
-    request.start = conv.point_to_pose(args.start, args.frame, stamp)
-    request.goal = conv.point_to_pose(args.goal, args.frame, stamp)
-    request.tolerance = float(args.tolerance)
-    future = client.call_async(request)
+    future = client.call_async(conv.plan_request(args.start, args.goal, frame_id=args.frame,
+                                                 stamp=stamp, tolerance=args.tolerance))
     left = max(0.1, args.timeout - (time.monotonic() - t0))
     rclpy.spin_until_future_complete(node, future, timeout_sec=left)
     if not future.done():

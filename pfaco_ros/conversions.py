@@ -35,6 +35,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
 from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.srv import GetPlan
 import numpy as np
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
@@ -149,6 +150,13 @@ def point_to_pose(point: Sequence[float], frame_id: str, stamp: Time) -> PoseSta
     msg.header.stamp = stamp
     msg.pose.position = Point(x=p[0], y=p[1], z=p[2])
     return msg
+
+
+def plan_request(start: Sequence[float], goal: Sequence[float], *, frame_id: str,
+                 stamp: Time, tolerance: float = 0.0) -> GetPlan.Request:
+    """Return a ``plan_path`` request from ``start`` to ``goal`` [m], both stamped ``stamp``."""
+    return GetPlan.Request(start=point_to_pose(start, frame_id, stamp),
+                           goal=point_to_pose(goal, frame_id, stamp), tolerance=float(tolerance))
 
 
 def format_stamp(stamp: Time) -> str:

@@ -131,11 +131,8 @@ class Peer:
 
     def call_async(self, start, goal, *, tolerance: float = 0.0, frame: str = 'map'):
         stamp = self.node.get_clock().now().to_msg()
-        req = GetPlan.Request()
-        req.start = conv.point_to_pose(start, frame, stamp)
-        req.goal = conv.point_to_pose(goal, frame, stamp)
-        req.tolerance = float(tolerance)
-        future = self.client.call_async(req)
+        future = self.client.call_async(conv.plan_request(start, goal, frame_id=frame,
+                                                          stamp=stamp, tolerance=tolerance))
         future.goal_stamp = conv.format_stamp(stamp)
         return future
 
