@@ -11,11 +11,12 @@ rmw (some refused by rmw_fastrtps after its 100 ms wait for the client's respons
 ``failed to send response (timeout)``, most written without error and still never
 delivered). The same request sent again by the same client was answered every time.
 
-So :class:`ResendingClient` sends the same request again after ``resend_after`` seconds
-(then twice that, and so on) as long as no answer from the current server has reached
-this client; the first answer completes the call and the other copies are dropped. Once
-a server has answered, later calls are sent once (they were never lost in the
-measurements), until the service disappears and a new server comes up. The price is a
+So :class:`ResendingClient` sends a request again after ``resend_after`` seconds without
+an answer (then after twice that, and so on) when it was sent before any answer of the
+current server had reached this client; the first answer completes the call and the
+other copies are dropped. Calls sent after a server's first answer are sent once (they
+were never lost in the measurements), until the service disappears and a new server
+comes up. The price is a
 duplicate plan when a fresh client's first plan takes longer than ``resend_after``.
 """
 
@@ -107,12 +108,14 @@ class ResendingClient:
             nonlocal timer
             self._node.destroy_timer(timer)
             with self._lock:
-                if answer.done() or self._answered:
+                if answer.done():
                     return
                 self.resends += 1
                 period[0] *= 2.0
             send()
             timer = self._node.create_timer(period[0], resend)
+            if answer.done():      # answered meanwhile: drop_copies may have missed these
+                drop_copies(answer)
 
         def drop_copies(_: Future) -> None:
             if timer is not None:

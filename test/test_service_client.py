@@ -77,6 +77,19 @@ def test_a_lost_first_response_is_answered_through_a_copy(peers, monkeypatch):
     assert future.result().message == 'answer 3'
 
 
+def test_a_lost_call_is_copied_even_when_another_call_of_the_fresh_client_was_answered(
+        peers, monkeypatch):
+    node, taken = peers
+    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
+    assert client.wait_for_service(timeout_sec=10.0)
+    _losing_first_response(monkeypatch, lost=1)
+    lost = client.call_async(Trigger.Request())        # both sent before any answer
+    answered = client.call_async(Trigger.Request())
+    assert _wait(answered, 10.0)
+    assert _wait(lost, 10.0), 'the lost call was not copied after the other one was answered'
+    assert client.resends == 1
+
+
 def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given_up(
         peers, monkeypatch):
     node, taken = peers
