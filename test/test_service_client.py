@@ -59,6 +59,12 @@ def _losing_first_response(monkeypatch, lost: int = 1):
     monkeypatch.setattr(Client, 'call_async', call_async)
 
 
+def _client(node, resend_after: float = RESEND_AFTER) -> ResendingClient:
+    client = ResendingClient(node, Trigger, 'resend_test', resend_after=resend_after)
+    assert client.wait_for_service(timeout_sec=10.0)
+    return client
+
+
 def _wait(future, timeout: float) -> bool:
     done = threading.Event()
     future.add_done_callback(lambda _: done.set())
@@ -67,8 +73,7 @@ def _wait(future, timeout: float) -> bool:
 
 def test_a_lost_first_response_is_answered_through_a_copy(peers, monkeypatch):
     node, taken = peers
-    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
-    assert client.wait_for_service(timeout_sec=10.0)
+    client = _client(node)
     _losing_first_response(monkeypatch, lost=2)
     future = client.call_async(Trigger.Request())
     assert _wait(future, 10.0), 'no answer: the lost response was not re-requested'
@@ -80,8 +85,7 @@ def test_a_lost_first_response_is_answered_through_a_copy(peers, monkeypatch):
 def test_a_lost_call_is_copied_even_when_another_call_of_the_fresh_client_was_answered(
         peers, monkeypatch):
     node, taken = peers
-    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
-    assert client.wait_for_service(timeout_sec=10.0)
+    client = _client(node)
     _losing_first_response(monkeypatch, lost=1)
     lost = client.call_async(Trigger.Request())        # both sent before any answer
     answered = client.call_async(Trigger.Request())
@@ -93,8 +97,7 @@ def test_a_lost_call_is_copied_even_when_another_call_of_the_fresh_client_was_an
 def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given_up(
         peers, monkeypatch):
     node, taken = peers
-    client = ResendingClient(node, Trigger, 'resend_test', resend_after=RESEND_AFTER)
-    assert client.wait_for_service(timeout_sec=10.0)
+    client = _client(node)
     first = client.call_async(Trigger.Request())
     assert _wait(first, 10.0)
     # The server has answered this client: a later call is not copied, even unanswered.
@@ -108,8 +111,7 @@ def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given
 
 def test_a_slow_answer_completes_the_call_once(peers):
     node, taken = peers
-    client = ResendingClient(node, Trigger, 'resend_test', resend_after=0.001)
-    assert client.wait_for_service(timeout_sec=10.0)
+    client = _client(node, resend_after=0.001)
     future = client.call_async(Trigger.Request())
     assert _wait(future, 10.0)
     answers = future.result().message
