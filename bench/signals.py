@@ -65,7 +65,7 @@ from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from pfaco_ros.service_client import RESEND_AFTER
 from pfaco_ros.spinner import Spinner
-from soak import node_executable
+from soak import node_executable, SEND_TIMEOUT
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'test'))
 from test_node_process import wait_for_python  # noqa: E402  (test/, one rule for both)
@@ -300,6 +300,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     peer = Peer()
     rows: Dict[str, Dict[str, list]] = defaultdict(lambda: defaultdict(list))
     problems: List[str] = []
+    refused = 0     # responses rmw_fastrtps refused to send (the node logs each one)
     bar = progress(total=args.cycles, desc='cycles')
     try:
         for n in range(args.cycles):
@@ -311,6 +312,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             sig = signal.SIGINT if kind.startswith('SIGINT') else signal.SIGTERM
             took = node.stop(sig, args.hang)
             out = node.output()
+            refused += out.count(SEND_TIMEOUT)
             if node.reap():     # a stray node would answer the next cycle's calls
                 missed += ', still running after its exit code (killed)'
             rows[kind][phase].append(Cycle(took, node.code, 'Traceback' in out,
@@ -359,7 +361,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     for text in problems[:20]:
         print('PROBLEM', text)
     print(f'\nplan_path requests sent again (no answer within {RESEND_AFTER:g} s, then twice '
-          f'as long, ...; a lost first response or a slow first plan): {peer.client.resends}')
+          f'as long, ...; a lost first response or a slow first plan): {peer.client.resends}; '
+          f'responses the node\'s rmw refused to send ("{SEND_TIMEOUT}"): {refused}')
     load = ', '.join(f'{x:.2f}' for x in os.getloadavg())
     print(f'\nresult: {"PASS" if ok else "FAIL"}; load average at the end {load}')
     print(f'command: {command_line()}')
