@@ -3,8 +3,9 @@
 
 Starts the installed ``planner_node`` (loopback DDS, a 5 x 5 colony, so answers come in
 milliseconds) and runs rounds of ``--clients`` fresh clients at once, each in its own rclpy
-context (its own DDS participant, as a new process would have): create the client, wait
-for the service, optionally sleep ``--delay``, call ``plan_path`` once and wait
+context (its own DDS participant, as a new process would have; all in this one process,
+which makes the loss frequent: with one client per process it is rare): create the
+client, wait for the service, optionally sleep ``--delay``, call ``plan_path`` once and wait
 ``--timeout`` seconds for the answer. A call without an answer by then is *lost*; the
 same client then sends the same request once more, to see whether a second request of
 that client is answered.

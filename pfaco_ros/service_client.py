@@ -4,9 +4,10 @@ Why: with rmw_fastrtps (Jazzy), the first response a server sends to a fresh cli
 be lost although ``wait_for_service()`` returned True and the server took the request.
 The request and response topics of a service are discovered independently, and
 ``wait_for_service()`` only knows the client's side of the match. Measured here
-(docs/robustness.md, "A call that gets no answer"): 24 fresh clients at once calling
-``plan_path``, 4-7 % of the first calls got no answer, even 0.5 s after
-``wait_for_service()``; the node had taken every request and handed every response to
+(docs/robustness.md, "A call that gets no answer"): 24 fresh clients (in one process) at
+once calling ``plan_path``, 4-7 % of the first calls got no answer, even 0.5 s after
+``wait_for_service()`` (rare with one client per process: once in ~375 first calls of
+bench/signals.py); the node had taken every request and handed every response to
 rmw (some refused by rmw_fastrtps after its 100 ms wait for the client's response reader,
 ``failed to send response (timeout)``, most written without error and still never
 delivered). The same request sent again by the same client was answered every time.
@@ -16,8 +17,8 @@ an answer (then after twice that, and so on) when it was sent before any answer 
 current server had reached this client; the first answer completes the call and the
 other copies are dropped. Calls sent after a server's first answer are sent once (they
 were never lost in the measurements), until the service disappears and a new server
-comes up. The price is a
-duplicate plan when a fresh client's first plan takes longer than ``resend_after``.
+comes up. The price is a duplicate plan when a fresh client's first plan takes longer than
+``resend_after``.
 """
 
 from __future__ import annotations
