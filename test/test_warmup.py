@@ -6,8 +6,8 @@ import sys
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: The kernels Python calls (the others are compiled into these).
-ENTRY_POINTS = {'pfaco_ros.core._kernels': ('walk_ants', 'straighten', 'deposit', 'clamp',
-                                            'clear_segment'),
+ENTRY_POINTS = {'pfaco_ros.core._kernels': ('walk_ants', 'straighten', 'deposit',
+                                            'deposit_except', 'clamp', 'clear_segment'),
                 'pfaco_ros.core.astar': ('_astar',)}
 CHECK = """
 import importlib, sys

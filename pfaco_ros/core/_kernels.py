@@ -31,6 +31,8 @@ MODE_PFACO = 2
 _U1 = np.uint64(0x9E3779B97F4A7C15)
 _U2 = np.uint64(0xBF58476D1CE4E5B9)
 _U3 = np.uint64(0x94D049BB133111EB)
+_SQRT2 = np.sqrt(2.0)
+_SQRT3 = np.sqrt(3.0)
 _FAST = {'nsz', 'arcp', 'contract', 'afn', 'reassoc'}   # no 'nnan'/'ninf': inf is used
 
 
@@ -196,6 +198,34 @@ def move_masks(free, flat, blocks, lo, hi, mask):
         mask[i] = bits
 
 
+@numba.njit(cache=True, nogil=True)
+def octile(a, b):
+    """Octile distance between integer cells ``a`` and ``b`` [cells], ndim <= 3.
+
+    The length of the shortest move path without obstacles: a lower bound on any
+    move path or grid line between them, A*'s heuristic (admissible, consistent).
+    With the axis spans ascending d0 <= d1 <= d2, d0 moves go along all three axes
+    (√3 each), d1 - d0 along two (√2) and d2 - d1 along one. Worlds have at most 3
+    axes (the move masks hold 26 bits); no array is allocated, as the local search
+    calls this for every pair of path nodes it considers.
+    """
+    n = a.size
+    x = float(abs(a[0] - b[0]))
+    if n == 1:
+        return x
+    y = float(abs(a[1] - b[1]))
+    if x > y:
+        x, y = y, x
+    if n == 2:
+        return x * _SQRT2 + (y - x)
+    z = float(abs(a[2] - b[2]))
+    if y > z:
+        y, z = z, y
+        if x > y:
+            x, y = y, x
+    return x * _SQRT3 + (y - x) * _SQRT2 + (z - y)
+
+
 # ---------------------------------------------------------------- the walks
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)
 def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
@@ -203,7 +233,7 @@ def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
 
     The move choice is eq. (1)-(2) with η of eq. (9) (PFACO, the field ``field`` =
     F_rep per cell as a :class:`Repulsion`, eqs. 5-8) or 1/d (ACO); ``buf`` is
-    (w, dl, qv, fdir) scratch.
+    (w, dl, qv, fdir, cand, coords) scratch, allocated once per iteration.
     It stays inside this loop: as a separate function it cost 30 % of the walk.
     Cells the ant visited carry ``stamp`` in ``work.visited`` (tabu); a stuck ant
     steps back. Returns (stack, mv, depth, steps, arrived): the walk's cells are
@@ -216,7 +246,7 @@ def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
     tau, scale = pher
     stop, rng = work.stop, work.rng
     step_limit = p.step_limit
-    w, dl, qv, fdir = buf
+    w, dl, qv, fdir, cand, coords = buf
     pfaco = p.mode == MODE_PFACO
     findex, fforce = field
     sparse = findex.size == mask.size          # else no cell has a repulsive force
@@ -227,8 +257,6 @@ def walk(g, field, p, pher, work, start, goal, stamp, stack, mv, gcoords, buf):
     nm = deltas.size
     ndim = g.strides.size
     visited = work.visited
-    cand = np.empty(nm, dtype=np.int64)
-    coords = np.empty(ndim, dtype=np.int64)
     unravel(start, g.strides, coords)
     stack[0] = start
     mv[0] = -1
@@ -380,7 +408,8 @@ def remove_loops(g, stack, depth, where, out, n_out):
     (``where`` gets ``-1 - k`` at the k-th node of the stack: the walks' ``visited``,
     whose stamps are positive). Returns (out, n_out, length [m]).
     """
-    nm = g.deltas.size
+    mask, deltas, costs = g.mask, g.deltas, g.costs
+    nm = deltas.size
     for k in range(depth):
         where[stack[k]] = -1 - k
     i = 0
@@ -391,19 +420,18 @@ def remove_loops(g, stack, depth, where, out, n_out):
     n_out += 1
     while i < depth - 1:
         cur = stack[i]
-        bits = g.mask[cur]
-        nxt = i + 1
+        bits = mask[cur]
+        nxt = i
         step_cost = 0.0
         for m in range(nm):
             if (bits >> m) & 1:
-                j = cur + g.deltas[m]
+                j = cur + deltas[m]
                 q = -1 - where[j]
+                # q >= i + 1 takes the walk's own next cell too (an allowed move, as
+                # the ant made it), so the jump's move and its cost come with it.
                 if q > nxt and q < depth and stack[q] == j:
                     nxt = q
-        for m in range(nm):
-            if cur + g.deltas[m] == stack[nxt]:
-                step_cost = g.costs[m]
-                break
+                    step_cost = costs[m]
         length += step_cost
         i = nxt
         out[n_out] = stack[i]
@@ -447,7 +475,8 @@ def walk_ants(g, field, p, pher, work, start, goal, stamp):
     # search of a large map can stack tens of millions of cells.
     mv = np.empty(1024, dtype=np.int8)
     buf = (np.empty(nm, dtype=np.float64), np.empty(nm, dtype=np.float64),
-           np.empty(nm, dtype=np.float64), np.zeros(ndim, dtype=np.float64))
+           np.empty(nm, dtype=np.float64), np.zeros(ndim, dtype=np.float64),
+           np.empty(nm, dtype=np.int64), np.empty(ndim, dtype=np.int64))
     gcoords = np.empty(ndim, dtype=np.int64)
     unravel(goal, g.strides, gcoords)
     ran = 0
@@ -490,6 +519,31 @@ def deposit(pher, nodes, amount, floor, tau_max, shrink):
 
 
 @numba.njit(cache=True, nogil=True)
+def deposit_except(pher, nodes, skip, amount, floor, tau_max, shrink):
+    """:func:`deposit` on the distinct ``nodes`` that are not in ``skip``, in ascending order.
+
+    The cells of ``numpy.setdiff1d(nodes, skip)`` (eq. 11's worst path without the
+    best path's cells), by a merge of the two sorted arrays.
+    """
+    a = np.sort(nodes)
+    b = np.sort(skip)
+    keep = np.empty(a.size, dtype=np.int64)
+    n = 0
+    j = 0
+    for i in range(a.size):
+        x = a[i]
+        if i > 0 and x == a[i - 1]:
+            continue
+        while j < b.size and b[j] < x:
+            j += 1
+        if j < b.size and b[j] == x:
+            continue
+        keep[n] = x
+        n += 1
+    deposit(pher, keep[:n], amount, floor, tau_max, shrink)
+
+
+@numba.njit(cache=True, nogil=True)
 def clamp(pher, nodes, lo, hi):
     """Clip τ on ``nodes`` to [lo, hi]."""
     tau, scale = pher
@@ -511,61 +565,57 @@ def _move_index(v, ndim):
 
 
 @numba.njit(cache=True, nogil=True)
-def line_moves(g, a, b, out):
-    """Grid line from ``a`` to ``b`` (flat indices): store its moves in ``out``.
-
-    The line takes ``max_k |b_k - a_k|`` steps, each the rounded straight-line
-    increment, and is checked move by move against the allowed-move masks.
-    Returns (number of moves, cost [m]), or (-1, inf) if a move is not allowed.
-    """
-    strides = g.strides
-    ndim = strides.size
-    ca = np.empty(ndim, dtype=np.int64)
-    cb = np.empty(ndim, dtype=np.int64)
-    unravel(a, strides, ca)
-    unravel(b, strides, cb)
-    n = 0
-    for k in range(ndim):
-        n = max(n, abs(cb[k] - ca[k]))
-    prev = ca.copy()
-    cur_flat = a
-    cost = 0.0
-    v = np.empty(ndim, dtype=np.int64)
-    for t in range(1, n + 1):
-        for k in range(ndim):
-            nxt = ca[k] + int(np.floor((cb[k] - ca[k]) * t / n + 0.5))
-            v[k] = nxt - prev[k]
-            prev[k] = nxt
-        m = _move_index(v, ndim)
-        if not (g.mask[cur_flat] >> m) & 1:
-            return -1, np.inf
-        out[t - 1] = m
-        cost += g.costs[m]
-        delta = 0
-        for k in range(ndim):
-            delta += v[k] * strides[k]
-        cur_flat += delta
-    return n, cost
+def _line_cell(ca, cb, n, t, out):
+    """Write cell ``t`` of the ``n``-step grid line from ``ca`` to ``cb`` into ``out``."""
+    for k in range(ca.size):
+        out[k] = ca[k] + int(np.floor((cb[k] - ca[k]) * t / n + 0.5))
 
 
 @numba.njit(cache=True, nogil=True)
-def _octile(ca, cb, res):
-    """Length [m] of the shortest move path from cell ``ca`` to ``cb``: a bound on any line.
+def line_moves(g, a, ca, cb, out, step):
+    """Grid line from flat index ``a`` at cell ``ca`` to cell ``cb``: store its moves in ``out``.
 
-    With the axis distances sorted a >= b >= c: (a - b) + √2 (b - c) + √3 c cells.
+    The line takes ``n = max_k |cb_k - ca_k|`` steps; cell t is ``ca`` plus the
+    rounded straight-line increment t/n of the way (:func:`_line_cell`). Each
+    move is checked against the allowed-move masks: first the first move and
+    every (n // 8)-th after it (a blocked line mostly leaves its cell into an
+    obstacle or crosses one many moves thick, and the local search tries thousands
+    of lines per path), then all of them in order, summing the cost. ``step`` is
+    (2, ndim) int64 scratch. Returns (number of moves, cost [m]), or (-1, inf) if
+    a move is not allowed.
     """
-    a = 0
-    b = 0
-    c = 0
-    for k in range(ca.size):
-        d = abs(cb[k] - ca[k])
-        if d > a:
-            a, b, c = d, a, b
-        elif d > b:
-            b, c = d, b
-        elif d > c:
-            c = d
-    return res * ((a - b) + np.sqrt(2.0) * (b - c) + np.sqrt(3.0) * c)
+    mask, costs, strides = g.mask, g.costs, g.strides
+    ndim = strides.size
+    prev, cur = step[0], step[1]
+    n = 0
+    for k in range(ndim):
+        n = max(n, abs(cb[k] - ca[k]))
+    stride = n // 8
+    for t in range(1, n + 1, stride if stride > 1 else n + 1):
+        _line_cell(ca, cb, n, t - 1, prev)
+        _line_cell(ca, cb, n, t, cur)
+        flat = a
+        for k in range(ndim):
+            flat += (prev[k] - ca[k]) * strides[k]
+            cur[k] -= prev[k]
+        if not (mask[flat] >> _move_index(cur, ndim)) & 1:
+            return -1, np.inf
+    for k in range(ndim):
+        prev[k] = ca[k]
+    flat = a
+    cost = 0.0
+    for t in range(1, n + 1):
+        _line_cell(ca, cb, n, t, cur)
+        for k in range(ndim):
+            cur[k], prev[k] = cur[k] - prev[k], cur[k]     # the move, the new cell
+        m = _move_index(cur, ndim)
+        if not (mask[flat] >> m) & 1:
+            return -1, np.inf
+        out[t - 1] = m
+        cost += costs[m]
+        for k in range(ndim):
+            flat += cur[k] * strides[k]
+    return n, cost
 
 
 @numba.njit(cache=True, nogil=True)
@@ -592,6 +642,7 @@ def straighten(g, path, window, stop):
     out = np.empty(n * 2 + 8, dtype=np.int64)
     ndim = g.strides.size
     coords = np.empty((n, ndim), dtype=np.int64)
+    step = np.empty((2, ndim), dtype=np.int64)
     for i in range(n):
         unravel(path[i], g.strides, coords[i])
     n_out = 1
@@ -606,11 +657,14 @@ def straighten(g, path, window, stop):
             window = 0                       # stopped: copy the rest unchanged
         for k in range(min(n - 1, i + window), i + 1, -1):
             old = prefix[k] - prefix[i]
-            # No line is shorter than the octile distance: skip those that cannot win
-            # (the 1e-6 m keeps float rounding from skipping one that would).
-            if _octile(coords[i], coords[k], g.res) > old - 1e-9 + 1e-6:
+            # No line is shorter than the octile distance: skip those that cannot win,
+            # among them every stretch of the path that is already octile-short (in 2D
+            # a line costs exactly the octile distance). A line's cost is a sum of at
+            # most `window` float costs, exact to (window + 3) ulp of it: 1e-12 of the
+            # length is far above that, so no line that would win is skipped.
+            if g.res * octile(coords[i], coords[k]) > old - 1e-9 + 1e-12 * old:
                 continue
-            cnt, c = line_moves(g, path[i], path[k], buf)
+            cnt, c = line_moves(g, path[i], coords[i], coords[k], buf, step)
             if cnt > 0 and c < old - 1e-9:
                 jump = k
                 jump_cost = c

@@ -1,7 +1,7 @@
 """Optimal reference planner: A* on the same move graph as the colony.
 
 Same moves, costs and corner rule as :mod:`pfaco_ros.core.graph`, with the
-n-dimensional octile distance as an admissible, consistent heuristic. It is the
+octile distance (:func:`_kernels.octile`) as an admissible, consistent heuristic. It is the
 baseline of every benchmark and the oracle of the tests.
 """
 
@@ -12,29 +12,10 @@ from typing import Callable, Optional
 import numba
 import numpy as np
 
-from ._kernels import unravel
+from ._kernels import octile, unravel
 from .errors import NoPathError, PlanningCancelledError, PlanningTimeoutError
 from .graph import GridGraph
 from .stopping import StopFlag
-
-_SQRT = np.sqrt(np.arange(4, dtype=np.float64))
-
-
-@numba.njit(cache=True, nogil=True)
-def octile(a, b, sqrt_table):
-    """N-dimensional octile distance between integer coordinates ``a`` and ``b`` [cells]."""
-    n = a.size
-    d = np.empty(n, dtype=np.float64)
-    for k in range(n):
-        d[k] = abs(a[k] - b[k])
-    d.sort()
-    h = 0.0
-    prev = 0.0
-    # d ascending: the smallest span is moved along all n axes, and so on.
-    for k in range(n):
-        h += (d[k] - prev) * sqrt_table[n - k]
-        prev = d[k]
-    return h
 
 
 @numba.njit(cache=True, nogil=True)
@@ -82,7 +63,7 @@ def _heap_pop(hf, hn, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
+def _astar(mask, deltas, costs, strides, start, goal, res, stop):
     n = mask.size
     g = np.full(n, np.inf)
     # The move into each cell (int8: 26 moves at most), not its parent's index:
@@ -97,7 +78,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     unravel(goal, strides, gc)
     g[start] = 0.0
     unravel(start, strides, cc)
-    hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
+    hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc) * res, start)
     expanded = 0
     nm = deltas.size
     if stop[0]:
@@ -125,7 +106,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
                 g[nb] = ng
                 parent[nb] = m
                 unravel(nb, strides, cc)
-                hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
+                hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc) * res, nb)
     if not closed[goal]:
         return np.empty(0, dtype=np.int64), np.inf, expanded
     count = 1
@@ -166,7 +147,7 @@ def astar(graph: GridGraph, start: int, goal: int, *,
     with StopFlag(cancel, time_budget) as stop:
         path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
                                         np.int64(start), np.int64(goal),
-                                        float(graph.world.resolution), _SQRT, stop.flag)
+                                        float(graph.world.resolution), stop.flag)
     if stop.reason == 'cancel' and path.size == 0:
         raise PlanningCancelledError(f'A* cancelled after {expanded} cells')
     if stop.reason == 'timeout' and path.size == 0:

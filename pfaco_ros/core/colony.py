@@ -414,9 +414,9 @@ class Colony:
         # ... and weaken the iteration's worst path, eq. (11): −ε·L_worst/L_best.
         w = int(np.argmax(np.where(arrived, lengths, -np.inf)))
         if lengths[w] > l_best + 1e-12:
-            worst_nodes = np.setdiff1d(paths[w], best_nodes)
-            kn.deposit(self._pheromone(), worst_nodes, -s.worst_penalty * lengths[w] / l_best,
-                       s.tau_min, s.tau_max, s.tau_shrink)
+            kn.deposit_except(self._pheromone(), paths[w], best_nodes,
+                              -s.worst_penalty * lengths[w] / l_best, s.tau_min, s.tau_max,
+                              s.tau_shrink)
 
     def _adapt_rho(self, it: int) -> None:
         """Eq. (11b): ρ ← max(γρ, ρ_min), and back to the initial ρ at iteration R."""
