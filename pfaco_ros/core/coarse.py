@@ -140,15 +140,25 @@ def route_tube(route: np.ndarray, f: int, lo: np.ndarray, shape: tuple,
     """Return the cells (bool, ``shape``) of a crop at ``lo`` within ``width`` blocks of a route.
 
     ``route`` holds coarse cells (N, ndim) of blocks of ``f`` cells; ``width`` 0 gives
-    the route's own blocks.
+    the route's own blocks. A cell is in the tube when its block is within ``width``
+    blocks (L∞) of a route block: the route is marked on the blocks that meet the
+    crop (and ``width`` more on every side), dilated, and read back per cell.
     """
-    tube = np.zeros(shape, dtype=bool)
-    top = np.asarray(shape)
-    for c in route:
-        a = np.clip((c - width) * f - lo, 0, top)
-        b = np.clip((c + width + 1) * f - lo, 0, top)
-        tube[tuple(slice(i, j) for i, j in zip(a, b))] = True
-    return tube
+    lo = np.asarray(lo, dtype=np.int64)
+    first = lo // f - width                           # blocks that can reach the crop
+    last = (lo + np.asarray(shape) - 1) // f + width
+    nd = len(shape)
+    route = np.asarray(route, dtype=np.int64).reshape(-1, nd)
+    near = route[np.all((route >= first) & (route <= last), axis=1)]
+    marks = np.zeros(tuple(last - first + 1), dtype=bool)
+    marks[tuple((near - first).T)] = True
+    if width > 0:
+        marks = ndimage.binary_dilation(marks, np.ones((2 * width + 1,) * nd, bool))
+    cells = np.broadcast_to(marks.reshape([k for n in marks.shape for k in (n, 1)]),
+                            [k for n in marks.shape for k in (n, f)])
+    cells = cells.reshape([n * f for n in marks.shape])      # each block as f^ndim cells
+    return cells[tuple(slice(o - b * f, o - b * f + n)
+                       for n, o, b in zip(shape, lo, first))].copy()
 
 
 def joined(world: World, a: tuple, b: tuple) -> bool:
