@@ -79,6 +79,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='also time plan_path through the installed node on the 2D maps '
                         '(world_file:=the map, robot_radius:=0.2; needs `make build` and '
                         'install/setup.bash sourced)')
+    p.add_argument('--domain', type=int, default=None,
+                   help='ROS_DOMAIN_ID of the --node runs (default 200 + pid %% 30)')
     args = tb.output_targets(p.parse_args(argv))
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
@@ -238,7 +240,7 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
     return out
 
 
-def node_pairs(yaml_path: str, pairs, seed: int) -> list:
+def node_pairs(yaml_path: str, pairs, seed: int, domain=None) -> list:
     """Time ``plan_path`` through the installed node (defaults, robot_radius 0.2 m).
 
     Wall time from the call to the response, per pair; the node plans with its
@@ -248,7 +250,7 @@ def node_pairs(yaml_path: str, pairs, seed: int) -> list:
     from rclpy.context import Context
     import soak
 
-    domain = 200 + os.getpid() % 30
+    domain = 200 + os.getpid() % 30 if domain is None else domain
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     node = soak.NodeProcess(soak.node_executable(None), [
@@ -376,7 +378,7 @@ def main(argv=None) -> int:
                 pairs = free_pairs(planner, free, n, dist, rng)
             records = run_pairs(planner, pairs, args.presets, args.seed)
             if args.node and kind == '2d':
-                records['node default'] = node_pairs(yaml_path, pairs, args.seed)
+                records['node default'] = node_pairs(yaml_path, pairs, args.seed, args.domain)
             tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
                         f'{len(pairs)} pairs > {dist:.2f} m apart')
         print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
