@@ -59,6 +59,30 @@ def test_sparse_field_equals_the_dense_one(shape, density, rho0, slab):
     assert_array_equal(field.force[field.index], dense)
 
 
+@pytest.mark.parametrize('shape,rho0,slab', [((23, 17, 9), 1.3, 10 ** 6), ((41, 29), 2.2, 60),
+                                             ((90, 70), 1.2, 10 ** 6)])
+def test_field_at_wanted_cells_only_equals_the_dense_one_there(shape, rho0, slab):
+    # A corridor's field (keep: its free cells) is cut into boxes around them.
+    world = random_world(shape, 0.05, seed=len(shape))
+    dense = dense_padded(world, 2.0, rho0)
+    keep = np.zeros(shape, dtype=bool)
+    keep[tuple(slice(n // 3, n // 3 + 4) for n in shape)] = True     # a block ...
+    keep[(shape[0] // 2,) + tuple(slice(None) for _ in shape[1:])] = True   # ... and a slice
+    keep &= ~world.occupied
+    flat, force = sparse_repulsion(world, eta_rep=2.0, repulsion_range=rho0, pad=1,
+                                   slab_cells=slab, keep=keep)
+    wanted = np.zeros(tuple(n + 2 for n in shape), dtype=bool)
+    wanted[tuple(slice(1, -1) for _ in shape)] = keep
+    wanted = wanted.reshape(-1)
+    assert flat.size > 0 and wanted[flat].all()
+    rebuilt = np.zeros_like(dense)
+    rebuilt[flat] = force
+    assert_array_equal(rebuilt[wanted], dense[wanted])
+    # No unwanted cell, nor many more than the force's non-zero ones (a few on a ridge
+    # of the distance have a zero gradient but a force magnitude).
+    assert flat.size <= np.count_nonzero(np.any(dense[wanted] != 0, axis=1)) + flat.size // 10
+
+
 def test_no_field_where_rho0_is_shorter_than_a_cell():
     world = random_world((12, 12, 12), 0.1, seed=1, res=1.0)
     assert not np.any(dense_padded(world, 2.0, 0.8))         # free cells are >= 1 m away

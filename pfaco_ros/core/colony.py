@@ -86,15 +86,18 @@ def no_repulsion(ndim: int) -> kn.Repulsion:
 
 
 def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float,
-                     world=None) -> kn.Repulsion:
+                     world=None, free_only: bool = False) -> kn.Repulsion:
     """F_rep of eq. (6) at the padded flat indices where it is not zero, for the kernels.
 
     ``world`` (default the graph's) gives the obstacles; it must have the graph's shape.
     The values are :func:`potential.repulsion_vectors`' (float32), kept only within
-    ρ0 of an obstacle (:func:`potential.sparse_repulsion`).
+    ρ0 of an obstacle (:func:`potential.sparse_repulsion`), and with ``free_only``
+    only at the graph's free cells (the only cells an ant reads its force at; a
+    corridor's are a tenth of its crop, whose field then costs a fraction).
     """
     flat, force = sparse_repulsion(world if world is not None else graph.world,
-                                   eta_rep=eta_rep, repulsion_range=repulsion_range, pad=1)
+                                   eta_rep=eta_rep, repulsion_range=repulsion_range, pad=1,
+                                   keep=~graph.world.occupied if free_only else None)
     if flat.size == 0:
         return no_repulsion(graph.ndim)
     if flat.size + 1 >= 2 ** 31:

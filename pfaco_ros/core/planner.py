@@ -342,7 +342,8 @@ class Planner:
         field = None
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
-                                     repulsion_range=settings.repulsion_range, world=obstacles)
+                                     repulsion_range=settings.repulsion_range, world=obstacles,
+                                     free_only=True)
         fine = _remaining(settings, t0, iterations=settings.refine_iterations)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from scipy import ndimage
@@ -98,7 +98,8 @@ SLAB_CELLS = 2 ** 21
 
 
 def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pad: int = 0,
-                     slab_cells: int = SLAB_CELLS) -> Tuple[np.ndarray, np.ndarray]:
+                     slab_cells: int = SLAB_CELLS, keep: Optional[np.ndarray] = None
+                     ) -> Tuple[np.ndarray, np.ndarray]:
     """F_rep of :func:`repulsion_vectors` only where it is not zero (not in the paper).
 
     F_rep vanishes beyond ρ0 of the obstacles, so only the cells within ρ0 are
@@ -117,6 +118,11 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
         (the move graph's padding is 1).
     slab_cells : int
         About this many cells per slab (its inner part) [cells].
+    keep : ndarray of bool, shape world.shape, optional
+        Only these cells' forces are wanted (a corridor's free cells: its ants
+        stand nowhere else). Slabs of at most 4 halos then hold no other cell,
+        and each is cut along the other axes to its wanted cells' box grown by
+        the halo: the same values at those cells, from a fraction of the grid.
 
     Returns
     -------
@@ -132,12 +138,22 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
     halo = int(np.ceil(repulsion_range / res)) + 2
     per_slice = max(math.prod(shape[1:]), 1)
     thick = max(1, slab_cells // per_slice)
+    if keep is not None:
+        thick = min(thick, 4 * halo)
     padded = tuple(n + 2 * pad for n in shape)
     flats, forces = [], []
     for c0 in range(0, shape[0], thick):
         c1 = min(c0 + thick, shape[0])
         lo, hi = max(c0 - halo, 0), min(c1 + halo, shape[0])
-        occ = world.occupied[lo:hi]
+        box = (slice(lo, hi),)
+        if keep is not None:
+            wanted = np.argwhere(keep[c0:c1])
+            if wanted.size == 0:
+                continue
+            box += tuple(slice(max(int(a) - halo, 0), min(int(b) + 1 + halo, n))
+                         for a, b, n in zip(wanted.min(axis=0)[1:], wanted.max(axis=0)[1:],
+                                            shape[1:]))
+        occ = world.occupied[box]
         if not occ.any():
             continue                       # no obstacle within the halo: no force
         rho = ndimage.distance_transform_edt(~occ, sampling=res).astype(np.float32)
@@ -145,6 +161,8 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
         mag[occ] = 0.0
         inner = slice(c0 - lo, c1 - lo)
         nz = mag[inner] != 0.0
+        if keep is not None:
+            nz &= keep[(slice(c0, c1),) + box[1:]]
         if not nz.any():
             continue
         force = np.zeros((int(np.count_nonzero(nz)), ndim), dtype=np.float32)
@@ -153,7 +171,8 @@ def sparse_repulsion(world: World, *, eta_rep: float, repulsion_range: float, pa
             if shape[axis] > 1:
                 force[:, axis] = m * np.gradient(rho, res, axis=axis)[inner][nz]
         idx = [i.astype(np.int64) + pad for i in np.nonzero(nz)]
-        idx[0] += c0
+        for axis, cut in enumerate(box):
+            idx[axis] += c0 if axis == 0 else cut.start
         flats.append(np.ravel_multi_index(tuple(idx), padded))
         forces.append(force)
     if not flats:
