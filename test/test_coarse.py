@@ -95,3 +95,24 @@ def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
     assert r.warm.pheromone.shape == p.graph.mask.shape
     assert p.graph.is_valid_path(r.warm.best_path)
     assert r.warm.pheromone.max() > 1.0                  # the corridor's τ, in its place
+
+
+def test_coarse_to_fine_colonies_share_one_watchdog(monkeypatch):
+    """The restarts and the refinement poll one stop flag (one thread start per plan)."""
+    from pfaco_ros.core import stopping
+
+    raw = np.zeros((120, 80), dtype=bool)
+    raw[60, :] = True
+    raw[60, 36:45] = False
+    p = Planner(_world(raw))
+    watchdogs = []
+    enter = stopping.StopFlag.__enter__
+
+    def counted(self):
+        watchdogs.append(self)
+        return enter(self)
+    monkeypatch.setattr(stopping.StopFlag, '__enter__', counted)
+    r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0, settings=Settings(), time_budget=30.0,
+               cancel=lambda: False)
+    assert r.iterations == Settings().iterations + Settings().refine_iterations
+    assert len(watchdogs) == 1 and r.stopped_by is None

@@ -14,6 +14,7 @@ step limit allows; see docs/algorithm.md.
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 import threading
 import time
 from typing import Callable, NamedTuple, Optional
@@ -431,18 +432,23 @@ class Colony:
 
     def run(self, *, cancel: Optional[Callable[[], bool]] = None,
             callback: Optional[Callable[[IterationStats], None]] = None,
-            first: Optional[Callable[[np.ndarray, float], None]] = None):
+            first: Optional[Callable[[np.ndarray, float], None]] = None,
+            stop: Optional[StopFlag] = None):
         """Run up to ``settings.iterations`` iterations.
 
         ``cancel`` is polled every iteration (and, while an iteration runs, every
         few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
         run the same way. ``first`` is handed the first path as soon as an ant finds
-        it (see :meth:`iterate`). Returns 'cancel', 'timeout' or None (completed), also
-        kept as ``stopped_by``.
+        it (see :meth:`iterate`). ``stop``, an open :class:`StopFlag` shared by runs
+        one after the other (a coarse-to-fine plan's colonies: one watchdog thread,
+        whose start can wait for a CPU on a busy machine, instead of one per run),
+        replaces ``cancel`` and the budget. Returns 'cancel', 'timeout' or None
+        (completed), also kept as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
-        with StopFlag(cancel, s.time_budget) as stop:
+        own = StopFlag(cancel, s.time_budget) if stop is None else nullcontext(stop)
+        with own as stop:
             for _ in range(s.iterations):
                 if stop.check():
                     break

@@ -28,6 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
+from .stopping import StopFlag
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -302,6 +303,15 @@ class Planner:
         f = coarse.block_factor(self.world, settings.coarse_cell, span)
         if f < 2:
             return None
+        # One watchdog for every colony of the plan: its deadline is theirs (each run's
+        # budget is what is left of this one).
+        with StopFlag(cancel, settings.time_budget) as stop:
+            return self._route_and_refine(s_cell, g_cell, f, settings, seed, cancel, callback,
+                                          stop)
+
+    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings,
+                          seed, cancel, callback, stop: StopFlag) -> Optional[Colony]:
+        """:meth:`_coarse_to_fine` on blocks of ``f`` cells, its colonies stopped by ``stop``."""
         t0 = time.perf_counter()
         with self._repulsion_lock:
             if f not in self._coarse:
@@ -323,7 +333,7 @@ class Planner:
             settings = _remaining(settings, t0)
             t0 = time.perf_counter()
         route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
-                                             fields.get(key), cancel, callback)
+                                             fields.get(key), stop, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
@@ -364,8 +374,11 @@ class Planner:
 
         def renumbered(h):
             return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
+        # Out of time already: the refinement still gets its own last millisecond, as
+        # every run of a plan gets at least that (_remaining).
         colony.run(cancel=cancel, callback=None if callback is None else
-                   (lambda h: callback(renumbered(h))))
+                   (lambda h: callback(renumbered(h))),
+                   stop=None if stop.reason == 'timeout' else stop)
         colony.stopped_by = colony.stopped_by or stopped
         colony.history = route.history + [renumbered(h) for h in colony.history]
         colony.ant_steps += route.ant_steps
@@ -383,7 +396,7 @@ class Planner:
 
     @staticmethod
     def _coarse_routes(cg: GridGraph, start: int, goal: int, settings: Settings, rng,
-                       field, cancel, callback) -> tuple:
+                       field, stop: StopFlag, callback) -> tuple:
         """Run ``settings.coarse_restarts`` independent colonies on the blocks, in turn.
 
         They share ``settings.iterations`` (a colony's best path stops improving after
@@ -406,7 +419,7 @@ class Planner:
             colony = Colony(cg, start, goal, _remaining(settings, t0, iterations=share),
                             seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
             colony.keep_routes = True
-            stopped = colony.run(cancel=cancel, callback=None if callback is None else
+            stopped = colony.run(stop=stop, callback=None if callback is None else
                                  (lambda h, f=renumbered: callback(f(h))))
             history += [renumbered(h) for h in colony.history]
             steps += colony.ant_steps
