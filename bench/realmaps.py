@@ -244,7 +244,9 @@ def node_pairs(yaml_path: str, pairs, seed: int, domain=None) -> list:
     """Time ``plan_path`` through the installed node (defaults, robot_radius 0.2 m).
 
     Wall time from the call to the response, per pair; the node plans with its
-    default parameters (PFACO default preset, smoothing on, budget 10 s).
+    default parameters (PFACO default preset, smoothing on, budget 10 s). ``domain``
+    is the ROS_DOMAIN_ID (default 200 + pid % 30). A pair without a plan counts as
+    cut short, with the node's diagnostics errors printed.
     """
     import rclpy
     from rclpy.context import Context
@@ -263,18 +265,34 @@ def node_pairs(yaml_path: str, pairs, seed: int, domain=None) -> list:
     try:
         if not client.client.wait_for_service(timeout_sec=60.0):
             raise SystemExit('plan_path did not appear within 60 s')
-        client.call(pairs[0][0], pairs[0][1], 60.0)               # the world is prepared
+        # The world is loaded and prepared once a first plan succeeds: until then the
+        # node answers at once with no plan (NoMapError), which is not a plan's time.
+        deadline = time.monotonic() + 60.0
+        while not _planned(client.call(pairs[0][0], pairs[0][1], 60.0)):
+            if time.monotonic() > deadline:
+                raise SystemExit(f'the node planned nothing on {yaml_path} within 60 s: '
+                                 f'{client.errors[-3:]}')
+            time.sleep(0.2)
         for a, b in pairs:
+            seen = len(client.errors)
             t0 = time.perf_counter()
             path = client.call(a, b, 60.0)
             dt = time.perf_counter() - t0
-            ok = path is not None and len(path) > 1
-            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=None))
+            ok = _planned(path)
+            why = None if ok else ('; '.join(client.errors[seen:]) or 'no plan')
+            if why:
+                print(f'node: no plan {a.tolist()} -> {b.tolist()}: {why}', file=sys.stderr)
+            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=why))
     finally:
         client.close()
         rclpy.shutdown(context=ctx)
         node.stop()
     return out
+
+
+def _planned(path) -> bool:
+    """Return True if ``plan_path`` answered with a plan (None: no answer in time)."""
+    return path is not None and len(path) > 1
 
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:
