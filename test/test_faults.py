@@ -131,7 +131,10 @@ def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
         assert not checkers[other].path_free(pts[:, :2]), 'so not planned in the other one'
         plan_id = int(status['plan_id'])
         iterations = sorted(s.iteration for pid, s in h.peer.samples if pid == plan_id)
-        assert iterations == list(range(1, len(iterations) + 1)), 'one fresh run'
+        # One fresh run: numbered from 1, no number twice (a second run would repeat
+        # them). Gaps may occur: at thousands of iterations a second the convergence
+        # topic's reliable history (depth 100) can overrun a busy subscriber.
+        assert iterations[0] == 1 and len(set(iterations)) == len(iterations), 'one fresh run'
 
     def run_ids():
         return {pid for pid, _ in h.peer.samples}
