@@ -9,8 +9,12 @@ iterations, smoothing on) on paper_city, streams the paper_city boxes on
 moves between two places: other obstacles, same cells) or ``none``. Prints the
 latency of every call (request sent -> answer received) as median / p90 / p99 / max,
 how many answers were empty, and the load average at the start and end of each run.
-``--planner-threads`` sets the node's ``planner_threads`` (default: the node's, the
-usable cores).
+A second table says where the calls' time goes, from each call's plan status on
+``/diagnostics`` (matched by the goal stamp): the queue wait (the node took the request
+-> its answered run started), the answered run's planning time, the rest (earlier runs
+of a rerun, the check on the newest world, DDS), the worlds published while the call
+was open and the reruns. ``--planner-threads`` sets the node's ``planner_threads``
+(default: the node's, the usable cores).
 
 Usage (after ``make build``; loopback DDS only)::
 
@@ -22,17 +26,19 @@ Usage (after ``make build``; loopback DDS only)::
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import os
 import sys
 import threading
 import time
-from typing import List, Optional
+from typing import Dict, List, Optional
 
 from _machine import command_line
 from _planning import PAPER_WORLD
 from _tables import bench_parser, Table
 import numpy as np
-from soak import Client, cpu_seconds, node_executable, start_session
+from soak import Client, cpu_seconds, DIAGNOSTICS_DEPTH, node_executable, start_session
+from storm_timeline import seconds
 
 
 def paper_markers(world, extra: Optional[tuple]):
@@ -58,12 +64,26 @@ def paper_markers(world, extra: Optional[tuple]):
 OFF_ROUTE = [((9.0, -5.5, 5.0), (9.5, -5.0, 5.5)), ((9.0, 19.0, 5.0), (9.5, 19.5, 5.5))]
 
 
-def run(args, stream: str, exe: str, world) -> tuple:
-    """Run one node and one load; return (latencies, wall time, node CPU time) [s].
+@dataclass
+class Call:
+    """One plan_path call as the bench saw it, and its plan status."""
 
-    A call without an answer has latency inf.
-    """
+    stamp: str
+    """The request's goal stamp (``sec.nanosec``): the key of its plan status."""
+    sent: float
+    """Wall time [s] (``time.time``) the request was sent."""
+    latency: float
+    """Request sent -> answer received [s]; inf without an answer."""
+    worlds: int = 0
+    """Worlds published on the stream while the call was open."""
+    status: Dict[str, str] = field(default_factory=dict)
+    """The key-values of its plan status (empty if it never arrived)."""
+
+
+def run(args, stream: str, exe: str, world) -> tuple:
+    """Run one node and one load; return (calls, wall time, node CPU time) [s]."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from visualization_msgs.msg import MarkerArray
     node_args = ['--ros-args', '--params-file', args.params, '-p', f'world_file:={PAPER_WORLD}']
     if args.planner_threads is not None:
@@ -72,10 +92,22 @@ def run(args, stream: str, exe: str, world) -> tuple:
         node_args += ['-p', param]
     node, ctx, client = start_session(exe, node_args, Client)
     markers_pub = client.node.create_publisher(MarkerArray, '/obstacle_markers', 10)
-    latencies: List[float] = []
+    calls: List[Call] = []
+    published: List[float] = []            # wall time of each world on the stream
+    statuses: Dict[str, Dict[str, str]] = {}
     empty = [0]
     lock = threading.Lock()
     halt = threading.Event()
+
+    def on_diagnostics(msg) -> None:
+        for s in msg.status:
+            if s.name.endswith(': plan'):
+                values = {kv.key: kv.value for kv in s.values}
+                if values.get('source') == 'service':
+                    with lock:
+                        statuses[values.get('goal_stamp', '')] = values
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics,
+                                    DIAGNOSTICS_DEPTH)
     try:
         assert client.client.wait_for_service(timeout_sec=30.0), 'no plan_path'
         client.call(world.start, world.goal, 120.0)       # compile / load the kernels
@@ -85,15 +117,18 @@ def run(args, stream: str, exe: str, world) -> tuple:
             while not halt.wait(1.0 / args.rate):
                 extra = OFF_ROUTE[k % 2] if stream == 'changing' else None
                 markers_pub.publish(paper_markers(world, extra))
+                with lock:
+                    published.append(time.time())
                 k += 1
 
         def caller():
             for _ in range(args.calls):
-                t0 = time.perf_counter()
-                pts = client.call(world.start, world.goal, 60.0)
+                stamps: List[str] = []
+                sent, t0 = time.time(), time.perf_counter()
+                pts = client.call(world.start, world.goal, 60.0, stamps)
                 with lock:
-                    latencies.append(time.perf_counter() - t0 if pts is not None
-                                     else float('inf'))
+                    calls.append(Call(stamps[0], sent, time.perf_counter() - t0
+                                      if pts is not None else float('inf')))
                     empty[0] += pts is None or len(pts) == 0
 
         threads = [threading.Thread(target=caller) for _ in range(args.clients)]
@@ -107,13 +142,38 @@ def run(args, stream: str, exe: str, world) -> tuple:
         for t in threads:
             t.join()
         wall, cpu = time.perf_counter() - t0, cpu_seconds(node.pid) - cpu0
+        client.wait(lambda: all(c.stamp in statuses for c in calls), 5.0)
     finally:
         halt.set()
         client.close()
         rclpy.try_shutdown(context=ctx)
         node.stop()
-    print(f'  {stream}: {len(latencies)} calls, {empty[0]} empty', file=sys.stderr)
-    return latencies, wall, cpu
+    times = np.asarray(published)
+    for c in calls:
+        c.status = statuses.get(c.stamp, {})
+        c.worlds = int(np.count_nonzero((times >= c.sent) & (times <= c.sent + c.latency)))
+    print(f'  {stream}: {len(calls)} calls, {empty[0]} empty', file=sys.stderr)
+    return calls, wall, cpu
+
+
+def breakdown(stream: str, calls: List[Call], table: Table) -> None:
+    """Add where the calls' time went (median / p99 of each part) to ``table``."""
+    known = [c for c in calls if 'plan_started' in c.status and 'planning_time_s' in c.status]
+    if not known:
+        table.add(stream, 0, *['-'] * 6)
+        return
+    queue = np.array([seconds(c.status['plan_started']) - seconds(c.status['goal_received'])
+                      for c in known])
+    plan = np.array([float(c.status['planning_time_s']) for c in known])
+    rest = np.array([c.latency for c in known]) - queue - plan
+    worlds = np.array([c.worlds for c in known])
+    reruns = sum(int(c.status.get('world_reruns', 0)) for c in known)
+
+    def q(x):
+        return f'{np.median(x):.3f} / {np.quantile(x, 0.99):.3f}'
+    table.add(stream, len(known), q(queue), q(plan), q(rest),
+              f'{np.median(worlds):.0f} / {worlds.max()}', reruns,
+              sum('planned_world' in c.status for c in known))
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -138,10 +198,15 @@ def main(argv: Optional[List[str]] = None) -> int:
                    'calls/s', 'node CPU/call', 'load average at start / end'],
                   f'plan_path latency, {args.clients} clients x {args.calls} calls, '
                   f'obstacle_markers at {args.rate:g} Hz, paper_city')
+    parts = Table(['stream', 'calls', 'queue wait [s]', 'answered run [s]', 'rest [s]',
+                   'worlds during a call', 'reruns', 'answered on a newer world'],
+                  'where the time goes (median / p99; worlds: median / max): queue wait = '
+                  'request taken -> its answered run started; rest = latency - both')
     for stream in args.stream:
         load = os.getloadavg()[0]
-        lat, wall, cpu = run(args, stream, exe, world)
-        lat = np.asarray(lat)
+        calls, wall, cpu = run(args, stream, exe, world)
+        breakdown(stream, calls, parts)
+        lat = np.asarray([c.latency for c in calls])
         q = np.quantile(lat, [0.5, 0.9, 0.99]) if len(lat) else [np.nan] * 3
         # CPU per call (the stream's conversions included) does not depend on how
         # busy the machine is; latency does.
@@ -149,6 +214,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                   f'{len(lat) / wall:.1f}', f'{1000 * cpu / max(len(lat), 1):.0f} ms',
                   f'{load:.2f} / {os.getloadavg()[0]:.2f}')
     print(table.text())
+    print(parts.text())
     print(f'command: {command_line()}')
     return 0
 

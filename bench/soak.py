@@ -244,10 +244,16 @@ class Client:
                 self._cond.wait(min(left, 0.2))
         return True
 
-    def call(self, start, goal, timeout: float):
+    def call(self, start, goal, timeout: float, stamps: Optional[List[str]] = None):
+        """Call plan_path; return the path's points (None: no answer within ``timeout``).
+
+        ``stamps``, if given, gets the request's goal stamp as the node reports it.
+        """
         from nav_msgs.srv import GetPlan
         from pfaco_ros import conversions as conv
         stamp = self.node.get_clock().now().to_msg()
+        if stamps is not None:
+            stamps.append(conv.format_stamp(stamp))
         req = GetPlan.Request(start=conv.point_to_pose(start, 'map', stamp),
                               goal=conv.point_to_pose(goal, 'map', stamp))
         future = self.client.call_async(req)

@@ -303,7 +303,8 @@ class PlannerNode(ManagedPlanner):
         goal = request.goal.pose.position
         track = self._config.flight.track_service_goals
         job = self._scheduler.submit_call(
-            Request(request.goal, request.start, float(request.tolerance)),
+            Request(request.goal, request.start, float(request.tolerance),
+                    conv.format_stamp(self._out.now())),
             point=[goal.x, goal.y, goal.z] if track else None,
             reach=self._scheduler.reach(self._config.goal_tolerance))
         if job.goal:

@@ -31,8 +31,8 @@ from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, failure_text, job_values, plan_text, resolve_endpoints,
-                          verdict_error)
+from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, plan_text,
+                          resolve_endpoints, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
 from .core.warmup import warm_up
@@ -240,25 +240,44 @@ class PlanWorker:
 
     def _run(self, job: Job, state: Optional[WorldState],
              planner: Optional[Planner]) -> None:
-        """Run one job on the prepared world; answer it unless the scheduler reruns it."""
+        """Run one job on the prepared world; answer it unless the scheduler reruns it.
+
+        A service call planned on a world since replaced is checked against the newest
+        one and, if blocked there, planned again on it at once (``plan_checked``).
+        """
         cfg = self._node.config
-        values = self._job_values(job, cfg)
-        # With goal_stamp and goal_received: where a goal's time goes (bench/storm_timeline).
-        values['plan_started'] = conv.format_stamp(self._out.now())
-        result: Optional[PlanResult] = None
-        error: Optional[PlanningError] = None
-        goal_q = None
-        try:
+        values: Dict[str, object] = {}
+        orientation: list = []               # the goal's orientation, once checked
+
+        def attempt(state: Optional[WorldState], planner: Optional[Planner],
+                    budget: float) -> PlanResult:
+            values.clear()                   # each run's status values, the last one kept
+            values.update(self._job_values(job, cfg))
+            # With goal_stamp and goal_received: where a request's time goes
+            # (bench/storm_timeline, bench/service_load).
+            values['plan_started'] = conv.format_stamp(self._out.now())
+            orientation.clear()
             if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
                 raise refusal
             if planner is None or state is None:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
             values['world'] = state.key
-            goal_q = conv.check_pose(job.request.goal, map_frame=cfg.map_frame, what='goal')
-            result = self._plan(job, state, planner, cfg, values, goal_q)
-        except PlanningError as exc:
-            error = exc
+            orientation.append(conv.check_pose(job.request.goal, map_frame=cfg.map_frame,
+                                               what='goal'))
+            return self._plan(job, state, planner, cfg, values, orientation[0], budget)
+
+        def rerun(plan_id: int, newest: WorldState) -> None:
+            if self._out.ok():
+                self._out.log.info(f'plan {plan_id}: its path is blocked in world {newest.key}: '
+                                   f'planning again on it as plan {job.id}')
+
+        done = plan_checked(self._scheduler, job, state, planner, attempt,
+                            budget=cfg.max_planning_time, rerun=rerun)
+        result, error, state = done.result, done.error, done.planned
+        goal_q = orientation[0] if orientation else None
+        if done.reported is not done.planned:     # free in a newer world: reported for it
+            values['planned_world'], values['world'] = state.key, done.reported.key
         verdict = self._scheduler.settle(job)
         if verdict is Verdict.RERUN:
             if self._out.ok():
@@ -269,10 +288,11 @@ class PlanWorker:
             if result is not None and state is not None:
                 self._scheduler.keep_warm(job, result.warm, state.world)
             result, error = None, ended
-        self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q)
+        self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q,
+                     checked=done.reported)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object], goal_q) -> PlanResult:
+              values: Dict[str, object], goal_q, budget: float) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors."""
         start, goal = conv.request_points(job.request.goal, job.request.start,
                                           map_frame=cfg.map_frame, ndim=planner.world.ndim,
@@ -287,7 +307,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=job.cancelled, time_budget=cfg.max_planning_time,
+            cancel=job.cancelled, time_budget=budget,
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)
@@ -323,8 +343,12 @@ class PlanWorker:
 
     def _finish(self, job: Job, state: Optional[WorldState], *, values: Dict[str, object],
                 result: Optional[PlanResult] = None, error: Optional[PlanningError] = None,
-                goal_q=None) -> None:
-        """Answer a job: response or plan topic, markers, diagnostics and the log."""
+                goal_q=None, checked: Optional[WorldState] = None) -> None:
+        """Answer a job: response or plan topic, markers, diagnostics and the log.
+
+        ``state`` is the world the result was planned on, ``checked`` (default: the
+        same) the newest one its path was found free in.
+        """
         cfg = self._node.config
         stamp = self._out.now()
         path_msg = None
@@ -332,8 +356,8 @@ class PlanWorker:
         quiet = not self._out.ok()
         event = None
         if result is not None:
-            event = self._scheduler.take_plan(job, result.path, state.version, result.warm,
-                                              state.world)
+            event = self._scheduler.take_plan(job, result.path, (checked or state).version,
+                                              result.warm, state.world)
             if event is not None:
                 values['flight'] = event
             if cfg.anytime:

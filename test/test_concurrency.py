@@ -32,10 +32,13 @@ def test_two_threads_run_two_calls_at_once_each_with_its_own_cancel():
     assert goal.cancelled() and not a.cancelled() and not b.cancelled()
     assert s.settle(goal) is Verdict.PREEMPTED
     assert s.settle(a) is Verdict.FINISH and s.running_jobs == (b,)
-    # A world with other cells cancels every running plan for a rerun.
+    newer = s.next_task(timeout=0.0).job
+    # A world with other cells cancels each running flight job for a rerun; a call
+    # finishes (and is checked on the newest world).
     s.set_world(_world(width=5.0), WorldSource.MAP)
-    assert b.cancelled() and b.reason is CancelReason.WORLD
-    assert s.settle(b) is Verdict.RERUN
+    assert newer.cancelled() and newer.reason is CancelReason.WORLD and not b.cancelled()
+    assert s.settle(newer) is Verdict.RERUN
+    assert s.settle(b) is Verdict.FINISH
 
 
 def test_flight_jobs_run_one_at_a_time_so_plans_come_out_in_goal_order():

@@ -1,12 +1,16 @@
-"""A job's endpoints, status values, verdicts and anytime rate limit, without DDS."""
+"""A job's endpoints, status values, verdicts, anytime rate limit, newer worlds; no DDS."""
+
+import time
 
 import numpy as np
 from numpy.testing import assert_allclose
-from pfaco_ros.core.errors import GoalOccupiedError, InvalidPoseError, StartOccupiedError
+from pfaco_ros.core.errors import (GoalOccupiedError, InvalidPoseError, PlanningTimeoutError,
+                                   StartOccupiedError)
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.runner import (AnytimeGate, failure_text, format_point, job_values,
-                                   resolve_endpoints, verdict_error)
-from pfaco_ros.core.scheduler import Job, Source, Verdict
+                                   plan_checked, resolve_endpoints, verdict_error)
+from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, Verdict,
+                                      WorldSource)
 from pfaco_ros.core.world import World
 import pytest
 
@@ -87,3 +91,120 @@ def test_anytime_gate_names_a_repaired_path_as_such():
     assert gate.offer(path) is None, 'the repaired path counts against the period'
     now[0] = 0.6
     assert gate.offer(path)[1] == 'improvement'
+
+
+# ------------------------------------------- a call's answer and the newest world
+START, GOAL = np.array([0.5, 0.5]), np.array([9.5, 0.5])
+
+
+def _wall(width=10.0, gap_top=True, extra=()):
+    """Return the wall x in [4, 5) with its gap at the top (y > 3) or the bottom (y < 1)."""
+    wall = ([4.0, 0.0], [4.9, 2.9]) if gap_top else ([4.0, 1.1], [4.9, 4.0])
+    return World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[width, 4.0], resolution=1.0,
+                            boxes=[wall, *extra])
+
+
+class _Stream:
+    """Plans a call with A*; during its first run, a new world arrives and is prepared.
+
+    As the node's planner threads do: the scheduler hands out the run, ``attempt`` plans
+    on the world it is given, and the world stream (another thread in the node) sets and
+    prepares ``newest`` meanwhile.
+    """
+
+    def __init__(self, newest: World, **scheduler):
+        self.s = Scheduler(**scheduler)
+        self.s.set_world(WORLD, WorldSource.MAP)
+        task = self.s.next_task(timeout=0.0)
+        self.s.set_prepared(task.state, PLANNER)
+        self.call = self.s.submit_call('call')
+        self.waiting = self.s.submit_call('waiting')
+        self.task = self.s.next_task(timeout=0.0)
+        assert self.task.job is self.call
+        self.newest = newest
+        self.runs = []              # (world state, time budget [s]) of each run
+
+    def attempt(self, state, planner, budget):
+        self.runs.append((state, budget))
+        result = planner.plan(START, GOAL, planner='astar', time_budget=budget)
+        if len(self.runs) == 1:             # the stream: a newer world, prepared
+            new = self.s.set_world(self.newest, WorldSource.MAP)
+            self.s.set_prepared(new, Planner(self.newest))
+        return result
+
+    def answer(self, budget=10.0, attempt=None):
+        return plan_checked(self.s, self.call, self.task.state, self.task.planner,
+                            attempt or self.attempt, budget=budget)
+
+
+@pytest.mark.parametrize('newest', [_wall(width=12.0),                  # other cells
+                                    _wall(extra=[([8.0, 3.0], [9.0, 4.0])])],  # off the path
+                         ids=['other cells', 'a box off the path'])
+def test_a_call_planned_on_a_replaced_world_is_answered_for_the_newest_if_free_there(newest):
+    t = _Stream(newest)
+    done = t.answer()
+    assert not t.call.cancelled(), 'a new world never cancels a call'
+    assert len(t.runs) == 1 and t.call.reruns == 0, 'no rerun'
+    assert done.planned is t.task.state and done.reported is t.s.prepared
+    assert done.reported.world is newest
+    assert not path_blocked(Planner(newest), done.result.path), 'free where reported'
+    assert t.s.settle(t.call) is Verdict.FINISH
+
+
+def test_a_call_whose_path_the_newest_world_blocks_is_planned_again_on_it_at_once():
+    t = _Stream(_wall(gap_top=False))                   # the gap moves to the bottom
+    first_id = t.call.id
+    done = t.answer()
+    assert [state.world for state, _ in t.runs] == [WORLD, t.newest]
+    assert t.call.reruns == 1 and t.call.id != first_id, 'a rerun has its own plan id'
+    assert t.s.running_jobs == (t.call,), 'on the same thread, ahead of the waiting call'
+    assert done.planned is done.reported and done.reported.world is t.newest
+    assert not path_blocked(Planner(t.newest), done.result.path)
+    assert path_blocked(PLANNER, done.result.path), 'the new gap, not the old one'
+    assert t.s.settle(t.call) is Verdict.FINISH
+    assert t.s.next_task(timeout=0.0).job is t.waiting
+
+
+def test_past_the_rerun_limit_a_blocked_call_is_answered_on_the_world_it_was_planned_on():
+    t = _Stream(_wall(gap_top=False), max_world_reruns=0)
+    done = t.answer()
+    assert len(t.runs) == 1 and t.call.reruns == 0
+    assert done.reported is done.planned is t.task.state, 'reported for its own world'
+    assert not path_blocked(PLANNER, done.result.path)
+
+
+def test_the_check_and_the_reruns_share_the_calls_budget():
+    t = _Stream(_wall(gap_top=False))
+
+    def slow(state, planner, budget):           # each run takes 0.2 s of the budget
+        result = t.attempt(state, planner, budget)
+        end = time.perf_counter() + 0.2
+        while time.perf_counter() < end:
+            pass
+        return result
+    t.answer(budget=1.0, attempt=slow)
+    (_, first), (_, second) = t.runs
+    assert first == pytest.approx(1.0, abs=0.05) and second <= 1.0 - 0.2, 'what is left'
+    # A budget spent before the check: the newest world blocks the path, but the call
+    # is answered on its own world, without checking or running again.
+    t = _Stream(_wall(gap_top=False))
+    done = t.answer(budget=0.1, attempt=slow)
+    assert len(t.runs) == 1 and done.reported is done.planned is t.task.state
+
+
+def test_a_check_past_its_deadline_stops_undecided():
+    path = np.array([[0.5, 3.5], [9.5, 3.5]])
+    with pytest.raises(PlanningTimeoutError):
+        path_blocked(PLANNER, path, deadline=time.perf_counter() - 1.0)
+    assert not path_blocked(PLANNER, path, deadline=time.perf_counter() + 10.0)
+    s = Scheduler()
+    old = s.set_world(WORLD, WorldSource.MAP)
+    s.set_prepared(s.next_task(timeout=0.0).state, PLANNER)
+    job = s.submit_call('call')
+    s.next_task(timeout=0.0)
+    blocking = _wall(gap_top=False)
+    s.set_prepared(s.set_world(blocking, WorldSource.MAP), Planner(blocking))
+    answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() - 1.0)
+    assert answer.verdict is Verdict.FINISH and answer.state is old
+    answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() + 10.0)
+    assert answer.verdict is Verdict.RERUN and answer.state.world is blocking

@@ -85,10 +85,10 @@ def test_a_new_world_is_prepared_before_the_next_plan_and_an_unchanged_one_reuse
     assert task.state is new and task.planner is None and task.job.request == 'call'
 
 
-def test_a_world_with_other_cells_reruns_the_running_plan_up_to_the_limit():
+def test_a_world_with_other_cells_reruns_the_running_goal_up_to_the_limit():
     s = Scheduler(max_world_reruns=2)
     _prepared(s)
-    job = s.submit_call('call')
+    job = s.submit_goal('goal')
     ids = [_run(s).job.id]
     for width in (5.0, 6.0):
         s.set_world(_world(width), WorldSource.MAP)
@@ -105,16 +105,15 @@ def test_a_world_with_other_cells_reruns_the_running_plan_up_to_the_limit():
     assert s.settle(job) is Verdict.FINISH
 
 
-def test_a_rerun_call_goes_back_to_the_front_of_the_queue():
+def test_no_world_cancels_a_running_call():
     s = Scheduler()
     _prepared(s)
-    first = s.submit_call('first')
-    s.submit_call('second')
+    call = s.submit_call('call')
     _run(s)
-    s.set_world(_world(5.0), WorldSource.MAP)
-    assert s.settle(first) is Verdict.RERUN
-    s.set_prepared(s.next_task(timeout=0.0).state, None)
-    assert _run(s).job is first
+    s.set_world(_world(5.0), WorldSource.MAP)           # other cells
+    s.set_world(_world(boxes=[([1.0, 1.0], [2.0, 2.0])]), WorldSource.MAP)
+    assert not call.cancelled(), 'it finishes and is checked on the newest world'
+    assert s.settle(call) is Verdict.FINISH and call.reruns == 0
 
 
 def test_a_world_with_the_same_cells_does_not_cancel_the_running_plan():

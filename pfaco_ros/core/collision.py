@@ -19,12 +19,14 @@ from __future__ import annotations
 import collections
 import math
 import threading
+import time
 from typing import Optional, Sequence
 import weakref
 
 import fcl
 import numpy as np
 
+from .errors import PlanningTimeoutError
 from .world import World
 
 # A capsule of radius 0 is degenerate in fcl: a point robot is checked as a very
@@ -191,26 +193,36 @@ class CollisionChecker:
                                           _to3(np.asarray(b, float), 0.0),
                                           self.radius + margin)
 
-    def first_collision(self, path: np.ndarray, sure_free=None) -> Optional[int]:
+    def first_collision(self, path: np.ndarray, sure_free=None,
+                        deadline: Optional[float] = None) -> Optional[int]:
         """Index of the first colliding segment of ``path`` (N, ndim), or None.
 
         ``sure_free(a, b)``, optional, is a stricter test than fcl's (True only for
         segments fcl finds free, as ``smoothing.GridTest.settle``): fcl checks only
-        the segments it does not pass.
+        the segments it does not pass. ``deadline`` (``time.perf_counter`` [s]),
+        optional, bounds the check: past it, before the last segment is checked,
+        :class:`~pfaco_ros.core.errors.PlanningTimeoutError` is raised (one segment's
+        query late at most).
         """
         path = np.asarray(path, dtype=float)
         if len(path) == 1:
             return None if self.point_free(path[0]) else 0
         for i in range(len(path) - 1):
+            if deadline is not None and time.perf_counter() > deadline:
+                raise PlanningTimeoutError(f'collision check stopped by its deadline after '
+                                           f'{i} of {len(path) - 1} segments')
             if sure_free is not None and sure_free(path[i], path[i + 1]) is True:
                 continue
             if not self.segment_free(path[i], path[i + 1]):
                 return i
         return None
 
-    def path_free(self, path: np.ndarray) -> bool:
-        """Return True if every segment of ``path`` (N, ndim) [m] is collision-free."""
-        return len(path) > 0 and self.first_collision(path) is None
+    def path_free(self, path: np.ndarray, deadline: Optional[float] = None) -> bool:
+        """Return True if every segment of ``path`` (N, ndim) [m] is collision-free.
+
+        ``deadline`` as in :meth:`first_collision` (past it: ``PlanningTimeoutError``).
+        """
+        return len(path) > 0 and self.first_collision(path, deadline=deadline) is None
 
     def _inside(self, p) -> bool:
         q = p.tolist() if isinstance(p, np.ndarray) else list(p)

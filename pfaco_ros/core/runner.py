@@ -2,10 +2,11 @@
 
 The node converts a request's messages to core points and hands them here; this module
 resolves the start, the goal within its tolerance and the replan leg
-(:func:`resolve_endpoints`), names the key-values that tie a status to its request
-(:func:`job_values`), turns the scheduler's verdict on a returned run into the answer's
-error (:func:`verdict_error`), rate-limits anytime paths (:class:`AnytimeGate`) and words
-the log lines of a plan. The node only publishes what it is given.
+(:func:`resolve_endpoints`), runs a job until its answer holds in the newest world it
+was checked on (:func:`plan_checked`), names the key-values that tie a status to its
+request (:func:`job_values`), turns the scheduler's verdict on a returned run into the
+answer's error (:func:`verdict_error`), rate-limits anytime paths (:class:`AnytimeGate`)
+and words the log lines of a plan. The node only publishes what it is given.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from .errors import PlanningCancelledError, PlanningError
 from .goal_tolerance import resolve_goal, resolve_start
 from .planner import Planner
 from .result import PlanResult
-from .scheduler import Job, Source, Verdict
+from .scheduler import Job, Scheduler, Source, Verdict, WorldState
 
 #: The answer's error for each verdict that ends a run without its own result.
 _VERDICT_ERRORS = {
@@ -72,6 +73,52 @@ def resolve_endpoints(planner: Planner, start: np.ndarray, goal: np.ndarray,
         values['goal_moved_m'] = f'{moved:.4f}'
         values['goal_used'] = format_point(target)
     return Endpoints(start=start, target=target, leg=leg, values=values)
+
+
+@dataclass(frozen=True)
+class Answered:
+    """What the runs of one job came to (see :func:`plan_checked`)."""
+
+    result: Optional[PlanResult]
+    """The last run's result, or None if it failed."""
+    error: Optional[PlanningError]
+    """Why the last run failed, or None."""
+    planned: Optional[WorldState]
+    """The world the last run planned on."""
+    reported: Optional[WorldState]
+    """The world the answer is reported for: ``result.path`` is free there (fcl)."""
+
+
+def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
+                 planner: Optional[Planner],
+                 attempt: Callable[[Optional[WorldState], Optional[Planner], float], PlanResult],
+                 *, budget: float,
+                 rerun: Optional[Callable[[int, WorldState], None]] = None) -> Answered:
+    """Run ``job``; plan a service answer again on the newest world if it blocks it.
+
+    ``attempt(state, planner, time_budget)`` runs the job once on ``state`` within
+    ``time_budget`` [s] (0: no limit) and returns its result or raises the core's
+    :class:`PlanningError`. ``budget`` [s] (``max_planning_time``, 0: no limit) bounds
+    the whole job from now: every run (its smoothing included), every check against a
+    newer world (:meth:`Scheduler.check_answer`) and every rerun get what is left of
+    it, so a world stream cannot make a call outlive its budget. A rerun runs at once
+    on this thread, never behind other requests; ``rerun(old_plan_id, world)`` is told
+    before each one.
+    """
+    deadline = time.perf_counter() + budget if budget > 0 else None
+    while True:
+        left = 0.0 if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+        try:
+            result = attempt(state, planner, left)
+        except PlanningError as exc:
+            return Answered(None, exc, state, state)
+        plan_id = job.id                      # a rerun gets a new one
+        answer = scheduler.check_answer(job, state, planner, result.path, deadline=deadline)
+        if answer.verdict is not Verdict.RERUN:
+            return Answered(result, None, state, answer.state)
+        if rerun is not None:
+            rerun(plan_id, answer.state)
+        state, planner = answer.state, answer.planner
 
 
 def job_values(job: Job, *, planner: str, goal_stamp: str,

@@ -21,14 +21,22 @@ The rules:
 * A new world is prepared (move graph, components, fcl) before the next plan starts;
   one thread prepares it, the others start no plan meanwhile.
   A world that plans exactly like the current one (a map republished unchanged) gets a
-  version of its own but reuses the prepared planner and cancels nothing. A world
-  with other cells (another shape, origin or resolution) cancels the running plan,
-  which runs again on the new world, at most ``max_world_reruns`` times per request;
-  after that it finishes on the world it runs on. A world with the same cells but
-  other obstacles does not cancel the running plan: it finishes on its world (and
-  says which), and the flight loop checks the active plan against the new world. A
-  plan therefore never mixes two worlds, and reruns of queued requests do not pile
-  up behind each other while a map streams.
+  version of its own but reuses the prepared planner and cancels nothing.
+* A service call is never cancelled by a new world: its run finishes on the world it
+  started on, and its path is then checked (fcl, :func:`path_blocked`, the flight
+  loop's check) against the newest prepared world (:meth:`check_answer`). Free there,
+  it is the answer, reported for that world; blocked, the call is planned again at
+  once on that world by the same thread (never queued behind other calls), with what
+  is left of its time budget, at most ``max_world_reruns`` times; past the limit, out
+  of time, or when the check does not end within the budget, it is answered on the
+  world it was planned on (and says so).
+* A flight job (topic goal, replan) is cancelled by a world with other cells (another
+  shape, origin or resolution) and runs again on the new world, at most
+  ``max_world_reruns`` times per request; after that it finishes on the world it runs
+  on. A world with the same cells but other obstacles does not cancel it: it finishes
+  on its world (and says which), and the flight loop checks the active plan against
+  the new world. A plan therefore never mixes two worlds, and reruns do not pile up
+  behind each other while a map streams.
 * The flight loop: a topic goal (and, with ``track_service_goals``, a service goal)
   becomes the *active goal*; the vehicle's position comes from :meth:`set_position`.
   The goal is cleared by :meth:`clear`, by a position within its reach tolerance, or by
@@ -53,19 +61,20 @@ import itertools
 import os
 import threading
 import time
-from typing import Any, Callable, Deque, Optional
+from typing import Any, Callable, Deque, NamedTuple, Optional
 
 import numpy as np
 
+from .errors import PlanningTimeoutError
 from .planner import Planner
 from .polyline import path_length
 from .world import World
 
 
-#: A new world with other cells cancels a running plan and reruns it on the new world
-#: at most this many times per request; after that the request finishes on the
-#: (immutable) world it runs on, so a stream of worlds faster than a plan cannot starve
-#: a request.
+#: A request is planned again on a newer world at most this many times (a service call
+#: whose path the newest world blocks; a flight job cancelled by a world with other
+#: cells); after that it is answered on the (immutable) world it ran on, so a stream of
+#: worlds faster than a plan cannot starve a request.
 MAX_WORLD_RERUNS = 2
 
 
@@ -115,6 +124,18 @@ class Verdict(Enum):
     """Answer with 'the node is shutting down'."""
     DEACTIVATED = 'deactivated'
     """Answer with 'the node was deactivated'."""
+
+
+class Answer(NamedTuple):
+    """What a finished service run answers (see :meth:`Scheduler.check_answer`)."""
+
+    verdict: 'Verdict'
+    """FINISH (answer the run's path) or RERUN (plan again on ``state`` at once)."""
+    state: 'WorldState'
+    """FINISH: the world the answer is reported for (its path is free there); RERUN: the
+    newest world, which blocks the path."""
+    planner: Optional[Planner]
+    """``state``'s prepared planner."""
 
 
 class FlightEvent(StrEnum):
@@ -337,8 +358,9 @@ class Scheduler:
                   summary: str = '') -> WorldState:
         """Make ``world`` the world of the next plans; return its state.
 
-        A world with other cells cancels the running plan for a rerun (within the
-        request's rerun limit); any other world cancels nothing.
+        A world with other cells cancels the running flight job for a rerun (within
+        its rerun limit); service calls are checked against it when they finish
+        (:meth:`check_answer`); any other world cancels nothing.
         """
         with self._wake:
             old = self._world
@@ -349,7 +371,8 @@ class Scheduler:
                 self._schedule_monitor_locked()
             if old is None or not old.world.same_geometry(world):
                 for running in self._running:
-                    if running.reruns < self.max_world_reruns:
+                    if (running.source is not Source.SERVICE
+                            and running.reruns < self.max_world_reruns):
                         self._cancel_locked(running, CancelReason.WORLD)
             self._wake.notify_all()
             return state
@@ -542,14 +565,48 @@ class Scheduler:
                 self._preparing = None
             self._wake.notify_all()          # the other threads may start plans again
 
+    def check_answer(self, job: Job, state: WorldState, planner: Optional[Planner],
+                     path: np.ndarray, *, deadline: Optional[float] = None) -> Answer:
+        """Check a service run's path, planned on ``state``, against the newest world.
+
+        ``planner`` is the one the run used, ``path`` [m] its answer, ``deadline``
+        (``time.perf_counter`` [s], None: no limit) the end of the call's time budget,
+        which bounds the check. Returns FINISH on the newest prepared world if the path
+        is free there; RERUN on it if it is blocked there (the job gets a new plan id
+        and counts a rerun; it stays running, for the caller to plan again at once);
+        FINISH on ``state`` when nothing newer is prepared, for any other job, past
+        ``max_world_reruns``, out of time or when the check does not end by the
+        deadline. A world that reuses ``planner`` (the same obstacles) needs no check.
+        """
+        with self._lock:
+            newest, ready = self._prepared, self._planner
+        if (job.source is not Source.SERVICE or newest is None or newest is state
+                or ready is None or job.cancelled()):
+            return Answer(Verdict.FINISH, state, planner)
+        if ready is not planner:
+            try:
+                blocked = path_blocked(ready, path, deadline)
+            except PlanningTimeoutError:          # undecided within the budget
+                return Answer(Verdict.FINISH, state, planner)
+            if blocked:
+                with self._lock:
+                    late = deadline is not None and time.perf_counter() >= deadline
+                    if (late or job.reruns >= self.max_world_reruns or job.cancelled()
+                            or self._stop.is_set()):
+                        return Answer(Verdict.FINISH, state, planner)
+                    job.id = next(self._ids)
+                    job.reruns += 1
+                    return Answer(Verdict.RERUN, newest, ready)
+        return Answer(Verdict.FINISH, newest, ready)
+
     def settle(self, job: Job) -> Verdict:
         """Decide what a returned run means: answer it, or queue it again.
 
-        A run cancelled by a world with other cells is queued again (a service call
-        at the front, a topic goal unless a newer one waits) under a new plan id, so
-        that its convergence samples do not mix with the cancelled run's. A flight
-        job that publishes no plan (any verdict but FINISH) lets the next flight job
-        start at once; one that finishes does so at :meth:`finished`.
+        A flight job cancelled by a world with other cells is queued again (unless a
+        newer topic goal waits) under a new plan id, so that its convergence samples do
+        not mix with the cancelled run's. A flight job that publishes no plan (any
+        verdict but FINISH) lets the next flight job start at once; one that finishes
+        does so at :meth:`finished`.
         """
         with self._wake:
             reason = job.reason if job.stop.is_set() else None
@@ -558,12 +615,11 @@ class Scheduler:
                 self._flight_job = None        # nothing of it is published: next goal
                 self._wake.notify_all()
             if reason is CancelReason.WORLD and not self._stop.is_set():
-                if job.source is Source.SERVICE or self._topic_job is None:
+                # Only flight jobs are cancelled for a world (service calls never are).
+                if self._topic_job is None:
                     job.id = next(self._ids)
                     job.reruns += 1
-                    if job.source is Source.SERVICE:
-                        self._service_jobs.appendleft(job)
-                    elif job.source is Source.REPLAN and not job.periodic:
+                    if job.source is Source.REPLAN and not job.periodic:
                         self._urgent = job
                     else:
                         self._topic_job = job
@@ -798,11 +854,15 @@ def usable_cores() -> int:
         return max(os.cpu_count() or 1, 1)
 
 
-def path_blocked(planner: Planner, path: np.ndarray) -> bool:
-    """Return True if ``path`` [m] leaves the world or touches an obstacle (fcl)."""
+def path_blocked(planner: Planner, path: np.ndarray, deadline: Optional[float] = None) -> bool:
+    """Return True if ``path`` [m] leaves the world or touches an obstacle (fcl).
+
+    ``deadline`` (``time.perf_counter`` [s]), optional, bounds the check: past it the
+    check stops with :class:`~pfaco_ros.core.errors.PlanningTimeoutError` (undecided).
+    """
     path = np.asarray(path, dtype=float)
     return (path.ndim != 2 or path.shape[1] != planner.world.ndim
-            or not planner.checker.path_free(path))
+            or not planner.checker.path_free(path, deadline))
 
 
 def remaining_path(path: np.ndarray, position: np.ndarray) -> np.ndarray:
