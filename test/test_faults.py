@@ -139,22 +139,29 @@ def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
     def new_run(seen):
         return h.peer.wait_for(lambda: run_ids() - seen, 30, 'a new run')
 
-    # A service call: cancelled and rerun on each of two new maps, then (rerun limit)
-    # finished on the second one although a third arrives meanwhile.
+    # A service call is not cancelled by new maps: its one run ends by its 2 s budget,
+    # which leaves no time to check it on the newest map (nor to plan again), so it is
+    # answered on the world it was planned on, and says so.
+    def worlds():
+        return [x for x in h.peer.statuses if x['_name'].endswith(': world')]
+
+    before = run_ids()
     future = h.peer.call_async(base.start, base.goal)
-    seen = set(new_run(set()))
-    for width in (24, 26):
+    new_run(before)
+    for width in (24, 26, 24):
+        count = len(worlds())
         h.peer.map_pub.publish(maps[width])
-        seen |= new_run(seen)
-    h.peer.map_pub.publish(maps[24])
+        h.peer.wait_for(lambda: len(worlds()) > count, 10, 'the new map')
     path_msg, stamp = h.peer.result(future, 60)
     pts = conv.path_to_points(path_msg)
     s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'the status')
-    assert s['world_reruns'] == '2' and s['stopped_by'] == 'timeout', s
+    assert s['world_reruns'] == '0' and s['stopped_by'] == 'timeout', s
+    assert s['world'].startswith('world_file') and 'planned_world' not in s, s
+    assert run_ids() - before == {int(s['plan_id'])}, 'one run, never cancelled'
     assert len(pts) >= 2
     assert_allclose(pts[0, :2], base.start[:2])
     assert_allclose(pts[-1, :2], base.goal[:2])
-    check(pts, s, 26)
+    assert Planner(base).checker.path_free(pts[:, :len(base.shape)]), 'free where reported'
     assert len([x for x in h.peer.statuses if x.get('goal_stamp') == stamp]) == 1
     # The next request is planned on the newest map.
     h.node.set_parameters([Parameter('colony.iterations', value=10),
