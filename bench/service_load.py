@@ -6,7 +6,9 @@ iterations, smoothing on) on paper_city, streams the paper_city boxes on
 ``obstacle_markers`` at ``--rate`` Hz and lets ``--clients`` threads each call
 ``plan_path`` ``--calls`` times in a row (the paper's start and goal). The stream is
 ``unchanged`` (the same boxes every time), ``changing`` (one small box off the route
-moves between two places: other obstacles, same cells) or ``none``. Prints the
+moves between two places: other obstacles, same cells), ``blocking`` (a box moves
+between the route's gap east of the first building and a place off the route, so a path
+planned while it is away is blocked once it is back: a rerun) or ``none``. Prints the
 latency of every call (request sent -> answer received) as median / p90 / p99 / max,
 how many answers were empty, and the load average at the start and end of each run.
 A second table says where the calls' time goes, from each call's plan status on
@@ -21,6 +23,7 @@ Usage (after ``make build``; loopback DDS only)::
     source .venv/bin/activate && source install/setup.bash
     export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=74
     python3 bench/service_load.py --stream unchanged changing
+    python3 bench/service_load.py --stream unchanged changing blocking
     python3 bench/service_load.py --stream unchanged changing --planner-threads 1
 """
 
@@ -62,6 +65,11 @@ def paper_markers(world, extra: Optional[tuple]):
 
 #: Two places of the small off-route box of the ``changing`` stream [m].
 OFF_ROUTE = [((9.0, -5.5, 5.0), (9.5, -5.0, 5.5)), ((9.0, 19.0, 5.0), (9.5, 19.5, 5.5))]
+#: The ``blocking`` stream's box: in the gap east of the first building, where the
+#: seed-0 paths of config/planner.yaml pass (x 7.3-7.7 at z 3-4), then off the route [m].
+ON_ROUTE = [((7.0, -0.5, 2.5), (8.3, 2.5, 4.5)), OFF_ROUTE[1]]
+#: The extra box of each stream, by world number (None: no extra box).
+EXTRA = {'changing': OFF_ROUTE, 'blocking': ON_ROUTE}
 
 
 @dataclass
@@ -115,7 +123,7 @@ def run(args, stream: str, exe: str, world) -> tuple:
         def streamer():
             k = 0
             while not halt.wait(1.0 / args.rate):
-                extra = OFF_ROUTE[k % 2] if stream == 'changing' else None
+                extra = EXTRA[stream][k % 2] if stream in EXTRA else None
                 markers_pub.publish(paper_markers(world, extra))
                 with lock:
                     published.append(time.time())
@@ -179,7 +187,7 @@ def breakdown(stream: str, calls: List[Call], table: Table) -> None:
 def main(argv: Optional[List[str]] = None) -> int:
     p = bench_parser(__doc__)
     p.add_argument('--stream', nargs='+', default=['none', 'unchanged', 'changing'],
-                   choices=['none', 'unchanged', 'changing'])
+                   choices=['none', 'unchanged', 'changing', 'blocking'])
     p.add_argument('--clients', type=int, default=8)
     p.add_argument('--calls', type=int, default=25, help='calls per client')
     p.add_argument('--rate', type=float, default=5.0, help='stream rate [Hz]')
