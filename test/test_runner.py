@@ -11,6 +11,8 @@ from pfaco_ros.core.runner import (AnytimeGate, failure_text, format_point, job_
                                    plan_checked, resolve_endpoints, verdict_error)
 from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, Verdict,
                                       WorldSource)
+from pfaco_ros.core.settings import Settings
+from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import World
 import pytest
 
@@ -208,3 +210,45 @@ def test_a_check_past_its_deadline_stops_undecided():
     assert answer.verdict is Verdict.FINISH and answer.state is old
     answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() + 10.0)
     assert answer.verdict is Verdict.RERUN and answer.state.world is blocking
+
+
+def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
+    """max_planning_time bounds the call: runs, smoothing, checks and reruns (issue 12)."""
+    warm_up()                                     # no kernel loading inside the budget
+    endless = Settings(iterations=1_000_000)
+    planner = Planner(paper_city)
+    first = planner.plan(paper_city.start, paper_city.goal, planner='astar').path
+    # A small box on that path's middle waypoint blocks it; the goal stays reachable.
+    mid = first[len(first) // 2]
+    blocking = World.from_boxes(bounds_min=paper_city.origin, bounds_max=paper_city.upper,
+                                resolution=paper_city.resolution,
+                                robot_radius=paper_city.robot_radius,
+                                boxes=[*paper_city.boxes, (mid - 0.3, mid + 0.3)])
+    for kind in ('astar', 'pfaco'):                # the first run quick, or to the budget
+        s = Scheduler()
+        s.set_world(paper_city, WorldSource.MAP)
+        s.set_prepared(s.next_task(timeout=0.0).state, planner)
+        job = s.submit_call('call')
+        task = s.next_task(timeout=0.0)
+        runs = []                                 # (world, budget [s], started [s])
+
+        def attempt(state, planner, budget):
+            quick = kind == 'astar' and not runs       # else it runs to its budget
+            runs.append((state.world, budget, time.perf_counter()))
+            result = planner.plan(paper_city.start, paper_city.goal,
+                                  planner='astar' if quick else 'pfaco', settings=endless,
+                                  seed=0, smooth=not quick, time_budget=budget)
+            # The stream: the other world is newest, prepared, whenever a run ends.
+            other = paper_city if state.world is blocking else blocking
+            s.set_prepared(s.set_world(other, WorldSource.MAP), Planner(other))
+            return result
+        t0 = time.perf_counter()
+        done = plan_checked(s, job, task.state, task.planner, attempt, budget=0.5)
+        if kind == 'astar':
+            (_, _, _), (world, left, started) = runs
+            assert world is blocking, 'the quick path is blocked there: planned again'
+            assert left <= 0.5 - (started - t0) + 1e-3, 'with what is left of the budget'
+        # The last run ended by the budget: answered on its world, unchecked, no rerun.
+        assert len(runs) == (2 if kind == 'astar' else 1)
+        assert done.result.stopped_by == 'timeout' and done.reported is done.planned
+        assert Planner(done.reported.world).checker.path_free(done.result.path)
