@@ -245,12 +245,12 @@ class PlanWorker:
         A service call planned on a world since replaced is checked against the newest
         one and, if blocked there, planned again on it at once (``plan_checked``).
         """
-        cfg = self._node.config
         values: Dict[str, object] = {}
         orientation: list = []               # the goal's orientation, once checked
 
         def attempt(state: Optional[WorldState], planner: Optional[Planner],
                     budget: float) -> PlanResult:
+            cfg = self._node.config          # a rerun plans with the parameters of its time
             values.clear()                   # each run's status values, the last one kept
             values.update(self._job_values(job, cfg))
             # With goal_stamp and goal_received: where a request's time goes
@@ -273,7 +273,7 @@ class PlanWorker:
                                    f'planning again on it as plan {job.id}')
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
-                            budget=cfg.max_planning_time, rerun=rerun)
+                            budget=self._node.config.max_planning_time, rerun=rerun)
         result, error, state = done.result, done.error, done.planned
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it

@@ -124,7 +124,7 @@ def test_concurrent_calls_each_get_their_own_answer(harness):
 
 
 def test_service_is_not_blocking_topics(harness):
-    h = harness(LONG)
+    h = harness({**LONG, 'max_planning_time': 6.0})       # the call ends by its budget
     world = _world(h)
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the long plan to run')
@@ -198,14 +198,17 @@ def test_goal_storm_plans_only_the_newest(harness):
         assert Planner(world).checker.path_free(pts)
 
 
-def test_map_update_during_a_plan_reruns_it_on_the_new_map(harness):
-    h = harness(LONG)
+def test_a_call_whose_path_a_new_map_blocks_is_planned_again_on_it(harness):
+    # Seconds of colony, no time limit: the map arrives while the call's run goes on.
+    h = harness({**LONG, 'colony.iterations': 1000})
     world = _world(h)
     future = h.peer.call_async(world.start, world.goal)
     h.peer.wait_for(lambda: h.peer.samples, 60, 'the plan to run on the world file')
-    h.node.set_parameters([Parameter('colony.iterations', value=10)])
+    h.node.set_parameters([Parameter('colony.iterations', value=10)])   # for the rerun
     grid = wall_grid()
     h.peer.map_pub.publish(grid)
+    h.peer.wait_for(lambda: h.peer.status(': world', source='map'), 10, 'the map')
+    assert not future.done(), 'the run is not cancelled by the map'
     path_msg, stamp = h.peer.result(future, 60)
     pts = conv.path_to_points(path_msg)
     assert len(pts) >= 2 and np.all(pts[:, 2] == 0.0)
@@ -215,6 +218,7 @@ def test_map_update_during_a_plan_reruns_it_on_the_new_map(harness):
     assert Planner(grid_world).checker.path_free(pts[:, :2])
     s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'the status')
     assert s['world'].startswith('map') and s['_level'] == DiagnosticStatus.OK
+    assert s['world_reruns'] == '1' and s['iterations'] == '10', 'blocked (3D on 2D): rerun'
 
 
 def test_obstacle_cloud_becomes_the_world(harness):

@@ -248,7 +248,21 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
             (_, _, _), (world, left, started) = runs
             assert world is blocking, 'the quick path is blocked there: planned again'
             assert left <= 0.5 - (started - t0) + 1e-3, 'with what is left of the budget'
-        # The last run ended by the budget: answered on its world, unchecked, no rerun.
-        assert len(runs) == (2 if kind == 'astar' else 1)
-        assert done.result.stopped_by == 'timeout' and done.reported is done.planned
+        # The answered run ended by the budget (in its search or its smoothing); if any
+        # time was left, it was checked on the newest world, else it is on its own.
+        assert done.result.stopped_by == 'timeout'
         assert Planner(done.reported.world).checker.path_free(done.result.path)
+
+
+def test_a_rerun_without_a_path_in_what_is_left_leaves_the_run_before_as_the_answer():
+    t = _Stream(_wall(gap_top=False))
+
+    def late(state, planner, budget):
+        result = t.attempt(state, planner, budget)
+        if len(t.runs) > 1:                      # the rerun finds nothing in time
+            raise PlanningTimeoutError('no ant reached the goal within 0.001 s')
+        return result
+    done = t.answer(attempt=late)
+    assert len(t.runs) == 2 and done.error is None
+    assert done.reported is done.planned is t.task.state, 'the first run, on its world'
+    assert not path_blocked(PLANNER, done.result.path)

@@ -17,7 +17,7 @@ from typing import Callable, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from .errors import PlanningCancelledError, PlanningError
+from .errors import PlanningCancelledError, PlanningError, PlanningTimeoutError
 from .goal_tolerance import resolve_goal, resolve_start
 from .planner import Planner
 from .result import PlanResult
@@ -103,19 +103,24 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
     newer world (:meth:`Scheduler.check_answer`) and every rerun get what is left of
     it, so a world stream cannot make a call outlive its budget. A rerun runs at once
     on this thread, never behind other requests; ``rerun(old_plan_id, world)`` is told
-    before each one.
+    before each one. A rerun that finds no path in what is left of the budget
+    (``PlanningTimeoutError``) leaves the run before it as the answer, on its world.
     """
     deadline = time.perf_counter() + budget if budget > 0 else None
+    before: Optional[Answered] = None          # the run a rerun replaces
     while True:
         left = 0.0 if deadline is None else max(deadline - time.perf_counter(), 1e-3)
         try:
             result = attempt(state, planner, left)
+        except PlanningTimeoutError as exc:
+            return before or Answered(None, exc, state, state)
         except PlanningError as exc:
             return Answered(None, exc, state, state)
         plan_id = job.id                      # a rerun gets a new one
         answer = scheduler.check_answer(job, state, planner, result.path, deadline=deadline)
         if answer.verdict is not Verdict.RERUN:
             return Answered(result, None, state, answer.state)
+        before = Answered(result, None, state, state)
         if rerun is not None:
             rerun(plan_id, answer.state)
         state, planner = answer.state, answer.planner
