@@ -79,6 +79,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help='also time plan_path through the installed node on the 2D maps '
                         '(world_file:=the map, robot_radius:=0.2; needs `make build` and '
                         'install/setup.bash sourced)')
+    p.add_argument('--domain', type=int, default=None,
+                   help='ROS_DOMAIN_ID of the --node runs (default 200 + pid %% 30)')
     args = tb.output_targets(p.parse_args(argv))
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
@@ -238,17 +240,19 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
     return out
 
 
-def node_pairs(yaml_path: str, pairs, seed: int) -> list:
+def node_pairs(yaml_path: str, pairs, seed: int, domain=None) -> list:
     """Time ``plan_path`` through the installed node (defaults, robot_radius 0.2 m).
 
     Wall time from the call to the response, per pair; the node plans with its
-    default parameters (PFACO default preset, smoothing on, budget 10 s).
+    default parameters (PFACO default preset, smoothing on, budget 10 s). ``domain``
+    is the ROS_DOMAIN_ID (default 200 + pid % 30). A pair without a plan counts as
+    cut short, with the node's diagnostics errors printed.
     """
     import rclpy
     from rclpy.context import Context
     import soak
 
-    domain = 200 + os.getpid() % 30
+    domain = 200 + os.getpid() % 30 if domain is None else domain
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     node = soak.NodeProcess(soak.node_executable(None), [
@@ -261,18 +265,34 @@ def node_pairs(yaml_path: str, pairs, seed: int) -> list:
     try:
         if not client.client.wait_for_service(timeout_sec=60.0):
             raise SystemExit('plan_path did not appear within 60 s')
-        client.call(pairs[0][0], pairs[0][1], 60.0)               # the world is prepared
+        # The world is loaded and prepared once a first plan succeeds: until then the
+        # node answers at once with no plan (NoMapError), which is not a plan's time.
+        deadline = time.monotonic() + 60.0
+        while not _planned(client.call(pairs[0][0], pairs[0][1], 60.0)):
+            if time.monotonic() > deadline:
+                raise SystemExit(f'the node planned nothing on {yaml_path} within 60 s: '
+                                 f'{client.errors[-3:]}')
+            time.sleep(0.2)
         for a, b in pairs:
+            seen = len(client.errors)
             t0 = time.perf_counter()
             path = client.call(a, b, 60.0)
             dt = time.perf_counter() - t0
-            ok = path is not None and len(path) > 1
-            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=None))
+            ok = _planned(path)
+            why = None if ok else ('; '.join(client.errors[seen:]) or 'no plan')
+            if why:
+                print(f'node: no plan {a.tolist()} -> {b.tolist()}: {why}', file=sys.stderr)
+            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=why))
     finally:
         client.close()
         rclpy.shutdown(context=ctx)
         node.stop()
     return out
+
+
+def _planned(path) -> bool:
+    """Return True if ``plan_path`` answered with a plan (None: no answer in time)."""
+    return path is not None and len(path) > 1
 
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:
@@ -376,7 +396,7 @@ def main(argv=None) -> int:
                 pairs = free_pairs(planner, free, n, dist, rng)
             records = run_pairs(planner, pairs, args.presets, args.seed)
             if args.node and kind == '2d':
-                records['node default'] = node_pairs(yaml_path, pairs, args.seed)
+                records['node default'] = node_pairs(yaml_path, pairs, args.seed, args.domain)
             tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
                         f'{len(pairs)} pairs > {dist:.2f} m apart')
         print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')

@@ -251,9 +251,15 @@ class Client:
                 self._cond.wait(min(left, 0.2))
         return True
 
-    def call(self, start, goal, timeout: float):
+    def call(self, start, goal, timeout: float, stamps: Optional[List[str]] = None):
+        """Call plan_path; return the path's points (None: no answer within ``timeout``).
+
+        ``stamps``, if given, gets the request's goal stamp as the node reports it.
+        """
         from pfaco_ros import conversions as conv
         stamp = self.node.get_clock().now().to_msg()
+        if stamps is not None:
+            stamps.append(conv.format_stamp(stamp))
         req = conv.plan_request(start, goal, frame_id='map', stamp=stamp)
         future = self.client.call_async(req)
         done = threading.Event()
