@@ -18,7 +18,8 @@ current server had reached this client; the first answer completes the call and 
 other copies are dropped. Calls sent after a server's first answer are sent once (they
 were never lost in the measurements), until the service disappears and a new server
 comes up. The price is a duplicate plan when a fresh client's first plan takes longer than
-``resend_after``.
+``resend_after``. A client in the server's own rclpy context needs none of this: they
+share one DDS participant and match locally (the test harness uses a plain client there).
 """
 
 from __future__ import annotations

@@ -55,7 +55,8 @@ class Peer:
     in that namespace (``--ros-args -r __ns:=/uav1``); /diagnostics is shared by all.
     """
 
-    def __init__(self, context: Context, namespace: str = '/', node_name='planner_node'):
+    def __init__(self, context: Context, namespace: str = '/', node_name='planner_node',
+                 node_in_context: bool = False):
         self.node = rclpy.create_node('test_peer', namespace=namespace, context=context)
         self._cond = threading.Condition()
         self.plans: List[Path] = []
@@ -78,7 +79,11 @@ class Peer:
                               self._record(self.markers), latched())
         n.create_subscription(MarkerArray, f'{node_name}/plan_markers',
                               self._record(self.plan_markers), latched())
-        self.client = ResendingClient(n, GetPlan, 'plan_path')
+        # A node in another process may lose a fresh client's first response (DDS
+        # discovery, pfaco_ros.service_client); one in this context shares its DDS
+        # participant and matches locally: there a copy would only duplicate a long plan.
+        self.client = (n.create_client(GetPlan, 'plan_path') if node_in_context
+                       else ResendingClient(n, GetPlan, 'plan_path'))
         self.cancel_client = n.create_client(Trigger, f'{node_name}/cancel')
 
     def _record(self, store):
@@ -164,7 +169,7 @@ class Harness:
     def __init__(self, context: Context, overrides: Optional[dict] = None):
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         self.node = PlannerNode(context=context, parameter_overrides=params)
-        self.peer = Peer(context)
+        self.peer = Peer(context, node_in_context=True)
         self.spinner = Spinner(context, [self.node])
         self.peer_spinner = Spinner(context, [self.peer.node], threads=1)
 

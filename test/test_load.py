@@ -18,7 +18,6 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
-from pfaco_ros.service_client import ResendingClient
 from pfaco_ros.spinner import Spinner
 from planner_harness import SMALL
 import rclpy
@@ -122,7 +121,7 @@ def test_concurrent_clients_during_topic_goals_each_get_their_own_answer(harness
     errors = []
 
     def run(k):
-        cli = ResendingClient(clients[k], GetPlan, '/plan_path')
+        cli = clients[k].create_client(GetPlan, '/plan_path')
         try:
             assert cli.wait_for_service(timeout_sec=10.0)
             for j in range(n_calls):
