@@ -12,11 +12,12 @@ that client is answered.
 
 ``--plain`` uses rclpy's ``Client`` as any user's code would; the default is this
 project's :class:`pfaco_ros.service_client.ResendingClient` (plan_client, the benches and
-the tests' peer of a node process), which copies the request after 2 s, 4 s more, ... until the first answer
-arrives. The node runs with every ``failed to send response (timeout)`` warning shown (the
-responses rmw_fastrtps dropped because the client's response reader was not matched within
-its 100 ms): the table counts them apart from the responses that were written and still
-not delivered. docs/robustness.md, "A call that gets no answer", has the figures.
+the tests' peer of a node process), which copies the request after 2 s, 4 s more, ...
+until the first answer arrives. The node runs with every ``failed to send response
+(timeout)`` warning shown (the responses rmw_fastrtps dropped because the client's
+response reader was not matched within its 100 ms): the table counts them apart from the
+responses that were written and still not delivered. docs/robustness.md, "A call that
+gets no answer", has the figures.
 
 Usage (after ``make build``; loopback DDS only)::
 
