@@ -8,6 +8,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 
 from pfaco_ros.core import smoothing
+from pfaco_ros.core.astar import astar, tube_cells, tube_shortest
 from pfaco_ros.core.errors import (GoalOccupiedError, NoPathError, StartOccupiedError,
                                    StartOutsideMapError)
 from pfaco_ros.core.planner import Planner
@@ -52,6 +53,50 @@ def test_hand_checkable_2d_astar():
     # (0,0) -> (0,1) -> (1,2) is corner-cut free? (1,1) is blocked, so go round the top:
     # (0,0) (0,1) (0,2) (1,2) (2,2) (2,1) (2,0): no diagonal around the blocked (1,1).
     assert abs(r.cell_length - 6.0) < 1e-9
+
+
+def test_astar_in_a_tube_is_the_optimum_of_the_tube():
+    """A* confined to cells (``inside``): the tube's shortest path, valid, in the tube."""
+    rng = np.random.default_rng(4)
+    w = World.from_voxels(rng.random((30, 24, 12)) < 0.15, origin=[0.0, 0.0, 0.0],
+                          resolution=1.0)
+    g = Planner(w).graph
+    free = np.argwhere(~w.occupied)
+    done = 0
+    for a, b in free[rng.integers(len(free), size=(12, 2))]:
+        try:
+            path, length, _ = astar(g, g.flat(a), g.flat(b))
+        except NoPathError:
+            continue
+        whole = tube_cells(g, path, 40)            # covers the grid: the same optimum
+        assert whole.size == w.size
+        assert astar(g, g.flat(a), g.flat(b), inside=whole)[1] == pytest.approx(length)
+        # A path of detours: its tube's shortest path is valid, never longer, in the tube.
+        detour = path if len(path) < 3 else tube_shortest(g, path, width=0)
+        assert np.array_equal(detour, path) or g.path_length(detour) <= length + 1e-9
+        for width in (1, 2):
+            tube = tube_cells(g, path, width)
+            near = np.abs(g.cells(tube)[:, None, :] - g.cells(path)[None]).max(axis=2)
+            assert (near.min(axis=1) <= width).all()          # cells within width ...
+            assert set(path.tolist()) <= set(tube.tolist())   # ... and the path itself
+            best = tube_shortest(g, path, width=width)
+            assert g.is_valid_path(best) and best[0] == path[0] and best[-1] == path[-1]
+            assert set(best.tolist()) <= set(tube.tolist())
+            assert g.path_length(best) == pytest.approx(length)   # A*'s path is optimal
+        done += 1
+    assert done >= 6
+    # A detour two cells out in an empty room: a tube 0 wide only cuts its corners, one
+    # cell wide it comes one cell closer, two cells wide it holds the straight line.
+    room = Planner(World.from_voxels(np.zeros((12, 12), dtype=bool), origin=[0.0, 0.0],
+                                     resolution=1.0)).graph
+    detour = room.flat_indices(np.array([[0, 0], [0, 1]] + [[x, 2] for x in range(11)]
+                                        + [[10, 1], [10, 0]]))
+    assert room.is_valid_path(detour) and room.path_length(detour) == pytest.approx(14.0)
+    assert room.path_length(tube_shortest(room, detour, width=0)) == pytest.approx(
+        10.0 + 2.0 * np.sqrt(2.0))
+    assert room.path_length(tube_shortest(room, detour, width=1)) == pytest.approx(
+        8.0 + 2.0 * np.sqrt(2.0))
+    assert room.path_length(tube_shortest(room, detour, width=2)) == pytest.approx(10.0)
 
 
 def test_endpoint_errors(city):

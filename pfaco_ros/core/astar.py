@@ -18,6 +18,8 @@ from .graph import GridGraph
 from .stopping import StopFlag
 
 _SQRT = np.sqrt(np.arange(4, dtype=np.float64))
+#: ``inside`` of the whole grid.
+_NO_CELLS = np.empty(0, dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -82,8 +84,25 @@ def _heap_pop(hf, hn, size):
 
 
 @numba.njit(cache=True, nogil=True)
-def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
-    n = mask.size
+def _slot(node, inside):
+    """Return the work-array slot of padded flat ``node`` (-1: not a cell of ``inside``).
+
+    On the whole grid (``inside`` empty) the node itself, else its place in the sorted
+    ``inside``.
+    """
+    if inside.size == 0:
+        return node
+    i = np.searchsorted(inside, node)
+    if i < inside.size and inside[i] == node:
+        return i
+    return -1
+
+
+@numba.njit(cache=True, nogil=True)
+def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop, inside):
+    # ``inside`` (sorted padded flat indices) confines the search to those cells, with
+    # work arrays of their number, not the grid's; empty: the whole grid.
+    n = mask.size if inside.size == 0 else inside.size
     g = np.full(n, np.inf)
     # The move into each cell (int8: 26 moves at most), not its parent's index:
     # 1 byte a cell instead of 8.
@@ -95,7 +114,10 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
     gc = np.empty(ndim, dtype=np.int64)
     cc = np.empty(ndim, dtype=np.int64)
     unravel(goal, strides, gc)
-    g[start] = 0.0
+    s_slot, g_slot = _slot(start, inside), _slot(goal, inside)
+    if s_slot < 0 or g_slot < 0:
+        return np.empty(0, dtype=np.int64), np.inf, 0
+    g[s_slot] = 0.0
     unravel(start, strides, cc)
     hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
     expanded = 0
@@ -104,50 +126,55 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop):
         size = 0
     while size > 0:
         f, cur, size = _heap_pop(hf, hn, size)
-        if closed[cur]:
+        c_slot = _slot(cur, inside)
+        if closed[c_slot]:
             continue
-        closed[cur] = 1
+        closed[c_slot] = 1
         expanded += 1
         if cur == goal:
             break
         if (expanded & 4095) == 0 and stop[0]:
             break
         m_bits = mask[cur]
-        gcur = g[cur]
+        gcur = g[c_slot]
         for m in range(nm):
             if not (m_bits >> m) & 1:
                 continue
             nb = cur + deltas[m]
-            if closed[nb]:
+            k = _slot(nb, inside)
+            if k < 0 or closed[k]:
                 continue
             ng = gcur + costs[m]
-            if ng < g[nb] - 1e-12:
-                g[nb] = ng
-                parent[nb] = m
+            if ng < g[k] - 1e-12:
+                g[k] = ng
+                parent[k] = m
                 unravel(nb, strides, cc)
                 hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
-    if not closed[goal]:
+    if not closed[g_slot]:
         return np.empty(0, dtype=np.int64), np.inf, expanded
     count = 1
     node = goal
     while node != start:
-        node -= deltas[parent[node]]
+        node -= deltas[parent[_slot(node, inside)]]
         count += 1
     path = np.empty(count, dtype=np.int64)
     node = goal
     for i in range(count - 1, -1, -1):
         path[i] = node
         if i > 0:
-            node -= deltas[parent[node]]
-    return path, g[goal], expanded
+            node -= deltas[parent[_slot(node, inside)]]
+    return path, g[g_slot], expanded
 
 
 def astar(graph: GridGraph, start: int, goal: int, *,
-          cancel: Optional[Callable[[], bool]] = None, time_budget: float = 0.0):
+          cancel: Optional[Callable[[], bool]] = None, time_budget: float = 0.0,
+          inside: Optional[np.ndarray] = None):
     """Shortest path between two free padded flat indices.
 
     ``cancel`` (polled every few milliseconds) and ``time_budget`` [s] stop the
     search early with :class:`PlanningCancelledError` / :class:`PlanningTimeoutError`.
+    ``inside`` (sorted unique padded flat indices, e.g. :func:`tube_cells`) confines
+    the path to those cells; its work arrays are then of their number, not the grid's.
 
     Returns
     -------
@@ -166,7 +193,9 @@ def astar(graph: GridGraph, start: int, goal: int, *,
     with StopFlag(cancel, time_budget) as stop:
         path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
                                         np.int64(start), np.int64(goal),
-                                        float(graph.world.resolution), _SQRT, stop.flag)
+                                        float(graph.world.resolution), _SQRT, stop.flag,
+                                        _NO_CELLS if inside is None else
+                                        np.asarray(inside, dtype=np.int64))
     if stop.reason == 'cancel' and path.size == 0:
         raise PlanningCancelledError(f'A* cancelled after {expanded} cells')
     if stop.reason == 'timeout' and path.size == 0:
@@ -176,3 +205,49 @@ def astar(graph: GridGraph, start: int, goal: int, *,
         raise NoPathError('no collision-free path connects start and goal '
                           f'({expanded} cells searched)')
     return path, float(length), int(expanded)
+
+
+def tube_cells(graph: GridGraph, path: np.ndarray, width: int) -> np.ndarray:
+    """Return the cells within ``width`` cells (per axis) of a node of ``path``.
+
+    Parameters
+    ----------
+    path : ndarray of int64, shape (K,)
+        Padded flat indices.
+    width : int
+        Half-width of the tube [cells], >= 0.
+
+    Returns
+    -------
+    ndarray of int64
+        Sorted unique padded flat indices, inside the grid (``astar``'s ``inside``).
+        The box around each node is grown one axis at a time over the distinct cells
+        so far, so the work follows the tube's size, not the path's bounding box.
+    """
+    flat = np.unique(np.asarray(path, dtype=np.int64))
+    top = np.asarray(graph.world.shape) - 1
+    offsets = np.arange(-width, width + 1)
+    for axis in range(graph.ndim):
+        cells = np.repeat(graph.cells(flat), offsets.size, axis=0)
+        cells[:, axis] = np.clip(cells[:, axis] + np.tile(offsets, flat.size), 0, top[axis])
+        flat = np.unique(graph.flat_indices(cells))
+    return flat
+
+
+def tube_shortest(graph: GridGraph, path: np.ndarray, *, width: int,
+                  cancel: Optional[Callable[[], bool]] = None) -> np.ndarray:
+    """Return the shortest path between the ends of ``path`` within ``width`` cells of it.
+
+    ``path`` (padded flat indices, allowed moves) lies in its own tube
+    (:func:`tube_cells`), so there is always one: at worst as long as ``path``.
+    Raises ``PlanningCancelledError`` on cancel.
+    """
+    path = np.asarray(path, dtype=np.int64)
+    if path.size < 3:
+        return path.copy()
+    try:
+        nodes, _, _ = astar(graph, int(path[0]), int(path[-1]), cancel=cancel,
+                            inside=tube_cells(graph, path, width))
+    except NoPathError:                   # not a path of allowed moves: keep it
+        return path.copy()
+    return nodes

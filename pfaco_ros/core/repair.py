@@ -20,7 +20,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .astar import astar
+from .astar import astar, tube_shortest as astar_tube
 from .colony import WarmStart
 from .errors import NoPathError, PlanningError
 from .graph import GridGraph
@@ -94,16 +94,11 @@ def tube_shortest(graph: GridGraph, path: np.ndarray, *, margin: float,
                   cancel: Optional[Callable[[], bool]] = None) -> np.ndarray:
     """Return the shortest path between the ends of ``path`` within ``margin`` [m] of it.
 
-    ``path`` (padded flat indices, allowed moves) lies in its own tube, so there is
-    always one: at worst ``path`` itself. Raises ``PlanningCancelledError`` on cancel.
+    :func:`astar.tube_shortest` with the margin in cells (at least one). Raises
+    ``PlanningCancelledError`` on cancel.
     """
-    path = np.asarray(path, dtype=np.int64)
-    if path.size < 3:
-        return path.copy()
     width = max(int(np.ceil(margin / graph.world.resolution)), 1)
-    nodes = _astar_within(graph, int(path[0]), int(path[-1]), graph.cells(path), width,
-                          cancel, tube=True)
-    return path.copy() if nodes is None else nodes
+    return astar_tube(graph, path, width=width, cancel=cancel)
 
 
 def repaired_warm(graph: GridGraph, warm: WarmStart, start: int, goal: int,
@@ -132,28 +127,18 @@ def repaired_warm(graph: GridGraph, warm: WarmStart, start: int, goal: int,
 
 
 def _astar_within(graph: GridGraph, start: int, target: int, cells: np.ndarray, width: int,
-                  cancel, tube: bool = False) -> Optional[np.ndarray]:
+                  cancel) -> Optional[np.ndarray]:
     """Run A* from ``start`` to ``target`` near ``cells`` (N, ndim); None if it finds none.
 
-    Near: in the box around ``cells`` grown by ``width`` cells, or with ``tube`` only
-    within ``width`` cells (per axis) of one of them. The search runs on a crop of
-    the grid (that box). A path of the crop is a path of the whole grid: every cell a
-    move spans lies between its two ends, so inside the crop too, and free.
+    Near: in the box around ``cells`` grown by ``width`` cells. The search runs on a
+    crop of the grid (that box). A path of the crop is a path of the whole grid: every
+    cell a move spans lies between its two ends, so inside the crop too, and free.
     """
     world = graph.world
     lo = np.maximum(cells.min(axis=0) - width, 0)
     hi = np.minimum(cells.max(axis=0) + width + 1, world.shape)
     box = tuple(slice(a, b) for a, b in zip(lo, hi))
-    occupied = world.occupied[box]
-    if tube:
-        inside = np.zeros(occupied.shape, dtype=bool)
-        # Consecutive nodes differ by at most a cell per axis: a box around every k-th
-        # node, k cells wider, covers the nodes between.
-        k = max(1, width // 2)
-        for c in np.vstack([cells[::k], cells[-1:]]) - lo:
-            inside[tuple(slice(max(i - width - k, 0), i + width + k + 1) for i in c)] = True
-        occupied = occupied | ~inside
-    sub = GridGraph(world.sub_grid(occupied, lo=lo))
+    sub = GridGraph(world.sub_grid(world.occupied[box], lo=lo))
     ends = graph.cells(np.array([start, target])) - lo
     try:
         nodes, _, _ = astar(sub, sub.flat(ends[0]), sub.flat(ends[1]), cancel=cancel)
