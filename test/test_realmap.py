@@ -69,3 +69,27 @@ def test_the_coarse_route_is_the_best_of_independent_colonies():
     assert max(smooth_ratio) <= 1.03, smooth_ratio
     assert np.median(grid_ratio) <= 1.01, grid_ratio
     assert sum(x > 1.05 for x in grid_ratio) <= 1, grid_ratio
+
+
+GEB079 = os.path.join(os.path.dirname(os.path.dirname(CROP)), 'octomap', 'geb079.bt')
+#: Pairs [m] along the OctoMap corridor scan geb079 (0.08 m voxels, unknown space free as
+#: in a cloud of its occupied cells), 13-26 m apart. The first crosses the corridor: from
+#: the start its near lane looks shorter and ends in a detour round the far end (1.25-1.31
+#: x the optimum for three seeds of four when every coarse colony walked from the start).
+GEB_PAIRS = [((15.64, -4.76, 0.84), (26.28, 2.76, 1.0)), ((1.4, -3.72, 1.72), (22.84, 0.36, 2.36)),
+             ((7.64, 0.28, 0.52), (24.44, -3.48, 1.8)), ((24.04, -0.36, 1.08), (1.4, -2.76, 0.92))]
+
+
+def test_3d_scan_routes_are_valid_and_near_the_grid_optimum():
+    """A real 3D map: the coarse route and the tube refinement (docs/algorithm.md)."""
+    p = Planner(load_world_file(GEB079, allow_unknown_3d=True, robot_radius=0.25))
+    ratio = []
+    for a, b in GEB_PAIRS:
+        opt = p.plan(a, b, planner='astar').grid_length
+        for seed in range(3):
+            r = p.plan(a, b, settings=PRESETS['default'], seed=seed)
+            assert p.checker.path_free(r.grid_path)
+            assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
+            ratio.append(r.grid_length / opt)
+    assert max(ratio) <= 1.05, ratio
+    assert np.median(ratio) <= 1.005, ratio

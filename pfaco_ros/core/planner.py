@@ -17,7 +17,7 @@ import numpy as np
 from scipy import ndimage
 
 from . import coarse
-from .astar import astar
+from .astar import astar, tube_shortest
 from .collision import CollisionChecker
 from .colony import as_rng, Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
@@ -28,7 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
-from .world import World
+from .world import inflation_reach, World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
 #: Share of a plan's time budget kept for smoothing when smoothing is on [-]: the
@@ -219,7 +219,11 @@ class Planner:
                     raise PlanningTimeoutError(
                         f'no ant reached the goal within {settings.time_budget} s')
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
-            nodes = colony.best_path
+            nodes = self._refined(colony.best_path, settings, cancel)
+            if g.path_length(nodes) < colony.best_length - 1e-9:     # the tube took slack
+                if improved is not None:
+                    self._hand_over(nodes, start, goal, improved)
+                warm_out = WarmStart(warm_out.pheromone, nodes.copy())
         centres = g.points(nodes)
         t_join = time.perf_counter()
         grid = self._join_endpoints(centres, start, goal)
@@ -244,6 +248,23 @@ class Planner:
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps, warm=warm_out)
+
+    def _refined(self, nodes: np.ndarray, settings: Settings, cancel) -> np.ndarray:
+        """Settings.refine_tube: the shortest path in a tube around the colony's best path.
+
+        The tube's half-width is the larger of ``refine_tube`` and the inflation reach
+        + 1 cells (the coarse blocks' largest edge): the colony chose the route, this
+        takes the slack a few cells wide that its last iterations left. The path is
+        in its own tube, so the result is never longer; a cancel keeps ``nodes``.
+        """
+        if settings.refine_tube <= 0 or nodes.size < 3:
+            return nodes
+        reach = inflation_reach(self.world.robot_radius, self.world.resolution)
+        try:
+            return tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
+                                 cancel=cancel)
+        except PlanningCancelledError:
+            return nodes
 
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
                  callback: Optional[Callable[[IterationStats], None]],
@@ -402,11 +423,19 @@ class Planner:
                 return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + since,
                                best_length=min(h.best_length, low))
             share = settings.iterations // runs + (k < settings.iterations % runs)
-            colony = Colony(cg, start, goal, _remaining(settings, t0, iterations=share),
+            # Every other colony walks from the goal back to the start: a route the
+            # greedy heuristic hides from one end (a lane that looks shorter from the
+            # start and ends in a detour) is often plain from the other.
+            back = settings.coarse_both_ways and k % 2 == 1
+            colony = Colony(cg, goal if back else start, start if back else goal,
+                            _remaining(settings, t0, iterations=share),
                             seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
             colony.keep_routes = True
             stopped = colony.run(cancel=cancel, callback=None if callback is None else
                                  (lambda h, f=renumbered: callback(f(h))))
+            if back:                              # routes start to goal, as the others
+                colony.best_path = colony.best_path[::-1].copy()
+                colony.routes = [(length, path[::-1].copy()) for length, path in colony.routes]
             history += [renumbered(h) for h in colony.history]
             steps += colony.ant_steps
             routes += colony.routes

@@ -185,10 +185,19 @@ class Settings:
     coarse_restarts: int = setting(3, 'Coarse to fine: independent coarse colonies sharing the '
                                    "iterations; the best route is refined, the others' close "
                                    'routes join its corridor', low=1, high=MAX_ITERATIONS)
+    coarse_both_ways: bool = setting(True, 'Coarse to fine: every other coarse colony walks '
+                                     'from the goal to the start (a trap of the greedy '
+                                     'heuristic seen from one end is often not one from the '
+                                     'other)', unit='')
     refine_iterations: int = setting(10, 'Coarse to fine: iterations of the full-resolution '
                                      'colony in the corridor', low=1, high=MAX_ITERATIONS)
     corridor_cells: int = setting(1, 'Coarse to fine: the corridor holds the blocks within '
                                   'this many blocks of the route', low=0, high=MAX_ITERATIONS)
+    # --- the final refinement (not in the paper; docs/algorithm.md)
+    refine_tube: int = setting(2, "The colony's best path is replaced by the shortest path "
+                               'within w cells (per axis) of it, w = max(this, inflation '
+                               'reach + 1): the colony chooses the route, an A* in that tube '
+                               'takes its slack (0: off)', unit='cells', low=0, high=1000)
     # --- replanning (not in the paper; the node's flight loop, docs/algorithm.md)
     warm_start: bool = setting(True, 'A replan on the same grid starts from the previous '
                                "run's pheromone and best path (not in the paper)", unit='')
@@ -246,16 +255,16 @@ class Settings:
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
 PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False,
-                       warm_repair=False)
+                       warm_repair=False, refine_tube=0)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
                      step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                     warm_repair=False)
+                     warm_repair=False, refine_tube=0)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                    warm_repair=False)
+                    warm_repair=False, refine_tube=0)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
