@@ -19,9 +19,17 @@ success, median / max plan wall time (``Planner.plan``, node defaults: smoothing
 ``max_planning_time`` 10 s), median / max ratio of the smoothed and of the raw grid
 length to the grid optimum (A* on the same graph, endpoints joined the same way).
 
+With ``--node`` the installed ``planner_node`` (its defaults) answers the same pairs on
+``plan_path``, timed from outside, from the call to the response, the returned path's
+length over the same optimum: on the 2D maps with ``world_file:=`` the map; on geb079
+with the cloud published once on ``obstacles`` by a reliable publisher (the node's
+bounds and resolution those of the scan, ``robot_radius:=0.25``), once with
+``smooth:=true`` and once with ``smooth:=false`` (the grid path).
+
 Usage (from the repository root)::
 
     python3 bench/realmaps.py                 # everything (minutes)
+    python3 bench/realmaps.py --maps geb079,depot,tb3_sandbox,warehouse --node --domain 161
     python3 bench/realmaps.py --quick         # 4 pairs per map, the small maps
     python3 bench/realmaps.py --maps depot,warehouse --pairs 20
 
@@ -45,6 +53,7 @@ import numpy as np
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.movingai import load_any, load_scenarios
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.polyline import path_length
 from pfaco_ros.core.settings import PRESETS
 from pfaco_ros.core.warmup import warm_up
 from pfaco_ros.core.world import load_world_file, World
@@ -55,6 +64,8 @@ DATA = mc.REPO / 'test' / 'data'
 MAPS = ('depot', 'tb3_sandbox', 'warehouse', 'geb079', 'simple', 'complex')
 #: robot_radius of the 2D maps [m] (issue 10: a small robot on a Nav2 map).
 ROBOT_RADIUS_2D = 0.2
+#: robot_radius on the OctoMap geb079 [m] (issue 10: a small UAV in a corridor).
+OCTOMAP_RADIUS = 0.25
 #: The node's default plan budget (parameter max_planning_time) [s].
 NODE_BUDGET = 10.0
 #: Targets of issue 10 per map kind: median / max wall time [s], smoothed max ratio,
@@ -76,9 +87,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     tb.add_output_arguments(p, out_md='docs/performance_realmaps.md',
                             quick='4 pairs per map, small maps only')
     p.add_argument('--node', action='store_true',
-                   help='also time plan_path through the installed node on the 2D maps '
-                        '(world_file:=the map, robot_radius:=0.2; needs `make build` and '
-                        'install/setup.bash sourced)')
+                   help='also time plan_path through the installed node: on the 2D maps '
+                        'with world_file:=the map, robot_radius:=0.2; on geb079 with the '
+                        'cloud published once on obstacles, robot_radius:=0.25, smooth:=true '
+                        'and false (needs `make build` and install/setup.bash sourced)')
+    p.add_argument('--domain', type=int, default=None,
+                   help='ROS_DOMAIN_ID of --node (default: 200 + pid %% 30)')
     args = tb.output_targets(p.parse_args(argv))
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
@@ -149,17 +163,17 @@ def _octomap(path: str, robot_radius: float):
     The file is read by the core's OctoMap loader (0.08 m voxels, the tree's); its
     occupied voxels' centres become the cloud that ``conversions.cloud_to_world``
     turns into the world, with unknown space free (a cloud says only what is
-    occupied). Returns the world and the observed-free voxels.
+    occupied). Returns the world, the observed-free voxels and the cloud.
     """
     from pfaco_ros import conversions as conv
 
     scan = load_world_file(path, allow_unknown_3d=True)
     closed = load_world_file(path, allow_unknown_3d=False)     # unknown = obstacle
     pts = scan.points_of(np.argwhere(scan.raw))
-    world, _ = conv.cloud_to_world(_cloud_msg(pts), bounds_min=scan.origin,
-                                   bounds_max=scan.upper, resolution=scan.resolution,
-                                   robot_radius=robot_radius)
-    return world, ~closed.raw
+    cloud = _cloud_msg(pts)
+    world, _ = conv.cloud_to_world(cloud, bounds_min=scan.origin, bounds_max=scan.upper,
+                                   resolution=scan.resolution, robot_radius=robot_radius)
+    return world, ~closed.raw, cloud
 
 
 def _cloud_msg(points: np.ndarray):
@@ -217,7 +231,7 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
         ref = planner.plan(a, b, planner='astar', smooth=True, time_budget=NODE_BUDGET)
         opt = ref.grid_length
         out['astar'].append(dict(ok=True, time=ref.planning_time, smooth=ref.length / opt,
-                                 raw=1.0, stop=ref.stopped_by))
+                                 raw=1.0, stop=ref.stopped_by, opt=opt))
         bar.update()
         for name in presets:
             settings = PRESETS[name]
@@ -238,41 +252,63 @@ def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
     return out
 
 
-def node_pairs(yaml_path: str, pairs, seed: int) -> list:
-    """Time ``plan_path`` through the installed node (defaults, robot_radius 0.2 m).
+def node_pairs(node_args: List[str], pairs, opts, args, cloud=None) -> list:
+    """Time ``plan_path`` through the installed node, from outside; lengths over ``opts``.
 
-    Wall time from the call to the response, per pair; the node plans with its
-    default parameters (PFACO default preset, smoothing on, budget 10 s).
+    ``node_args`` are the node's parameters beside its defaults (PFACO default preset,
+    budget 10 s); ``cloud``, a PointCloud2, is published once on ``obstacles`` by a
+    reliable publisher (the node's QoS) once the node subscribes, and the calls wait
+    for its world. One call before the timed ones prepares the world (the field, the
+    grid test), as a node running for a while has; its time is the list's ``first``.
+    Each record: wall time from the call to the response, the returned path's length
+    over the pair's grid optimum (smoothed, or the grid path with ``smooth:=false``).
     """
     import rclpy
-    from rclpy.context import Context
     import soak
 
-    domain = 200 + os.getpid() % 30
+    domain = args.domain if args.domain is not None else 200 + os.getpid() % 30
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(domain)
-    node = soak.NodeProcess(soak.node_executable(None), [
-        '--ros-args', '-p', f'world_file:={yaml_path}', '-p', f'robot_radius:={ROBOT_RADIUS_2D}',
-        '-p', f'seed:={seed}'])
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
-    client = soak.Client(ctx)
+    node, ctx, client = soak.start_session(
+        soak.node_executable(None), ['--ros-args', '-p', f'seed:={args.seed}'] + node_args,
+        soak.Client, domain=domain)
     out = []
+    smooth = '-p smooth:=false' not in ' '.join(node_args)
     try:
         if not client.client.wait_for_service(timeout_sec=60.0):
             raise SystemExit('plan_path did not appear within 60 s')
-        client.call(pairs[0][0], pairs[0][1], 60.0)               # the world is prepared
-        for a, b in pairs:
+        if cloud is not None:
+            _publish_once(client, cloud)
+        t0 = time.perf_counter()
+        client.call(pairs[0][0], pairs[0][1], 60.0)
+        first = time.perf_counter() - t0
+        for (a, b), opt in zip(pairs, opts):
             t0 = time.perf_counter()
             path = client.call(a, b, 60.0)
             dt = time.perf_counter() - t0
             ok = path is not None and len(path) > 1
-            out.append(dict(ok=ok, time=dt, smooth=np.nan, raw=np.nan, stop=None))
+            ratio = path_length(path) / opt if ok else np.nan
+            out.append(dict(ok=ok, time=dt, smooth=ratio if smooth else np.nan,
+                            raw=np.nan if smooth else ratio, stop=None, first=first))
     finally:
         client.close()
-        rclpy.shutdown(context=ctx)
+        rclpy.try_shutdown(context=ctx)
         node.stop()
     return out
+
+
+def _publish_once(client, cloud) -> None:
+    """Publish ``cloud`` once on ``obstacles`` (reliable, depth 1); wait for its world."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import PointCloud2
+
+    pub = client.node.create_publisher(
+        PointCloud2, '/obstacles', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    if not client.wait(lambda: pub.get_subscription_count() > 0, 60.0):
+        raise SystemExit('the node did not subscribe to obstacles within 60 s')
+    pub.publish(cloud)
+    if not client.wait(lambda: bool(client.worlds), 120.0):
+        raise SystemExit('the node prepared no world from the cloud within 120 s')
 
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:
@@ -355,7 +391,8 @@ def main(argv=None) -> int:
             tab.note('Moving AI: ratios are the cell-path length to the published optimum.')
         else:
             if name == 'geb079':
-                world, free = _octomap(str(Path(args.data) / 'octomap' / 'geb079.bt'), 0.25)
+                world, free, cloud = _octomap(str(Path(args.data) / 'octomap' / 'geb079.bt'),
+                                              OCTOMAP_RADIUS)
                 kind, n, dist = 'octomap', args.octomap_pairs, 10.0
                 # Corridor pairs: both ends well inside the observed free space.
                 free = ndimage.binary_erosion(free, iterations=1)
@@ -375,10 +412,27 @@ def main(argv=None) -> int:
                 dist = 0.5 * float(np.linalg.norm(np.ptp(cells, axis=0))) * world.resolution
                 pairs = free_pairs(planner, free, n, dist, rng)
             records = run_pairs(planner, pairs, args.presets, args.seed)
+            opts = [r['opt'] for r in records['astar']]
+            firsts = []
             if args.node and kind == '2d':
-                records['node default'] = node_pairs(yaml_path, pairs, args.seed)
+                records['node default'] = node_pairs(
+                    ['-p', f'world_file:={yaml_path}', '-p', f'robot_radius:={ROBOT_RADIUS_2D}'],
+                    pairs, opts, args)
+                firsts.append(records['node default'][0]['first'])
+            elif args.node:
+                cloud_args = ['-p', "world_file:=''", '-p', f'robot_radius:={OCTOMAP_RADIUS}',
+                              '-p', f'resolution:={world.resolution}',
+                              '-p', f'bounds_min:={list(map(float, world.origin))}',
+                              '-p', f'bounds_max:={list(map(float, world.upper))}']
+                for smooth in ('true', 'false'):
+                    recs = node_pairs(cloud_args + ['-p', f'smooth:={smooth}'], pairs, opts,
+                                      args, cloud=cloud)
+                    records[f'node default, smooth:={smooth}'] = recs
+                    firsts.append(recs[0]['first'])
+            first = ('; node: first call (world prepared, field and grid test with it) '
+                     + ' / '.join(f'{x:.2f} s' for x in firsts) if firsts else '')
             tab = table(name, kind, world, records, f'; Planner(world) {prep:.2f} s; '
-                        f'{len(pairs)} pairs > {dist:.2f} m apart')
+                        f'{len(pairs)} pairs > {dist:.2f} m apart{first}')
         print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
         print(tab.text())
         tables.append(tab)
