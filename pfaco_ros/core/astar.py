@@ -235,19 +235,21 @@ def tube_cells(graph: GridGraph, path: np.ndarray, width: int) -> np.ndarray:
 
 
 def tube_shortest(graph: GridGraph, path: np.ndarray, *, width: int,
-                  cancel: Optional[Callable[[], bool]] = None) -> np.ndarray:
+                  cancel: Optional[Callable[[], bool]] = None,
+                  time_budget: float = 0.0) -> np.ndarray:
     """Return the shortest path between the ends of ``path`` within ``width`` cells of it.
 
     ``path`` (padded flat indices, allowed moves) lies in its own tube
     (:func:`tube_cells`), so there is always one: at worst as long as ``path``.
-    Raises ``PlanningCancelledError`` on cancel.
+    Raises ``PlanningCancelledError`` on cancel, ``PlanningTimeoutError`` after
+    ``time_budget`` [s] (0: no limit).
     """
     path = np.asarray(path, dtype=np.int64)
     if path.size < 3:
         return path.copy()
     try:
         nodes, _, _ = astar(graph, int(path[0]), int(path[-1]), cancel=cancel,
-                            inside=tube_cells(graph, path, width))
+                            time_budget=time_budget, inside=tube_cells(graph, path, width))
     except NoPathError:                   # not a path of allowed moves: keep it
         return path.copy()
     return nodes

@@ -181,6 +181,7 @@ class Planner:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
             budget = max(t0 + share * budget - time.perf_counter(), 1e-3)
+            search_end = time.perf_counter() + budget
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
@@ -219,7 +220,8 @@ class Planner:
                     raise PlanningTimeoutError(
                         f'no ant reached the goal within {settings.time_budget} s')
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
-            nodes = self._refined(colony.best_path, settings, cancel)
+            nodes = self._refined(colony.best_path, settings, cancel,
+                                  None if deadline is None else search_end)
             if g.path_length(nodes) < colony.best_length - 1e-9:     # the tube took slack
                 if improved is not None:
                     self._hand_over(nodes, start, goal, improved)
@@ -249,21 +251,26 @@ class Planner:
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps, warm=warm_out)
 
-    def _refined(self, nodes: np.ndarray, settings: Settings, cancel) -> np.ndarray:
+    def _refined(self, nodes: np.ndarray, settings: Settings, cancel,
+                 until: Optional[float] = None) -> np.ndarray:
         """Settings.refine_tube: the shortest path in a tube around the colony's best path.
 
         The tube's half-width is the larger of ``refine_tube`` and the inflation reach
         + 1 cells (the coarse blocks' largest edge): the colony chose the route, this
         takes the slack a few cells wide that its last iterations left. The path is
-        in its own tube, so the result is never longer; a cancel keeps ``nodes``.
+        in its own tube, so the result is never longer; a cancel, or reaching ``until``
+        (a ``time.perf_counter()`` [s], the search's share of the budget), keeps ``nodes``.
         """
         if settings.refine_tube <= 0 or nodes.size < 3:
+            return nodes
+        if until is not None and until <= time.perf_counter():
             return nodes
         reach = inflation_reach(self.world.robot_radius, self.world.resolution)
         try:
             return tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
-                                 cancel=cancel)
-        except PlanningCancelledError:
+                                 cancel=cancel, time_budget=0.0 if until is None else
+                                 max(until - time.perf_counter(), 1e-3))
+        except PlanningError:                  # cancelled or out of time
             return nodes
 
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
