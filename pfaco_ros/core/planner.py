@@ -226,6 +226,8 @@ class Planner:
                 if improved is not None:
                     self._hand_over(nodes, start, goal, improved)
                 warm_out = WarmStart(warm_out.pheromone, nodes.copy())
+            else:                           # as short: the colony's own path stays
+                nodes = colony.best_path
         centres = g.points(nodes)
         t_join = time.perf_counter()
         grid = self._join_endpoints(centres, start, goal)
