@@ -93,3 +93,6 @@ def test_3d_scan_routes_are_valid_and_near_the_grid_optimum():
             ratio.append(r.grid_length / opt)
     assert max(ratio) <= 1.05, ratio
     assert np.median(ratio) <= 1.005, ratio
+    # Departures from the paper, off in its presets (coarse_both_ways acts only with
+    # coarse_cell, which is 0 there: test_coarse).
+    assert all(PRESETS[n].refine_tube == 0 for n in ('paper_pfaco', 'paper_aco', 'aco_goal'))
