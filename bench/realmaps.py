@@ -92,7 +92,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'cloud published once on obstacles, robot_radius:=0.25, smooth:=true '
                         'and false (needs `make build` and install/setup.bash sourced)')
     p.add_argument('--domain', type=int, default=None,
-                   help='ROS_DOMAIN_ID of --node (default: 200 + pid %% 30)')
+                   help='ROS_DOMAIN_ID of the --node runs (default 200 + pid %% 30)')
     args = tb.output_targets(p.parse_args(argv))
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
@@ -262,11 +262,13 @@ def node_pairs(node_args: List[str], pairs, opts, args, cloud=None) -> list:
     grid test), as a node running for a while has; its time is the list's ``first``.
     Each record: wall time from the call to the response, the returned path's length
     over the pair's grid optimum (smoothed, or the grid path with ``smooth:=false``).
+    ``args.domain`` is the ROS_DOMAIN_ID (default 200 + pid % 30). A pair without a
+    plan counts as cut short, with the node's diagnostics errors printed.
     """
     import rclpy
     import soak
 
-    domain = args.domain if args.domain is not None else 200 + os.getpid() % 30
+    domain = 200 + os.getpid() % 30 if args.domain is None else args.domain
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     node, ctx, client = soak.start_session(
@@ -279,17 +281,30 @@ def node_pairs(node_args: List[str], pairs, opts, args, cloud=None) -> list:
             raise SystemExit('plan_path did not appear within 60 s')
         if cloud is not None:
             _publish_once(client, cloud)
-        t0 = time.perf_counter()
-        client.call(pairs[0][0], pairs[0][1], 60.0)
-        first = time.perf_counter() - t0
+        # The world is loaded and prepared once a first plan succeeds: until then the
+        # node answers at once with no plan (NoMapError), which is not a plan's time.
+        deadline = time.monotonic() + 60.0
+        while True:
+            t0 = time.perf_counter()
+            planned = _planned(client.call(pairs[0][0], pairs[0][1], 60.0))
+            first = time.perf_counter() - t0
+            if planned:
+                break
+            if time.monotonic() > deadline:
+                raise SystemExit(f'the node planned nothing within 60 s: {client.errors[-3:]}')
+            time.sleep(0.2)
         for (a, b), opt in zip(pairs, opts):
+            seen = len(client.errors)
             t0 = time.perf_counter()
             path = client.call(a, b, 60.0)
             dt = time.perf_counter() - t0
-            ok = path is not None and len(path) > 1
+            ok = _planned(path)
+            why = None if ok else ('; '.join(client.errors[seen:]) or 'no plan')
+            if why:
+                print(f'node: no plan {a.tolist()} -> {b.tolist()}: {why}', file=sys.stderr)
             ratio = path_length(path) / opt if ok else np.nan
             out.append(dict(ok=ok, time=dt, smooth=ratio if smooth else np.nan,
-                            raw=np.nan if smooth else ratio, stop=None, first=first))
+                            raw=np.nan if smooth else ratio, stop=why, first=first))
     finally:
         client.close()
         rclpy.try_shutdown(context=ctx)
@@ -309,6 +324,11 @@ def _publish_once(client, cloud) -> None:
     pub.publish(cloud)
     if not client.wait(lambda: bool(client.worlds), 120.0):
         raise SystemExit('the node prepared no world from the cloud within 120 s')
+
+
+def _planned(path) -> bool:
+    """Return True if ``plan_path`` answered with a plan (None: no answer in time)."""
+    return path is not None and len(path) > 1
 
 
 def run_movingai(name: str, args) -> Tuple[dict, dict]:

@@ -1,42 +1,25 @@
 """Optimal reference planner: A* on the same move graph as the colony.
 
 Same moves, costs and corner rule as :mod:`pfaco_ros.core.graph`, with the
-n-dimensional octile distance as an admissible, consistent heuristic. It is the
+octile distance (:func:`_kernels.octile`) as an admissible, consistent heuristic. It is the
 baseline of every benchmark and the oracle of the tests.
 """
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 from typing import Callable, Optional
 
 import numba
 import numpy as np
 
-from ._kernels import unravel
+from ._kernels import octile, unravel
 from .errors import NoPathError, PlanningCancelledError, PlanningTimeoutError
 from .graph import GridGraph
 from .stopping import StopFlag
 
-_SQRT = np.sqrt(np.arange(4, dtype=np.float64))
 #: ``inside`` of the whole grid.
 _NO_CELLS = np.empty(0, dtype=np.int64)
-
-
-@numba.njit(cache=True, nogil=True)
-def octile(a, b, sqrt_table):
-    """N-dimensional octile distance between integer coordinates ``a`` and ``b`` [cells]."""
-    n = a.size
-    d = np.empty(n, dtype=np.float64)
-    for k in range(n):
-        d[k] = abs(a[k] - b[k])
-    d.sort()
-    h = 0.0
-    prev = 0.0
-    # d ascending: the smallest span is moved along all n axes, and so on.
-    for k in range(n):
-        h += (d[k] - prev) * sqrt_table[n - k]
-        prev = d[k]
-    return h
 
 
 @numba.njit(cache=True, nogil=True)
@@ -99,7 +82,7 @@ def _slot(node, inside):
 
 
 @numba.njit(cache=True, nogil=True)
-def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop, inside):
+def _astar(mask, deltas, costs, strides, start, goal, res, stop, inside):
     # ``inside`` (sorted padded flat indices) confines the search to those cells, with
     # work arrays of their number, not the grid's; empty: the whole grid.
     n = mask.size if inside.size == 0 else inside.size
@@ -119,7 +102,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop, ins
         return np.empty(0, dtype=np.int64), np.inf, 0
     g[s_slot] = 0.0
     unravel(start, strides, cc)
-    hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc, sqrt_table) * res, start)
+    hf, hn, size = _heap_push(hf, hn, 0, octile(cc, gc) * res, start)
     expanded = 0
     nm = deltas.size
     if stop[0]:
@@ -149,7 +132,7 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop, ins
                 g[k] = ng
                 parent[k] = m
                 unravel(nb, strides, cc)
-                hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc, sqrt_table) * res, nb)
+                hf, hn, size = _heap_push(hf, hn, size, ng + octile(cc, gc) * res, nb)
     if not closed[g_slot]:
         return np.empty(0, dtype=np.int64), np.inf, expanded
     count = 1
@@ -168,13 +151,15 @@ def _astar(mask, deltas, costs, strides, start, goal, res, sqrt_table, stop, ins
 
 def astar(graph: GridGraph, start: int, goal: int, *,
           cancel: Optional[Callable[[], bool]] = None, time_budget: float = 0.0,
-          inside: Optional[np.ndarray] = None):
+          inside: Optional[np.ndarray] = None, stop: Optional[StopFlag] = None):
     """Shortest path between two free padded flat indices.
 
     ``cancel`` (polled every few milliseconds) and ``time_budget`` [s] stop the
     search early with :class:`PlanningCancelledError` / :class:`PlanningTimeoutError`.
     ``inside`` (sorted unique padded flat indices, e.g. :func:`tube_cells`) confines
     the path to those cells; its work arrays are then of their number, not the grid's.
+    ``stop``, an open :class:`StopFlag` (a plan's, shared by its runs), replaces
+    ``cancel`` and ``time_budget``.
 
     Returns
     -------
@@ -190,10 +175,12 @@ def astar(graph: GridGraph, start: int, goal: int, *,
     NoPathError
         If the goal cannot be reached.
     """
-    with StopFlag(cancel, time_budget) as stop:
+    own = StopFlag(cancel, time_budget) if stop is None else nullcontext(stop)
+    with own as stop:
+        stop.check()
         path, length, expanded = _astar(graph.mask, graph.deltas, graph.costs, graph.strides,
                                         np.int64(start), np.int64(goal),
-                                        float(graph.world.resolution), _SQRT, stop.flag,
+                                        float(graph.world.resolution), stop.flag,
                                         _NO_CELLS if inside is None else
                                         np.asarray(inside, dtype=np.int64))
     if stop.reason == 'cancel' and path.size == 0:
@@ -236,20 +223,21 @@ def tube_cells(graph: GridGraph, path: np.ndarray, width: int) -> np.ndarray:
 
 def tube_shortest(graph: GridGraph, path: np.ndarray, *, width: int,
                   cancel: Optional[Callable[[], bool]] = None,
-                  time_budget: float = 0.0) -> np.ndarray:
+                  time_budget: float = 0.0, stop: Optional[StopFlag] = None) -> np.ndarray:
     """Return the shortest path between the ends of ``path`` within ``width`` cells of it.
 
     ``path`` (padded flat indices, allowed moves) lies in its own tube
     (:func:`tube_cells`), so there is always one: at worst as long as ``path``.
     Raises ``PlanningCancelledError`` on cancel, ``PlanningTimeoutError`` after
-    ``time_budget`` [s] (0: no limit).
+    ``time_budget`` [s] (0: no limit), or when ``stop`` (as in :func:`astar`) is raised.
     """
     path = np.asarray(path, dtype=np.int64)
     if path.size < 3:
         return path.copy()
     try:
         nodes, _, _ = astar(graph, int(path[0]), int(path[-1]), cancel=cancel,
-                            time_budget=time_budget, inside=tube_cells(graph, path, width))
+                            time_budget=time_budget, inside=tube_cells(graph, path, width),
+                            stop=stop)
     except NoPathError:                   # not a path of allowed moves: keep it
         return path.copy()
     return nodes

@@ -14,6 +14,7 @@ step limit allows; see docs/algorithm.md.
 
 from __future__ import annotations
 
+from contextlib import nullcontext
 import threading
 import time
 from typing import Callable, NamedTuple, Optional
@@ -86,15 +87,18 @@ def no_repulsion(ndim: int) -> kn.Repulsion:
 
 
 def padded_repulsion(graph: GridGraph, *, eta_rep: float, repulsion_range: float,
-                     world=None) -> kn.Repulsion:
+                     world=None, free_only: bool = False) -> kn.Repulsion:
     """F_rep of eq. (6) at the padded flat indices where it is not zero, for the kernels.
 
     ``world`` (default the graph's) gives the obstacles; it must have the graph's shape.
     The values are :func:`potential.repulsion_vectors`' (float32), kept only within
-    ρ0 of an obstacle (:func:`potential.sparse_repulsion`).
+    ρ0 of an obstacle (:func:`potential.sparse_repulsion`), and with ``free_only``
+    only at the graph's free cells (the only cells an ant reads its force at; a
+    corridor's are a tenth of its crop, whose field then costs a fraction).
     """
     flat, force = sparse_repulsion(world if world is not None else graph.world,
-                                   eta_rep=eta_rep, repulsion_range=repulsion_range, pad=1)
+                                   eta_rep=eta_rep, repulsion_range=repulsion_range, pad=1,
+                                   keep=~graph.world.occupied if free_only else None)
     if flat.size == 0:
         return no_repulsion(graph.ndim)
     if flat.size + 1 >= 2 ** 31:
@@ -414,9 +418,9 @@ class Colony:
         # ... and weaken the iteration's worst path, eq. (11): −ε·L_worst/L_best.
         w = int(np.argmax(np.where(arrived, lengths, -np.inf)))
         if lengths[w] > l_best + 1e-12:
-            worst_nodes = np.setdiff1d(paths[w], best_nodes)
-            kn.deposit(self._pheromone(), worst_nodes, -s.worst_penalty * lengths[w] / l_best,
-                       s.tau_min, s.tau_max, s.tau_shrink)
+            kn.deposit_except(self._pheromone(), paths[w], best_nodes,
+                              -s.worst_penalty * lengths[w] / l_best, s.tau_min, s.tau_max,
+                              s.tau_shrink)
 
     def _adapt_rho(self, it: int) -> None:
         """Eq. (11b): ρ ← max(γρ, ρ_min), and back to the initial ρ at iteration R."""
@@ -428,18 +432,23 @@ class Colony:
 
     def run(self, *, cancel: Optional[Callable[[], bool]] = None,
             callback: Optional[Callable[[IterationStats], None]] = None,
-            first: Optional[Callable[[np.ndarray, float], None]] = None):
+            first: Optional[Callable[[np.ndarray, float], None]] = None,
+            stop: Optional[StopFlag] = None):
         """Run up to ``settings.iterations`` iterations.
 
         ``cancel`` is polled every iteration (and, while an iteration runs, every
         few milliseconds by a watchdog thread); ``settings.time_budget`` stops the
         run the same way. ``first`` is handed the first path as soon as an ant finds
-        it (see :meth:`iterate`). Returns 'cancel', 'timeout' or None (completed), also
-        kept as ``stopped_by``.
+        it (see :meth:`iterate`). ``stop``, an open :class:`StopFlag` shared by runs
+        one after the other (a coarse-to-fine plan's colonies: one watchdog thread,
+        whose start can wait for a CPU on a busy machine, instead of one per run),
+        replaces ``cancel`` and the budget. Returns 'cancel', 'timeout' or None
+        (completed), also kept as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
-        with StopFlag(cancel, s.time_budget) as stop:
+        own = StopFlag(cancel, s.time_budget) if stop is None else nullcontext(stop)
+        with own as stop:
             for _ in range(s.iterations):
                 if stop.check():
                     break

@@ -28,6 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
+from .stopping import StopFlag
 from .world import inflation_reach, World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -210,6 +211,10 @@ class Planner:
                 finally:
                     if owned:
                         self._scratch.lock.release()
+                self._take_tube(colony, settings, cancel=cancel,
+                                until=None if deadline is None else search_end,
+                                hand=None if improved is None else
+                                (lambda n: self._hand_over(n, start, goal, improved)))
             stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
             warm_out = colony.full_warm or colony.warm_start()
@@ -220,14 +225,7 @@ class Planner:
                     raise PlanningTimeoutError(
                         f'no ant reached the goal within {settings.time_budget} s')
                 raise NoPathError('no ant reached the goal')  # unreachable: DFS ants
-            nodes = self._refined(colony.best_path, settings, cancel,
-                                  None if deadline is None else search_end)
-            if g.path_length(nodes) < colony.best_length - 1e-9:     # the tube took slack
-                if improved is not None:
-                    self._hand_over(nodes, start, goal, improved)
-                warm_out = WarmStart(warm_out.pheromone, nodes.copy())
-            else:                           # as short: the colony's own path stays
-                nodes = colony.best_path
+            nodes = colony.best_path
         centres = g.points(nodes)
         t_join = time.perf_counter()
         grid = self._join_endpoints(centres, start, goal)
@@ -253,27 +251,38 @@ class Planner:
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps, warm=warm_out)
 
-    def _refined(self, nodes: np.ndarray, settings: Settings, cancel,
-                 until: Optional[float] = None) -> np.ndarray:
-        """Settings.refine_tube: the shortest path in a tube around the colony's best path.
+    def _take_tube(self, colony: Colony, settings: Settings, *, cancel=None,
+                   until: Optional[float] = None, stop: Optional[StopFlag] = None,
+                   hand: Optional[Callable[[np.ndarray], None]] = None) -> None:
+        """Settings.refine_tube: the colony's best path becomes the tube's shortest path.
 
-        The tube's half-width is the larger of ``refine_tube`` and the inflation reach
-        + 1 cells (the coarse blocks' largest edge): the colony chose the route, this
-        takes the slack a few cells wide that its last iterations left. The path is
-        in its own tube, so the result is never longer; a cancel, or reaching ``until``
-        (a ``time.perf_counter()`` [s], the search's share of the budget), keeps ``nodes``.
+        The tube holds the cells within w = max(``refine_tube``, inflation reach + 1)
+        cells of the path (the reach + 1: the coarse blocks' largest edge): the colony
+        chose the route, this takes the slack a few cells wide that its last iterations
+        left. The path (in this world's flat indices) is in its own tube, so the result
+        is never longer; only a shorter one is taken (and handed to ``hand``, and to the
+        colony's warm start). A cancel, reaching ``until`` (a ``time.perf_counter()``
+        [s], the search's share of the budget) or ``stop`` raised keeps the colony's path.
         """
-        if settings.refine_tube <= 0 or nodes.size < 3:
-            return nodes
+        nodes = colony.best_path
+        if settings.refine_tube <= 0 or nodes.size < 3 or not np.isfinite(colony.best_length):
+            return
         if until is not None and until <= time.perf_counter():
-            return nodes
+            return
         reach = inflation_reach(self.world.robot_radius, self.world.resolution)
         try:
-            return tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
-                                 cancel=cancel, time_budget=0.0 if until is None else
-                                 max(until - time.perf_counter(), 1e-3))
+            nodes = tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
+                                  cancel=cancel, stop=stop, time_budget=0.0 if until is None
+                                  else max(until - time.perf_counter(), 1e-3))
         except PlanningError:                  # cancelled or out of time
-            return nodes
+            return
+        length = self.graph.path_length(nodes)
+        if length < colony.best_length - 1e-9:        # the tube took slack
+            colony.best_path, colony.best_length = nodes, length
+            if colony.full_warm is not None:
+                colony.full_warm = WarmStart(colony.full_warm.pheromone, nodes.copy())
+            if hand is not None:
+                hand(nodes)
 
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
                  callback: Optional[Callable[[IterationStats], None]],
@@ -332,6 +341,18 @@ class Planner:
         f = coarse.block_factor(self.world, settings.coarse_cell, span)
         if f < 2:
             return None
+        # One watchdog for every colony of the plan: its deadline is theirs (each run's
+        # budget is what is left of this one).
+        with StopFlag(cancel, settings.time_budget) as stop:
+            colony = self._route_and_refine(s_cell, g_cell, f, settings, seed, cancel,
+                                            callback, stop)
+            if colony is not None:
+                self._take_tube(colony, settings, stop=stop)
+            return colony
+
+    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings,
+                          seed, cancel, callback, stop: StopFlag) -> Optional[Colony]:
+        """:meth:`_coarse_to_fine` on blocks of ``f`` cells, its colonies stopped by ``stop``."""
         t0 = time.perf_counter()
         with self._repulsion_lock:
             if f not in self._coarse:
@@ -353,7 +374,7 @@ class Planner:
             settings = _remaining(settings, t0)
             t0 = time.perf_counter()
         route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
-                                             fields.get(key), cancel, callback)
+                                             fields.get(key), stop, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
@@ -372,7 +393,8 @@ class Planner:
         field = None
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
-                                     repulsion_range=settings.repulsion_range, world=obstacles)
+                                     repulsion_range=settings.repulsion_range, world=obstacles,
+                                     free_only=True)
         fine = _remaining(settings, t0, iterations=settings.refine_iterations)
         colony = Colony(sg, sg.flat(a), sg.flat(b), fine, seed=rng, repulsion=field,
                         scratch=Scratch(sg.mask.size))
@@ -393,8 +415,11 @@ class Planner:
 
         def renumbered(h):
             return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + t_fine)
+        # Out of time already: the refinement still gets its own last millisecond, as
+        # every run of a plan gets at least that (_remaining).
         colony.run(cancel=cancel, callback=None if callback is None else
-                   (lambda h: callback(renumbered(h))))
+                   (lambda h: callback(renumbered(h))),
+                   stop=None if stop.reason == 'timeout' else stop)
         colony.stopped_by = colony.stopped_by or stopped
         colony.history = route.history + [renumbered(h) for h in colony.history]
         colony.ant_steps += route.ant_steps
@@ -412,7 +437,7 @@ class Planner:
 
     @staticmethod
     def _coarse_routes(cg: GridGraph, start: int, goal: int, settings: Settings, rng,
-                       field, cancel, callback) -> tuple:
+                       field, stop: StopFlag, callback) -> tuple:
         """Run ``settings.coarse_restarts`` independent colonies on the blocks, in turn.
 
         They share ``settings.iterations`` (a colony's best path stops improving after
@@ -440,7 +465,7 @@ class Planner:
                             _remaining(settings, t0, iterations=share),
                             seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
             colony.keep_routes = True
-            stopped = colony.run(cancel=cancel, callback=None if callback is None else
+            stopped = colony.run(stop=stop, callback=None if callback is None else
                                  (lambda h, f=renumbered: callback(f(h))))
             if back:                              # routes start to goal, as the others
                 colony.best_path = colony.best_path[::-1].copy()
