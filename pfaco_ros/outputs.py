@@ -13,6 +13,7 @@ from rclpy.node import Node
 
 from . import conversions as conv
 from .core.errors import PlanningError
+from .core.result import IterationStats
 from .core.scheduler import FlightEvent
 
 #: The ``hardware_id`` of every status.
@@ -67,6 +68,18 @@ class Outputs:
         except Exception as exc:  # rclpy raises several types when shut down
             if self.ok():
                 self.log.error(f'cannot publish on {publisher.topic_name}: {exc!r}')
+
+    def convergence_sample(self, plan_id: int, stats: IterationStats) -> bool:
+        """Publish one ``~/convergence`` sample, only if someone subscribes; say if it was sent.
+
+        A fast colony runs thousands of iterations a second, and each sample is built
+        and published in the planner thread, holding the GIL: with nobody listening (as
+        Nav2 does for its optional topics) the sample is not even built.
+        """
+        if not self.ok() or self.convergence.get_subscription_count() == 0:
+            return False
+        self.publish(self.convergence, conv.convergence_msg(plan_id, stats))
+        return True
 
     def status(self, status: DiagnosticStatus) -> None:
         """Publish one status on ``/diagnostics``."""

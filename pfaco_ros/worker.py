@@ -23,6 +23,7 @@ from typing import Callable, Dict, Optional, Sequence
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
 from . import conversions as conv
@@ -397,8 +398,9 @@ class PlanWorker:
                                           values=values, result=result, error=error))
 
     def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
-        self._out.publish(self._out.convergence, conv.convergence_msg(plan_id, stats))
-        if self._out.ok():
+        self._out.convergence_sample(plan_id, stats)
+        # The line is built only when DEBUG is on: thousands of iterations a second.
+        if self._out.ok() and self._out.log.is_enabled_for(LoggingSeverity.DEBUG):
             self._out.log.debug(f'plan {plan_id}: iteration {stats.iteration}, best '
                                 f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',
                                 throttle_duration_sec=1.0)

@@ -70,8 +70,8 @@ class Peer:
         self.goal_pub = n.create_publisher(PoseStamped, 'goal_pose', 10)
         self.odom_pub = n.create_publisher(Odometry, 'odom', 10)
         n.create_subscription(Path, 'plan', self._record(self.plans), latched())
-        n.create_subscription(Float64MultiArray, f'{node_name}/convergence',
-                              self._on_sample, 1000)
+        self.convergence_sub = n.create_subscription(
+            Float64MultiArray, f'{node_name}/convergence', self._on_sample, 1000)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 100)
         n.create_subscription(MarkerArray, f'{node_name}/markers',
                               self._record(self.markers), latched())

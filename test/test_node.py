@@ -15,6 +15,7 @@ from pfaco_ros.resources import default_params_path
 from planner_harness import SMALL
 import pytest
 from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
@@ -31,6 +32,10 @@ def _pose(h, x, y, z=0.0, frame='map'):
 
 def _samples(h, plan_id):
     return [s for pid, s in h.peer.samples if pid == plan_id]
+
+
+def _plan_statuses(h):
+    return [s for s in h.peer.statuses if s['_name'].endswith(': plan')]
 
 
 def _ends_at(msg, point):
@@ -73,6 +78,31 @@ def test_service_plan_topics_and_diagnostics(harness):
     assert namespaces.count('obstacles') == len(world.boxes) and 'bounds' in namespaces
     assert 'plan' not in namespaces and all('plan' not in [m.ns for m in a.markers]
                                             for a in h.peer.markers)
+
+
+def test_convergence_samples_only_for_a_subscriber(harness, monkeypatch):
+    # Nobody listening: no sample is built (a fast colony runs thousands of iterations a
+    # second, in the planner thread); a subscriber that comes back gets them again.
+    h = harness()
+    world = _world(h)
+    built = []
+    make = conv.convergence_msg
+    monkeypatch.setattr(conv, 'convergence_msg', lambda *a: built.append(a) or make(*a))
+    h.peer.node.destroy_subscription(h.peer.convergence_sub)
+    pub = next(p for p in h.node.publishers if p.topic_name.endswith('/convergence'))
+    h.peer.wait_for(lambda: pub.get_subscription_count() == 0, 10, 'the subscription gone')
+    h.peer.call(world.start, world.goal)
+    status = h.peer.wait_for(lambda: h.peer.status(': plan'), 10, 'the plan status')
+    assert status['iterations'] == '10' and built == []
+    h.peer.convergence_sub = h.peer.node.create_subscription(
+        Float64MultiArray, 'planner_node/convergence', h.peer._on_sample, 1000)
+    h.peer.wait_for(lambda: pub.get_subscription_count() == 1, 10, 'the subscription back')
+    h.peer.call(world.start, world.goal)
+    plans = h.peer.wait_for(lambda: _plan_statuses(h)[1:] and _plan_statuses(h), 10,
+                            'the second plan status')
+    plan_id = int(plans[1]['plan_id'])
+    h.peer.wait_for(lambda: len(_samples(h, plan_id)) == 10, 10, 'ten convergence samples')
+    assert len(built) == 10
 
 
 def test_service_failures_keep_the_node_serving(harness):
