@@ -92,9 +92,16 @@ def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
     p = Planner(_world(raw))
     r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0)
     assert r.iterations == Settings().iterations + Settings().refine_iterations
-    assert r.warm.pheromone.shape == p.graph.mask.shape
+    # The whole-grid pheromone is built when a replan reads it, not per plan (most
+    # plans' warm starts are never read); then it is the corridor's τ in its place.
+    assert not r.warm.built
+    assert r.warm.pheromone.shape == p.graph.mask.shape and r.warm.built
     assert p.graph.is_valid_path(r.warm.best_path)
-    assert r.warm.pheromone.max() > 1.0                  # the corridor's τ, in its place
+    assert r.warm.pheromone.max() > 1.0
+    assert np.count_nonzero(r.warm.pheromone != 1.0) < 0.5 * p.graph.mask.size   # a crop
+    again = p.plan((1.0, 1.0), (5.0, 3.0), seed=0)
+    warm = p.plan((1.0, 1.0), (5.0, 3.0), seed=1, warm=again.warm)
+    assert again.warm.built and p.checker.path_free(warm.path)
 
 
 def test_coarse_to_fine_colonies_share_one_watchdog(monkeypatch):

@@ -17,7 +17,7 @@ from __future__ import annotations
 from contextlib import nullcontext
 import threading
 import time
-from typing import Callable, NamedTuple, Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -40,8 +40,14 @@ def as_rng(seed) -> np.random.Generator:
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
 
-class WarmStart(NamedTuple):
+class WarmStart:
     """What a run learned, to start the next run on the same grid from (an extension).
+
+    The pheromone may be given as ``make``, a function that builds it: most runs' warm
+    starts are never used (a plan_path call, a goal that is not replanned), and on a
+    warehouse map the whole-grid array is 13.6 MB to write per plan. It is built at the
+    first read of :attr:`pheromone`, once, from the run's final state (nobody runs that
+    colony again), so the values are those an eager copy would hold.
 
     Attributes
     ----------
@@ -51,8 +57,31 @@ class WarmStart(NamedTuple):
         Padded flat indices of the run's best path, start to goal (empty if none).
     """
 
-    pheromone: np.ndarray
-    best_path: np.ndarray
+    __slots__ = ('best_path', '_pheromone', '_make', '_lock')
+
+    def __init__(self, pheromone: Optional[np.ndarray], best_path: np.ndarray, *,
+                 make: Optional[Callable[[], np.ndarray]] = None):
+        if (pheromone is None) == (make is None):
+            raise ValueError('give the pheromone or a function that makes it, not both')
+        self.best_path = best_path
+        self._pheromone = pheromone
+        self._make = make
+        # Two replans may read it at once (two planner threads): it is built once.
+        self._lock = threading.Lock()
+
+    @property
+    def pheromone(self) -> np.ndarray:
+        """Return τ at every padded flat index [-], built on first read if it was deferred."""
+        if self._pheromone is None:
+            with self._lock:
+                if self._pheromone is None:
+                    self._pheromone, self._make = self._make(), None
+        return self._pheromone
+
+    @property
+    def built(self) -> bool:
+        """Return whether the pheromone array exists yet (False: deferred, never read)."""
+        return self._pheromone is not None
 
 
 class Scratch:
@@ -237,13 +266,12 @@ class Colony:
     def warm_start(self) -> WarmStart:
         """Return this run's pheromone and best path, to warm-start the next run.
 
-        The pheromone is this colony's own array, its lazy evaporation applied in
-        place (no copy of a value per cell): it changes if this colony runs again.
+        The pheromone is this colony's τ with its lazy evaporation applied, built when
+        first read (:class:`WarmStart`): it changes if this colony runs again before.
         """
-        if self.scale != 1.0:
-            self.tau *= self.scale
-            self.scale = 1.0
-        return WarmStart(self.tau, self.best_path.copy())
+        tau, scale = self.tau, float(self.scale)
+        return WarmStart(None, self.best_path.copy(),
+                         make=lambda: tau if scale == 1.0 else tau * scale)
 
     def pheromone(self) -> np.ndarray:
         """Return the pheromone of every cell, shape world.shape [-]."""

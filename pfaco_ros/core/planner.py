@@ -387,11 +387,17 @@ class Planner:
             colony.best_path = self.graph.flat_indices(sg.cells(colony.best_path) + lo)
         # The warm start of a next run is on this world's grid: the corridor's τ in
         # its place, 1 elsewhere (a run's own warm_start() is on the corridor's grid).
-        tau = np.ones(self.graph.mask.size)
+        # Built when a replan reads it (WarmStart): most are never read.
         inner = tuple(slice(1, -1) for _ in sub.shape)
         crop = tuple(slice(i + 1, i + 1 + n) for i, n in zip(lo, sub.shape))
-        tau.reshape(self.graph.shape)[crop] = (colony.tau * colony.scale).reshape(sg.shape)[inner]
-        colony.full_warm = WarmStart(tau, colony.best_path.copy())
+        corridor, scale, size, shape = colony.tau, float(colony.scale), self.graph.mask.size, \
+            self.graph.shape
+
+        def make() -> np.ndarray:
+            tau = np.ones(size)
+            tau.reshape(shape)[crop] = (corridor * scale).reshape(sg.shape)[inner]
+            return tau
+        colony.full_warm = WarmStart(None, colony.best_path.copy(), make=make)
         return colony
 
     @staticmethod
