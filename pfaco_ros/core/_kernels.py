@@ -812,3 +812,80 @@ def clear_segment(raw, rows, near, shape, origin, res, radius, tol, a, b):
         if t >= length:
             return True
         t = min(t + step, length)
+
+
+#: :func:`random_shortcuts` stopped because its draws ran out (or ``stop`` was reached).
+SHORTCUTS_DONE = 0
+#: :func:`random_shortcuts` stopped because the path has fewer than 3 points.
+SHORTCUTS_FEW = 1
+#: :func:`random_shortcuts` stopped at a try whose length test is within rounding of its
+#: limit: the caller decides that try with ``math.dist``, as the Python pass does.
+SHORTCUTS_ASK = 2
+#: Relative margin of a length test left to the caller (naive sqrt vs ``math.dist``) [-].
+ASK_MARGIN = 1e-12
+
+
+@numba.njit(cache=True, nogil=True)
+def random_shortcuts(pts, draws, start, stop, raw, rows, near, shape, origin, res, radius,
+                     tol):
+    """Run the smoother's random shortcut tries ``draws[start:stop]`` on ``pts`` [m].
+
+    The same steps as ``smoothing._try_shortcut`` (two segments and a point on each
+    from a row ``(u, v, ti, tj)`` of ``draws``; the joining segment replaces what lies
+    between when it is shorter and :func:`clear_segment` finds it free), compiled.
+    Returns ``(pts, k, why)``: the path after the tries before ``k`` and why it stopped
+    (:data:`SHORTCUTS_DONE`, :data:`SHORTCUTS_FEW`, or :data:`SHORTCUTS_ASK`: try ``k``'s
+    length test is too close to call here, within :data:`ASK_MARGIN`).
+    """
+    ndim = pts.shape[1]
+    n = pts.shape[0]
+    seg = np.empty(max(n - 1, 1))
+    cum = np.empty(n)
+    _arc(pts, seg, cum)
+    a = np.empty(ndim)
+    b = np.empty(ndim)
+    for k in range(start, stop):
+        n = pts.shape[0]
+        if n < 3:
+            return pts, k, SHORTCUTS_FEW
+        u, v, ti, tj = draws[k, 0], draws[k, 1], draws[k, 2], draws[k, 3]
+        i, j = int(u * (n - 1)), int(v * (n - 2))
+        if j >= i:
+            j += 1
+        if i > j:
+            i, j, ti, tj = j, i, tj, ti
+        old = cum[j] - cum[i] - ti * seg[i] + tj * seg[j]
+        d2 = 0.0
+        for m in range(ndim):
+            a[m] = pts[i, m] + ti * (pts[i + 1, m] - pts[i, m])
+            b[m] = pts[j, m] + tj * (pts[j + 1, m] - pts[j, m])
+            d2 += (b[m] - a[m]) ** 2
+        limit = old - 1e-9
+        d = np.sqrt(d2)
+        if abs(d - limit) <= ASK_MARGIN * max(1.0, abs(limit)):
+            return pts, k, SHORTCUTS_ASK
+        if d >= limit:
+            continue
+        if clear_segment(raw, rows, near, shape, origin, res, radius, tol, a, b):
+            out = np.empty((i + 3 + n - j - 1, ndim))
+            out[:i + 1] = pts[:i + 1]
+            out[i + 1] = a
+            out[i + 2] = b
+            out[i + 3:] = pts[j + 1:]
+            pts = out
+            seg = np.empty(pts.shape[0] - 1)
+            cum = np.empty(pts.shape[0])
+            _arc(pts, seg, cum)
+    return pts, stop, SHORTCUTS_DONE
+
+
+@numba.njit(cache=True, nogil=True)
+def _arc(pts, seg, cum):
+    """Fill the segment lengths ``seg`` [m] and arc lengths ``cum`` [m] of ``pts``."""
+    cum[0] = 0.0
+    for i in range(pts.shape[0] - 1):
+        s = 0.0
+        for m in range(pts.shape[1]):
+            s += (pts[i + 1, m] - pts[i, m]) ** 2
+        seg[i] = np.sqrt(s)
+        cum[i + 1] = cum[i] + seg[i]

@@ -28,7 +28,7 @@ import numpy as np
 
 from scipy import ndimage
 
-from ._kernels import clear_segment
+from ._kernels import clear_segment, random_shortcuts, SHORTCUTS_ASK, SHORTCUTS_FEW
 from .collision import CollisionChecker
 from .polyline import drop_zero_segments
 from .world import World
@@ -158,24 +158,80 @@ def _random_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional
                       rng: np.random.Generator, tries: int, late: _Deadline) -> np.ndarray:
     # All random numbers in one draw (two segments, a point on each): the pass
     # costs its segment tests, not its bookkeeping.
+    draws = rng.random((tries, 4))
+    if grid is not None and grid.near is not None:
+        return drop_zero_segments(_compiled_shortcuts(pts, grid, draws, late))
+    return drop_zero_segments(_python_shortcuts(pts, checker, grid, draws, late))
+
+
+def _python_shortcuts(pts: np.ndarray, checker: CollisionChecker, grid: Optional[GridTest],
+                      draws: np.ndarray, late: _Deadline) -> np.ndarray:
+    """Run the random shortcut tries, one :func:`_try_shortcut` per row of ``draws``."""
     seg, cum = _arc_lengths(pts)
-    for u, v, ti, tj in rng.random((tries, 4)).tolist():
-        n = len(pts)
-        if n < 3 or late():
+    for u, v, ti, tj in draws.tolist():
+        if len(pts) < 3 or late():
             break
-        i, j = int(u * (n - 1)), int(v * (n - 2))   # two distinct segments, uniform
-        j += j >= i
-        if i > j:
-            i, j, ti, tj = j, i, tj, ti
-        old = cum[j] - cum[i] - ti * seg[i] + tj * seg[j]
-        a = pts[i] + ti * (pts[i + 1] - pts[i])
-        b = pts[j] + tj * (pts[j + 1] - pts[j])
-        if math.dist(a.tolist(), b.tolist()) >= old - 1e-9:
-            continue
-        if _free(checker, grid, a, b):
-            pts = np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
+        if (shorter := _try_shortcut(pts, seg, cum, u, v, ti, tj, checker, grid)) is not None:
+            pts = shorter
             seg, cum = _arc_lengths(pts)
-    return drop_zero_segments(pts)
+    return pts
+
+
+#: Random shortcut tries per compiled call [-]: the deadline and cancel are polled between
+#: calls (a try costs at most one segment test, microseconds).
+SHORTCUT_CHUNK = 32
+
+
+def _compiled_shortcuts(pts: np.ndarray, grid: GridTest, draws: np.ndarray,
+                        late: _Deadline) -> np.ndarray:
+    """Run the random shortcut tries compiled (:func:`_kernels.random_shortcuts`).
+
+    The same tries and the same path as the Python loop (test_smoothing): a try whose
+    length test is within rounding of its limit is handed back and decided here, with
+    ``math.dist``. Only the deadline is polled less often: every :data:`SHORTCUT_CHUNK`
+    tries.
+    """
+    w = grid.world
+    args = (grid._raw, grid._rows, grid.near, grid._shape, np.asarray(w.origin, float),
+            float(w.resolution), w.robot_radius + MARGIN, grid.TOLERANCE * w.resolution)
+    pts = np.ascontiguousarray(pts, dtype=float)
+    draws = np.ascontiguousarray(draws)
+    k = 0
+    while k < len(draws) and not late():
+        pts, k, why = random_shortcuts(pts, draws, k, min(k + SHORTCUT_CHUNK, len(draws)),
+                                       *args)
+        if why == SHORTCUTS_FEW:
+            break
+        if why == SHORTCUTS_ASK:
+            seg, cum = _arc_lengths(pts)
+            u, v, ti, tj = draws[k].tolist()
+            if (shorter := _try_shortcut(pts, seg, cum, u, v, ti, tj, None, grid)) is not None:
+                pts = shorter
+            k += 1
+    return pts
+
+
+def _try_shortcut(pts: np.ndarray, seg: list, cum: list, u: float, v: float, ti: float,
+                  tj: float, checker: Optional[CollisionChecker],
+                  grid: Optional[GridTest]) -> Optional[np.ndarray]:
+    """Return ``pts`` with one random shortcut taken, or None (not shorter, or not free).
+
+    ``u``, ``v`` choose two distinct segments uniformly, ``ti``, ``tj`` a point on each;
+    ``seg`` and ``cum`` are :func:`_arc_lengths` of ``pts``.
+    """
+    n = len(pts)
+    i, j = int(u * (n - 1)), int(v * (n - 2))   # two distinct segments, uniform
+    j += j >= i
+    if i > j:
+        i, j, ti, tj = j, i, tj, ti
+    old = cum[j] - cum[i] - ti * seg[i] + tj * seg[j]
+    a = pts[i] + ti * (pts[i + 1] - pts[i])
+    b = pts[j] + tj * (pts[j + 1] - pts[j])
+    if math.dist(a.tolist(), b.tolist()) >= old - 1e-9:
+        return None
+    if not _free(checker, grid, a, b):
+        return None
+    return np.vstack([pts[:i + 1], a[None], b[None], pts[j + 1:]])
 
 
 def _arc_lengths(pts: np.ndarray) -> tuple:
