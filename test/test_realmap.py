@@ -42,6 +42,9 @@ def test_pfaco_paths_are_valid_and_near_the_grid_optimum(depot):
         assert depot.checker.path_free(r.path) and depot.checker.path_free(r.grid_path)
         assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
         assert r.stopped_by is None
+        # The warm start's whole-grid pheromone waits for a replan that reads it, also
+        # when the tube refinement shortened the path (no whole-grid write per plan).
+        assert not r.warm.built
         grid_ratio.append(r.grid_length / opt)
         smooth_ratio.append(r.length / opt)
     assert max(smooth_ratio) <= 1.03, smooth_ratio

@@ -3,7 +3,7 @@
 import numpy as np
 from numpy.testing import assert_allclose
 from pfaco_ros.core.astar import astar
-from pfaco_ros.core.colony import Colony
+from pfaco_ros.core.colony import Colony, WarmStart
 from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
@@ -197,3 +197,13 @@ def test_a_cancelled_plan_returns_its_grid_path_unsmoothed():
     smoothed = planner.plan(START, GOAL, settings=SMALL.replace(iterations=1), seed=1,
                             smooth=True)
     assert len(smoothed.path) < len(smoothed.grid_path), 'a finished run is smoothed'
+
+
+def test_a_deferred_warm_start_is_built_once_and_stays_deferred_with_a_new_path():
+    calls = []
+    warm = WarmStart(None, np.array([1, 2]), make=lambda: calls.append(1) or np.arange(3.0))
+    moved = warm.with_path(np.array([3]))           # the tube refinement's shorter path
+    assert not warm.built and not moved.built and calls == []
+    assert_allclose(moved.pheromone, np.arange(3.0))
+    assert warm.built and moved.pheromone is warm.pheromone and calls == [1]
+    assert moved.best_path.tolist() == [3] and warm.best_path.tolist() == [1, 2]

@@ -78,6 +78,12 @@ class WarmStart:
                     self._pheromone, self._make = self._make(), None
         return self._pheromone
 
+    def with_path(self, best_path: np.ndarray) -> 'WarmStart':
+        """Return this warm start with another best path; a deferred pheromone stays so."""
+        if self._pheromone is not None:
+            return WarmStart(self._pheromone, best_path)
+        return WarmStart(None, best_path, make=lambda: self.pheromone)
+
     @property
     def built(self) -> bool:
         """Return whether the pheromone array exists yet (False: deferred, never read)."""

@@ -280,7 +280,7 @@ class Planner:
         if length < colony.best_length - 1e-9:        # the tube took slack
             colony.best_path, colony.best_length = nodes, length
             if colony.full_warm is not None:
-                colony.full_warm = WarmStart(colony.full_warm.pheromone, nodes.copy())
+                colony.full_warm = colony.full_warm.with_path(nodes.copy())
             if hand is not None:
                 hand(nodes)
 
