@@ -19,7 +19,6 @@ from __future__ import annotations
 import collections
 import math
 import threading
-import time
 from typing import Optional, Sequence
 import weakref
 
@@ -27,6 +26,7 @@ import fcl
 import numpy as np
 
 from .errors import PlanningTimeoutError
+from .stopping import past
 from .world import World
 
 # A capsule of radius 0 is degenerate in fcl: a point robot is checked as a very
@@ -208,7 +208,7 @@ class CollisionChecker:
         if len(path) == 1:
             return None if self.point_free(path[0]) else 0
         for i in range(len(path) - 1):
-            if deadline is not None and time.perf_counter() > deadline:
+            if past(deadline):
                 raise PlanningTimeoutError(f'collision check stopped by its deadline after '
                                            f'{i} of {len(path) - 1} segments')
             if sure_free is not None and sure_free(path[i], path[i + 1]) is True:

@@ -28,7 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
-from .stopping import StopFlag
+from .stopping import remaining, StopFlag
 from .world import World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -181,7 +181,7 @@ class Planner:
         if deadline is not None:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
-            budget = max(t0 + share * budget - time.perf_counter(), 1e-3)
+            budget = remaining(t0 + share * budget)
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
@@ -489,7 +489,7 @@ def _remaining(settings: Settings, since: float, **changes) -> Settings:
     already late still stops at once instead of running without a limit.
     """
     if settings.time_budget > 0:
-        changes['time_budget'] = max(settings.time_budget - (time.perf_counter() - since), 1e-3)
+        changes['time_budget'] = remaining(since + settings.time_budget)
     return settings.replace(**changes) if changes else settings
 
 

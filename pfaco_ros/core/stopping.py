@@ -14,6 +14,20 @@ from typing import Callable, Optional
 
 import numpy as np
 
+#: The least time budget [s] a run is given: a run already late still stops at once
+#: (a budget of 0 would mean no limit).
+MIN_BUDGET = 1e-3
+
+
+def remaining(deadline: float) -> float:
+    """Return what is left [s] until ``deadline`` (``time.perf_counter`` [s]), at least 1 ms."""
+    return max(deadline - time.perf_counter(), MIN_BUDGET)
+
+
+def past(deadline: Optional[float]) -> bool:
+    """Return True once ``deadline`` (``time.perf_counter`` [s], None: never) is reached."""
+    return deadline is not None and time.perf_counter() >= deadline
+
 
 class StopFlag:
     """A stop flag for a kernel, raised by a cancel hook or a deadline.
@@ -38,7 +52,7 @@ class StopFlag:
         if self.reason is None:
             if self._cancel is not None and self._cancel():
                 self.reason = 'cancel'
-            elif self._deadline is not None and time.perf_counter() >= self._deadline:
+            elif past(self._deadline):
                 self.reason = 'timeout'
             if self.reason is not None:
                 self.flag[0] = 1
