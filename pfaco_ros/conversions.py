@@ -560,8 +560,8 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
     """Return the ``/diagnostics`` status of one plan.
 
     OK: the colony completed; WARN: a path was returned but the run stopped early (time
-    budget) or the goal was moved within tolerance, or the plan was cancelled (preempted,
-    shutdown); ERROR: no path (``error_code`` holds the reason). ``values`` are extra
+    budget), the goal was moved within tolerance or a newer world blocks the path
+    (``blocked_in``), or the plan was cancelled (preempted, shutdown); ERROR: no path (``error_code`` holds the reason). ``values`` are extra
     key-values (plan id, source, start, goal, ...).
     """
     kv = {k: str(v) for k, v in values.items()}
@@ -573,12 +573,17 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
         assert result is not None
         stopped = result.stopped_by
         moved = float(values.get('goal_moved_m', 0.0) or 0.0)
-        level = DiagnosticStatus.WARN if (stopped or moved > 0.0) else DiagnosticStatus.OK
+        blocked_in = values.get('blocked_in')
+        level = (DiagnosticStatus.WARN if (stopped or moved > 0.0 or blocked_in)
+                 else DiagnosticStatus.OK)
         message = f'path of {result.length:.3f} m, {len(result.path)} waypoints'
         if stopped:
             message += f' (stopped early by {stopped}: best path so far)'
         if moved > 0.0:
             message += f' (goal moved {moved:.3f} m to a free cell)'
+        if blocked_in:
+            message += (f' (free in world {values.get("world")}, blocked in the newest world '
+                        f'{blocked_in}: no path there in what was left of the time budget)')
         kv.update(
             error_code='NONE', length_m=f'{result.length:.4f}',
             grid_length_m=f'{result.grid_length:.4f}', waypoints=str(len(result.path)),

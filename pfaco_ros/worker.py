@@ -245,17 +245,19 @@ class PlanWorker:
         A service call planned on a world since replaced is checked against the newest
         one and, if blocked there, planned again on it at once (``plan_checked``).
         """
-        values: Dict[str, object] = {}
         orientation: list = []               # the goal's orientation, once checked
+        first_started: list = []             # when the job's first run started
 
         def attempt(state: Optional[WorldState], planner: Optional[Planner],
-                    budget: float) -> PlanResult:
+                    budget: float, values: Dict[str, object]) -> PlanResult:
             cfg = self._node.config          # a rerun plans with the parameters of its time
-            values.clear()                   # each run's status values, the last one kept
-            values.update(self._job_values(job, cfg))
+            values.update(self._job_values(job, cfg))   # this run's own status values
             # With goal_stamp and goal_received: where a request's time goes
-            # (bench/storm_timeline, bench/service_load).
+            # (bench/storm_timeline, bench/service_load). A rerun's queue wait ends when
+            # the job's first run started, not the rerun.
             values['plan_started'] = conv.format_stamp(self._out.now())
+            first_started[:] = first_started or [values['plan_started']]
+            values['first_plan_started'] = first_started[0]
             orientation.clear()
             if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
                 raise refusal
@@ -274,10 +276,12 @@ class PlanWorker:
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
                             budget=self._node.config.max_planning_time, rerun=rerun)
-        result, error, state = done.result, done.error, done.planned
+        result, error, state, values = done.result, done.error, done.planned, done.values
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it
             values['planned_world'], values['world'] = state.key, done.reported.key
+        if done.blocked_in is not None:           # the run before, blocked in the newest
+            values['blocked_in'] = done.blocked_in.key
         verdict = self._scheduler.settle(job)
         if verdict is Verdict.RERUN:
             if self._out.ok():

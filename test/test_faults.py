@@ -15,7 +15,9 @@ from numpy.testing import assert_allclose
 from pfaco_ros import conversions as conv
 from pfaco_ros import node as node_module
 from pfaco_ros.core import runner
+from pfaco_ros.core.errors import PlanningTimeoutError
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.scheduler import WorldSource
 from pfaco_ros.core.world import load_world_file
 from planner_harness import SMALL
 import rclpy
@@ -190,6 +192,46 @@ def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
     plan = h.peer.wait_for(lambda: [p for p in h.peer.plans if np.allclose(
         conv.path_to_points(p)[-1, :2], goal[:2])], 10, 'the plan topic')[-1]
     check(conv.path_to_points(plan), s, 26)
+
+
+def test_a_rerun_out_of_time_answers_with_the_run_before_and_names_its_world(harness):
+    """The status of a call answered by the run before a rerun is that run's (review 1).
+
+    The rerun (on the newest world, which blocks the first path) finds no path in what
+    is left of the budget: the answer is the first path, so its status must name the
+    first run's world and plan id, and the world that blocks it.
+    """
+    h = harness({**SMALL, 'smooth': False, 'planner_threads': 2})
+    base = load_world_file(h.node.config.world_file)
+    worker, scheduler = h.node._worker, h.node.scheduler
+    h.peer.map_pub.publish(_gap_grid(True, 24))
+    h.peer.wait_for(lambda: (p := scheduler.prepared) is not None
+                    and p.source is WorldSource.MAP, 10, 'the 24 map')
+    real, runs = worker._plan, []
+
+    def plan(job, state, planner, cfg, values, goal_q, budget):
+        runs.append((job.id, state))
+        if len(runs) > 1:                   # the rerun: nothing in what is left
+            raise PlanningTimeoutError('no ant reached the goal in what was left')
+        result = real(job, state, planner, cfg, values, goal_q, budget)
+        # Meanwhile a map whose wall blocks that path is set and prepared (by the
+        # other planner thread).
+        h.peer.map_pub.publish(_gap_grid(False, 26))
+        h.peer.wait_for(lambda: scheduler.prepared.version > state.version, 10, 'the 26 map')
+        return result
+    worker._plan = plan
+    try:
+        path_msg, stamp = h.peer.call(base.start, base.goal)
+    finally:
+        del worker._plan
+    s = h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=stamp), 10, 'the status')
+    (first_id, first), (rerun_id, newest) = runs
+    assert first.world.shape[0] == 24 and newest.world.shape[0] == 26 and rerun_id != first_id
+    pts = conv.path_to_points(path_msg)
+    assert Planner(first.world).checker.path_free(pts[:, :2]), 'the first run\'s path'
+    assert not Planner(newest.world).checker.path_free(pts[:, :2])
+    assert s['world'] == first.key and s['plan_id'] == str(first_id), s
+    assert s['blocked_in'] == newest.key and s['_level'] == DiagnosticStatus.WARN, s
 
 
 def test_a_flood_of_maps_starves_no_request_and_mixes_no_world(harness):

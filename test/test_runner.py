@@ -126,8 +126,10 @@ class _Stream:
         self.newest = newest
         self.runs = []              # (world state, time budget [s]) of each run
 
-    def attempt(self, state, planner, budget):
+    def attempt(self, state, planner, budget, values=None):
         self.runs.append((state, budget))
+        if values is not None:              # as the node's: the run's plan id and world
+            values.update(plan_id=self.call.id, world=state.key)
         result = planner.plan(START, GOAL, planner='astar', time_budget=budget)
         if len(self.runs) == 1:             # the stream: a newer world, prepared
             new = self.s.set_world(self.newest, WorldSource.MAP)
@@ -159,6 +161,7 @@ def test_a_call_whose_path_the_newest_world_blocks_is_planned_again_on_it_at_onc
     done = t.answer()
     assert [state.world for state, _ in t.runs] == [WORLD, t.newest]
     assert t.call.reruns == 1 and t.call.id != first_id, 'a rerun has its own plan id'
+    assert done.values == {'plan_id': t.call.id, 'world': done.reported.key}, 'the rerun\'s'
     assert t.s.running_jobs == (t.call,), 'on the same thread, ahead of the waiting call'
     assert done.planned is done.reported and done.reported.world is t.newest
     assert not path_blocked(Planner(t.newest), done.result.path)
@@ -178,8 +181,8 @@ def test_past_the_rerun_limit_a_blocked_call_is_answered_on_the_world_it_was_pla
 def test_the_check_and_the_reruns_share_the_calls_budget():
     t = _Stream(_wall(gap_top=False))
 
-    def slow(state, planner, budget):           # each run takes 0.2 s of the budget
-        result = t.attempt(state, planner, budget)
+    def slow(state, planner, budget, values):   # each run takes 0.2 s of the budget
+        result = t.attempt(state, planner, budget, values)
         end = time.perf_counter() + 0.2
         while time.perf_counter() < end:
             pass
@@ -232,7 +235,7 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
         task = s.next_task(timeout=0.0)
         runs = []                                 # (world, budget [s], started [s])
 
-        def attempt(state, planner, budget):
+        def attempt(state, planner, budget, values):
             quick = kind == 'astar' and not runs       # else it runs to its budget
             runs.append((state.world, budget, time.perf_counter()))
             result = planner.plan(paper_city.start, paper_city.goal,
@@ -245,8 +248,9 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
         t0 = time.perf_counter()
         done = plan_checked(s, job, task.state, task.planner, attempt, budget=0.5)
         if kind == 'astar':
-            (_, _, _), (world, left, started) = runs
-            assert world is blocking, 'the quick path is blocked there: planned again'
+            assert len(runs) > 1 and runs[1][0] is blocking, \
+                'the quick path is blocked there: planned again'
+        for _, left, started in runs:             # every run: what is left of the call's
             assert left <= 0.5 - (started - t0) + 1e-3, 'with what is left of the budget'
         # The answered run ended by the budget (in its search or its smoothing); if any
         # time was left, it was checked on the newest world, else it is on its own.
@@ -257,12 +261,18 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
 def test_a_rerun_without_a_path_in_what_is_left_leaves_the_run_before_as_the_answer():
     t = _Stream(_wall(gap_top=False))
 
-    def late(state, planner, budget):
-        result = t.attempt(state, planner, budget)
+    def late(state, planner, budget, values):
+        result = t.attempt(state, planner, budget, values)
         if len(t.runs) > 1:                      # the rerun finds nothing in time
             raise PlanningTimeoutError('no ant reached the goal within 0.001 s')
         return result
+    first_id = t.call.id
     done = t.answer(attempt=late)
     assert len(t.runs) == 2 and done.error is None
     assert done.reported is done.planned is t.task.state, 'the first run, on its world'
     assert not path_blocked(PLANNER, done.result.path)
+    # Its status values are the first run's (its plan id and world), not the rerun's,
+    # and it names the newest world, which blocks the path.
+    assert done.values == {'plan_id': first_id, 'world': t.task.state.key}
+    assert t.call.id != first_id and done.blocked_in is t.s.prepared
+    assert done.blocked_in.world is t.newest

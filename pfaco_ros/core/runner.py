@@ -11,7 +11,7 @@ and words the log lines of a plan. The node only publishes what it is given.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 from typing import Callable, Dict, List, Optional, Sequence
 
@@ -22,6 +22,7 @@ from .goal_tolerance import resolve_goal, resolve_start
 from .planner import Planner
 from .result import PlanResult
 from .scheduler import Job, Scheduler, Source, Verdict, WorldState
+from .stopping import remaining
 
 #: The answer's error for each verdict that ends a run without its own result.
 _VERDICT_ERRORS = {
@@ -87,40 +88,52 @@ class Answered:
     """The world the last run planned on."""
     reported: Optional[WorldState]
     """The world the answer is reported for: ``result.path`` is free there (fcl)."""
+    values: Dict[str, object] = field(default_factory=dict)
+    """The status key-values the answered run filled (its plan id, world, start, ...)."""
+    blocked_in: Optional[WorldState] = None
+    """The newest world, which blocks ``result.path``, when a rerun on it found no path
+    in what was left of the budget and the run before is the answer (else None)."""
 
 
 def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
                  planner: Optional[Planner],
-                 attempt: Callable[[Optional[WorldState], Optional[Planner], float], PlanResult],
+                 attempt: Callable[[Optional[WorldState], Optional[Planner], float,
+                                    Dict[str, object]], PlanResult],
                  *, budget: float,
                  rerun: Optional[Callable[[int, WorldState], None]] = None) -> Answered:
     """Run ``job``; plan a service answer again on the newest world if it blocks it.
 
-    ``attempt(state, planner, time_budget)`` runs the job once on ``state`` within
-    ``time_budget`` [s] (0: no limit) and returns its result or raises the core's
-    :class:`PlanningError`. ``budget`` [s] (``max_planning_time``, 0: no limit) bounds
+    ``attempt(state, planner, time_budget, values)`` runs the job once on ``state``
+    within ``time_budget`` [s] (0: no limit) and returns its result or raises the core's
+    :class:`PlanningError`; it fills ``values``, a fresh dict for each run, with that
+    run's status key-values, which the answer keeps (``Answered.values``), so that a
+    status never mixes one run's path with another run's plan id or world. ``budget`` [s] (``max_planning_time``, 0: no limit) bounds
     the whole job from now: every run (its smoothing included), every check against a
     newer world (:meth:`Scheduler.check_answer`) and every rerun get what is left of
     it, so a world stream cannot make a call outlive its budget. A rerun runs at once
     on this thread, never behind other requests; ``rerun(old_plan_id, world)`` is told
     before each one. A rerun that finds no path in what is left of the budget
-    (``PlanningTimeoutError``) leaves the run before it as the answer, on its world.
+    (``PlanningTimeoutError``) leaves the run before it as the answer, on its world and
+    with its values, and names the world that blocks it (``Answered.blocked_in``).
     """
     deadline = time.perf_counter() + budget if budget > 0 else None
     before: Optional[Answered] = None          # the run a rerun replaces
     while True:
-        left = 0.0 if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+        left = 0.0 if deadline is None else remaining(deadline)
+        values: Dict[str, object] = {}
         try:
-            result = attempt(state, planner, left)
+            result = attempt(state, planner, left, values)
         except PlanningTimeoutError as exc:
-            return before or Answered(None, exc, state, state)
+            if before is not None:              # its path, blocked in the rerun's world
+                return replace(before, blocked_in=state)
+            return Answered(None, exc, state, state, values)
         except PlanningError as exc:
-            return Answered(None, exc, state, state)
+            return Answered(None, exc, state, state, values)
         plan_id = job.id                      # a rerun gets a new one
         answer = scheduler.check_answer(job, state, planner, result.path, deadline=deadline)
         if answer.verdict is not Verdict.RERUN:
-            return Answered(result, None, state, answer.state)
-        before = Answered(result, None, state, state)
+            return Answered(result, None, state, answer.state, values)
+        before = Answered(result, None, state, state, values)
         if rerun is not None:
             rerun(plan_id, answer.state)
         state, planner = answer.state, answer.planner
