@@ -19,7 +19,8 @@ The rules:
   are published in the order of their goals and the flight loop sees one plan at a
   time. A preempted plan stops within milliseconds, so the next goal hardly waits.
 * A new world is prepared (move graph, components, fcl) before the next plan starts;
-  one thread prepares it, the others start no plan meanwhile.
+  one thread prepares it, the others start no plan meanwhile (nor a service call's
+  rerun: :meth:`check_answer` waits for the world being prepared).
   A world that plans exactly like the current one (a map republished unchanged) gets a
   version of its own but reuses the prepared planner and cancels nothing.
 * A service call is never cancelled by a new world: its run finishes on the world it
@@ -29,7 +30,8 @@ The rules:
   once on that world by the same thread (never queued behind other calls), with what
   is left of its time budget, at most ``max_world_reruns`` times; past the limit, out
   of time, or when the check does not end within the budget, it is answered on the
-  world it was planned on (and says so).
+  world it was planned on (and says so). A world being prepared when the run ends is
+  waited for (within the budget) before the check; one nobody prepares yet is not.
 * A flight job (topic goal, replan) is cancelled by a world with other cells (another
   shape, origin or resolution) and runs again on the new world, at most
   ``max_world_reruns`` times per request; after that it finishes on the world it runs
@@ -68,6 +70,7 @@ import numpy as np
 from .errors import PlanningTimeoutError
 from .planner import Planner
 from .polyline import path_length
+from .stopping import past, remaining
 from .world import World
 
 
@@ -571,13 +574,19 @@ class Scheduler:
 
         ``planner`` is the one the run used, ``path`` [m] its answer, ``deadline``
         (``time.perf_counter`` [s], None: no limit) the end of the call's time budget,
-        which bounds the check. Returns FINISH on the newest prepared world if the path
-        is free there; RERUN on it if it is blocked there (the job gets a new plan id
-        and counts a rerun; it stays running, for the caller to plan again at once);
-        FINISH on ``state`` when nothing newer is prepared, for any other job, past
-        ``max_world_reruns``, out of time or when the check does not end by the
-        deadline. A world that reuses ``planner`` (the same obstacles) needs no check.
+        which bounds the check. A world another thread is preparing when the check
+        starts is waited for first (within the deadline): one thread prepares a new
+        world and the others start no plan meanwhile, so a rerun never starts on a world
+        that is already stale (it would spend a second rerun). Returns FINISH on the
+        newest prepared world if the path is free there; RERUN on it if it is blocked
+        there (the job gets a new plan id and counts a rerun; it stays running, for the
+        caller to plan again at once); FINISH on ``state`` when nothing newer is
+        prepared, for any other job, past ``max_world_reruns``, out of time or when the
+        check does not end by the deadline. A world that reuses ``planner`` (the same
+        obstacles) needs no check.
         """
+        if job.source is Source.SERVICE and not self._await_preparation(job, deadline):
+            return Answer(Verdict.FINISH, state, planner)   # out of time while waiting
         with self._lock:
             newest, ready = self._prepared, self._planner
         if (job.source is not Source.SERVICE or newest is None or newest is state
@@ -590,14 +599,33 @@ class Scheduler:
                 return Answer(Verdict.FINISH, state, planner)
             if blocked:
                 with self._lock:
-                    late = deadline is not None and time.perf_counter() >= deadline
-                    if (late or job.reruns >= self.max_world_reruns or job.cancelled()
-                            or self._stop.is_set()):
+                    if (past(deadline) or job.reruns >= self.max_world_reruns
+                            or job.cancelled() or self._stop.is_set()):
                         return Answer(Verdict.FINISH, state, planner)
-                    job.id = next(self._ids)
-                    job.reruns += 1
+                    self._count_rerun_locked(job)
                     return Answer(Verdict.RERUN, newest, ready)
         return Answer(Verdict.FINISH, newest, ready)
+
+    def _await_preparation(self, job: Job, deadline: Optional[float]) -> bool:
+        """Wait until the world being prepared now (if any) is; False if the deadline passed.
+
+        Only the preparation under way when called is waited for, so a world stream that
+        keeps a thread preparing cannot hold a call without a deadline forever.
+        """
+        with self._wake:
+            pending = self._preparing
+            while (pending is not None and self._preparing is pending
+                   and not self._stop.is_set() and not job.cancelled()):
+                if past(deadline):
+                    return False
+                # Short waits: a cancel (shutdown, deactivation) does not notify.
+                self._wake.wait(0.05 if deadline is None else min(remaining(deadline), 0.05))
+        return True
+
+    def _count_rerun_locked(self, job: Job) -> None:
+        """Give a job that runs again its new plan id and count the rerun."""
+        job.id = next(self._ids)
+        job.reruns += 1
 
     def settle(self, job: Job) -> Verdict:
         """Decide what a returned run means: answer it, or queue it again.
@@ -617,8 +645,7 @@ class Scheduler:
             if reason is CancelReason.WORLD and not self._stop.is_set():
                 # Only flight jobs are cancelled for a world (service calls never are).
                 if self._topic_job is None:
-                    job.id = next(self._ids)
-                    job.reruns += 1
+                    self._count_rerun_locked(job)
                     if job.source is Source.REPLAN and not job.periodic:
                         self._urgent = job
                     else:
