@@ -1,5 +1,6 @@
 """A job's endpoints, status values, verdicts, anytime rate limit, newer worlds; no DDS."""
 
+import threading
 import time
 
 import numpy as np
@@ -9,7 +10,7 @@ from pfaco_ros.core.errors import (GoalOccupiedError, InvalidPoseError, Planning
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.runner import (AnytimeGate, failure_text, format_point, job_values,
                                    plan_checked, resolve_endpoints, verdict_error)
-from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, Verdict,
+from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, TaskKind, Verdict,
                                       WorldSource)
 from pfaco_ros.core.settings import Settings
 from pfaco_ros.core.warmup import warm_up
@@ -276,3 +277,30 @@ def test_a_rerun_without_a_path_in_what_is_left_leaves_the_run_before_as_the_ans
     assert done.values == {'plan_id': first_id, 'world': t.task.state.key}
     assert t.call.id != first_id and done.blocked_in is t.s.prepared
     assert done.blocked_in.world is t.newest
+
+
+def test_a_check_waits_for_the_world_being_prepared_then_reruns_on_it():
+    """One thread prepares a new world; a call's rerun starts on it, not on a stale one."""
+    def pending():                       # the call runs; a blocking world is being prepared
+        s = Scheduler()
+        old = s.set_world(WORLD, WorldSource.MAP)
+        s.set_prepared(s.next_task(timeout=0.0).state, PLANNER)
+        job = s.submit_call('call')
+        s.next_task(timeout=0.0)
+        blocking = _wall(gap_top=False)
+        s.set_world(blocking, WorldSource.MAP)
+        prepare = s.next_task(timeout=0.0)       # another thread takes the PREPARE task
+        assert prepare.kind is TaskKind.PREPARE
+        return s, old, job, prepare, blocking
+    path = np.array([[0.5, 3.5], [9.5, 3.5]])   # through the old gap
+    s, old, job, prepare, blocking = pending()
+    timer = threading.Timer(0.2, s.set_prepared, (prepare.state, Planner(blocking)))
+    timer.start()
+    answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() + 10.0)
+    timer.join()
+    assert answer.verdict is Verdict.RERUN and answer.state is prepare.state
+    # Within its deadline only: past it, the call is answered on its own world.
+    s, old, job, prepare, blocking = pending()
+    t0 = time.perf_counter()
+    answer = s.check_answer(job, old, PLANNER, path, deadline=t0 + 0.1)
+    assert answer.verdict is Verdict.FINISH and answer.state is old and job.reruns == 0
