@@ -13,9 +13,10 @@ latency of every call (request sent -> answer received) as median / p90 / p99 / 
 how many answers were empty, and the load average at the start and end of each run.
 A second table says where the calls' time goes, from each call's plan status on
 ``/diagnostics`` (matched by the goal stamp): the queue wait (the node took the request
--> its answered run started), the answered run's planning time, the rest (earlier runs
-of a rerun, the check on the newest world, DDS), the worlds published while the call
-was open and the reruns. ``--planner-threads`` sets the node's ``planner_threads``
+-> its first run started: ``first_plan_started``, so a rerun's earlier run is not
+counted as queue), the answered run's planning time, the rest (earlier runs of a
+rerun, the checks on the newest world, DDS), the worlds published while the call was
+open and the reruns. ``--planner-threads`` sets the node's ``planner_threads``
 (default: the node's, the usable cores).
 
 Usage (after ``make build``; loopback DDS only)::
@@ -170,8 +171,11 @@ def breakdown(stream: str, calls: List[Call], table: Table) -> None:
     if not known:
         table.add(stream, 0, *['-'] * 6)
         return
-    queue = np.array([seconds(c.status['plan_started']) - seconds(c.status['goal_received'])
-                      for c in known])
+    # The queue ends when the first run starts (a rerun's plan_started is later: its
+    # first run and the check belong to the rest). Statuses of builds before
+    # first_plan_started have only plan_started.
+    queue = np.array([seconds(c.status.get('first_plan_started', c.status['plan_started']))
+                      - seconds(c.status['goal_received']) for c in known])
     plan = np.array([float(c.status['planning_time_s']) for c in known])
     rest = np.array([c.latency for c in known]) - queue - plan
     worlds = np.array([c.worlds for c in known])
@@ -209,7 +213,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     parts = Table(['stream', 'calls', 'queue wait [s]', 'answered run [s]', 'rest [s]',
                    'worlds during a call', 'reruns', 'answered on a newer world'],
                   'where the time goes (median / p99; worlds: median / max): queue wait = '
-                  'request taken -> its answered run started; rest = latency - both')
+                  'request taken -> its first run started; rest = latency - both')
     for stream in args.stream:
         load = os.getloadavg()[0]
         calls, wall, cpu = run(args, stream, exe, world)
