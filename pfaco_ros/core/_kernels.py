@@ -432,6 +432,11 @@ def remove_loops(g, stack, depth, where, out, n_out):
                 if q > nxt and q < depth and stack[q] == j:
                     nxt = q
                     step_cost = costs[m]
+        if nxt == i:
+            # No move to a later cell: the walk's own steps are allowed moves, so this
+            # never happens; if it ever did, step on rather than loop forever without
+            # the GIL (the step's cost is unknown: not counted).
+            nxt = i + 1
         length += step_cost
         i = nxt
         out[n_out] = stack[i]
