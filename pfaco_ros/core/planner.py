@@ -303,16 +303,22 @@ class Planner:
         f = coarse.block_factor(self.world, settings.coarse_cell, span)
         if f < 2:
             return None
-        # One watchdog for every colony of the plan: its deadline is theirs (each run's
-        # budget is what is left of this one).
-        with StopFlag(cancel, settings.time_budget) as stop:
-            return self._route_and_refine(s_cell, g_cell, f, settings, seed, cancel, callback,
-                                          stop)
-
-    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings,
-                          seed, cancel, callback, stop: StopFlag) -> Optional[Colony]:
-        """:meth:`_coarse_to_fine` on blocks of ``f`` cells, its colonies stopped by ``stop``."""
         t0 = time.perf_counter()
+        if (blocks := self._blocks(s_cell, g_cell, f, settings)) is None:
+            return None
+        settings = _remaining(settings, t0)       # what preparing the blocks left
+        # One watchdog for every colony of the plan: its deadline is theirs (each run's
+        # budget is what is left of this one). Started after the exits above, so that a
+        # plan without blocks (the full colony then starts its own) never has two.
+        with StopFlag(cancel, settings.time_budget) as stop:
+            return self._route_and_refine(s_cell, g_cell, f, blocks, settings, seed, cancel,
+                                          callback, stop)
+
+    def _blocks(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings):
+        """Return the blocks of ``f`` cells (graph, fields, start and goal block), or None.
+
+        None when the start or goal has no free block or both are in one.
+        """
         with self._repulsion_lock:
             if f not in self._coarse:
                 if len(self._coarse) >= 4:
@@ -328,12 +334,17 @@ class Planner:
         cgoal = coarse.free_block(cw, labels, g_cell, f, None if cs is None else labels[cs])
         if cs is None or cgoal is None or cs == cgoal:
             return None
+        return cg, fields.get(key), cs, cgoal
+
+    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, blocks: tuple,
+                          settings: Settings, seed, cancel, callback,
+                          stop: StopFlag) -> Optional[Colony]:
+        """:meth:`_coarse_to_fine` on ``blocks`` (:meth:`_blocks`), stopped by ``stop``."""
+        t0 = time.perf_counter()
+        cg, block_field, cs, cgoal = blocks
         rng = as_rng(seed)
-        if settings.time_budget > 0:              # what preparing the blocks left
-            settings = _remaining(settings, t0)
-            t0 = time.perf_counter()
         route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
-                                             fields.get(key), stop, callback)
+                                             block_field, stop, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
