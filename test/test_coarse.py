@@ -97,22 +97,50 @@ def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
     assert r.warm.pheromone.max() > 1.0                  # the corridor's τ, in its place
 
 
-def test_coarse_to_fine_colonies_share_one_watchdog(monkeypatch):
-    """The restarts and the refinement poll one stop flag (one thread start per plan)."""
-    from pfaco_ros.core import stopping
-
+def test_the_plans_one_watchdog_still_stops_the_refinement_on_cancel():
+    """The restarts and the refinement poll one stop flag: a cancel reaches both."""
     raw = np.zeros((120, 80), dtype=bool)
     raw[60, :] = True
     raw[60, 36:45] = False
     p = Planner(_world(raw))
-    watchdogs = []
-    enter = stopping.StopFlag.__enter__
+    coarse_iterations, cancelled = Settings().iterations, []
 
-    def counted(self):
-        watchdogs.append(self)
-        return enter(self)
-    monkeypatch.setattr(stopping.StopFlag, '__enter__', counted)
+    def seen(stats):                       # cancel once the refinement iterates
+        if stats.iteration > coarse_iterations + 2:
+            cancelled.append(stats.iteration)
+    r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0, settings=Settings(), time_budget=30.0,
+               cancel=lambda: bool(cancelled), callback=seen)
+    assert cancelled and r.stopped_by == 'cancel'
+    assert r.iterations < coarse_iterations + Settings().refine_iterations, 'cut short'
+    # Uncancelled, the same plan runs both colonies to their end.
     r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0, settings=Settings(), time_budget=30.0,
                cancel=lambda: False)
-    assert r.iterations == Settings().iterations + Settings().refine_iterations
-    assert len(watchdogs) == 1 and r.stopped_by is None
+    assert r.iterations == coarse_iterations + Settings().refine_iterations
+    assert r.stopped_by is None
+
+
+def _slice_tube(route, f, lo, shape, width=0):
+    """route_tube as first written (81de5d6): one slice per route block, the reference."""
+    tube = np.zeros(shape, dtype=bool)
+    top = np.asarray(shape)
+    for c in route:
+        a = np.clip((c - width) * f - lo, 0, top)
+        b = np.clip((c + width + 1) * f - lo, 0, top)
+        tube[tuple(slice(i, j) for i, j in zip(a, b))] = True
+    return tube
+
+
+def test_route_tube_marks_the_cells_the_slice_loop_did():
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        nd = int(rng.integers(1, 4))
+        f = int(rng.integers(2, 6))
+        blocks = rng.integers(2, 9, size=nd)           # the world in blocks
+        route = rng.integers(0, blocks, size=(int(rng.integers(1, 12)), nd))
+        lo = rng.integers(0, blocks * f - 1)           # a crop anywhere in the world
+        shape = tuple(int(k) for k in rng.integers(1, blocks * f - lo + 1))
+        width = int(rng.integers(0, 3))
+        got = coarse.route_tube(route, f, lo, shape, width)
+        assert got.shape == shape
+        assert np.array_equal(got, _slice_tube(route, f, lo, shape, width)), \
+            (nd, f, route.tolist(), lo.tolist(), shape, width)
