@@ -561,8 +561,9 @@ def plan_status(*, name: str, hardware_id: str, values: Dict[str, object],
 
     OK: the colony completed; WARN: a path was returned but the run stopped early (time
     budget), the goal was moved within tolerance or a newer world blocks the path
-    (``blocked_in``), or the plan was cancelled (preempted, shutdown); ERROR: no path (``error_code`` holds the reason). ``values`` are extra
-    key-values (plan id, source, start, goal, ...).
+    (``blocked_in``), or the plan was cancelled (preempted, shutdown); ERROR: no path
+    (``error_code`` holds the reason). ``values`` are extra key-values (plan id, source,
+    start, goal, ...).
     """
     kv = {k: str(v) for k, v in values.items()}
     if error is not None:

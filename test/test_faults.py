@@ -209,11 +209,11 @@ def test_a_rerun_out_of_time_answers_with_the_run_before_and_names_its_world(har
                     and p.source is WorldSource.MAP, 10, 'the 24 map')
     real, runs = worker._plan, []
 
-    def plan(job, state, planner, cfg, values, goal_q, budget):
+    def plan(job, state, planner, cfg, values, goal_q, budget, used=None):
         runs.append((job.id, state))
         if len(runs) > 1:                   # the rerun: nothing in what is left
             raise PlanningTimeoutError('no ant reached the goal in what was left')
-        result = real(job, state, planner, cfg, values, goal_q, budget)
+        result = real(job, state, planner, cfg, values, goal_q, budget, used)
         # Meanwhile a map whose wall blocks that path is set and prepared (by the
         # other planner thread).
         h.peer.map_pub.publish(_gap_grid(False, 26))
@@ -228,7 +228,7 @@ def test_a_rerun_out_of_time_answers_with_the_run_before_and_names_its_world(har
     (first_id, first), (rerun_id, newest) = runs
     assert first.world.shape[0] == 24 and newest.world.shape[0] == 26 and rerun_id != first_id
     pts = conv.path_to_points(path_msg)
-    assert Planner(first.world).checker.path_free(pts[:, :2]), 'the first run\'s path'
+    assert Planner(first.world).checker.path_free(pts[:, :2]), "the first run's path"
     assert not Planner(newest.world).checker.path_free(pts[:, :2])
     assert s['world'] == first.key and s['plan_id'] == str(first_id), s
     assert s['blocked_in'] == newest.key and s['_level'] == DiagnosticStatus.WARN, s
