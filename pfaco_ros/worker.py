@@ -23,6 +23,7 @@ from typing import Callable, Dict, Optional, Sequence
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+import numpy as np
 from rclpy.node import Node
 
 from . import conversions as conv
@@ -31,8 +32,8 @@ from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, plan_text,
-                          resolve_endpoints, verdict_error)
+from .core.runner import (AnytimeGate, Endpoints, failure_text, job_values, plan_checked,
+                          plan_text, resolve_endpoints, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
 from .core.warmup import warm_up
@@ -247,6 +248,7 @@ class PlanWorker:
         """
         orientation: list = []               # the goal's orientation, once checked
         first_started: list = []             # when the job's first run started
+        used: list = []                      # the last run's start and goal [m]
 
         def attempt(state: Optional[WorldState], planner: Optional[Planner],
                     budget: float, values: Dict[str, object]) -> PlanResult:
@@ -267,7 +269,19 @@ class PlanWorker:
             values['world'] = state.key
             orientation.append(conv.check_pose(job.request.goal, map_frame=cfg.map_frame,
                                                what='goal'))
-            return self._plan(job, state, planner, cfg, values, orientation[0], budget)
+            return self._plan(job, state, planner, cfg, values, orientation[0], budget, used)
+
+        def same_ends(newest: Planner) -> bool:
+            # The last run's start (the world's default one if the request has none) and
+            # goal (moved within tolerance) are the ones it would use on the newest world.
+            if not used:
+                return True
+            try:
+                ends = self._endpoints(job, newest, self._node.config)
+            except PlanningError:            # e.g. the goal is occupied there
+                return False
+            return (len(ends.start) == len(used[0]) and np.allclose(ends.start, used[0])
+                    and np.allclose(ends.target, used[1]))
 
         def rerun(plan_id: int, newest: WorldState) -> None:
             if self._out.ok():
@@ -275,7 +289,8 @@ class PlanWorker:
                                    f'planning again on it as plan {job.id}')
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
-                            budget=self._node.config.max_planning_time, rerun=rerun)
+                            budget=self._node.config.max_planning_time, rerun=rerun,
+                            same_ends=same_ends)
         result, error, state, values = done.result, done.error, done.planned, done.values
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it
@@ -295,14 +310,25 @@ class PlanWorker:
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q,
                      checked=done.reported)
 
-    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object], goal_q, budget: float) -> PlanResult:
-        """Convert the request to core points and plan; raise the core's domain errors."""
+    def _endpoints(self, job: Job, planner: Planner, cfg: NodeConfig,
+                   values: Optional[Dict[str, object]] = None) -> Endpoints:
+        """Return where ``job`` plans from and to on ``planner``'s world (core points)."""
         start, goal = conv.request_points(job.request.goal, job.request.start,
                                           map_frame=cfg.map_frame, ndim=planner.world.ndim,
                                           default_start=planner.world.start)
-        ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
+        return resolve_endpoints(planner, start, goal, job.request.tolerance,
                                  source=job.source, values=values)
+
+    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
+              values: Dict[str, object], goal_q, budget: float,
+              used: Optional[list] = None) -> PlanResult:
+        """Convert the request to core points and plan; raise the core's domain errors.
+
+        ``used``, if given, receives the start and goal [m] the colony plans between.
+        """
+        ends = self._endpoints(job, planner, cfg, values)
+        if used is not None:
+            used[:] = [ends.start, ends.target]
         plan_id = job.id
         warm = self._scheduler.warm_start(job, planner.world)
         values['warm_start'] = str(warm is not None).lower()

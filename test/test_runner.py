@@ -162,7 +162,7 @@ def test_a_call_whose_path_the_newest_world_blocks_is_planned_again_on_it_at_onc
     done = t.answer()
     assert [state.world for state, _ in t.runs] == [WORLD, t.newest]
     assert t.call.reruns == 1 and t.call.id != first_id, 'a rerun has its own plan id'
-    assert done.values == {'plan_id': t.call.id, 'world': done.reported.key}, 'the rerun\'s'
+    assert done.values == {'plan_id': t.call.id, 'world': done.reported.key}, "the rerun's"
     assert t.s.running_jobs == (t.call,), 'on the same thread, ahead of the waiting call'
     assert done.planned is done.reported and done.reported.world is t.newest
     assert not path_blocked(Planner(t.newest), done.result.path)
@@ -304,3 +304,16 @@ def test_a_check_waits_for_the_world_being_prepared_then_reruns_on_it():
     t0 = time.perf_counter()
     answer = s.check_answer(job, old, PLANNER, path, deadline=t0 + 0.1)
     assert answer.verdict is Verdict.FINISH and answer.state is old and job.reruns == 0
+
+
+def test_a_newest_world_that_moves_the_calls_ends_counts_as_blocking_it():
+    """A default start or a goal moved within tolerance that differs there: plan again."""
+    t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # a box off the path
+    done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
+                        same_ends=lambda newest: newest.world is not t.newest)
+    assert [state.world for state, _ in t.runs] == [WORLD, t.newest] and t.call.reruns == 1
+    assert done.reported is done.planned and done.reported.world is t.newest
+    t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # the same ends there
+    done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
+                        same_ends=lambda newest: True)
+    assert len(t.runs) == 1 and done.reported.world is t.newest

@@ -100,21 +100,25 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
                  attempt: Callable[[Optional[WorldState], Optional[Planner], float,
                                     Dict[str, object]], PlanResult],
                  *, budget: float,
-                 rerun: Optional[Callable[[int, WorldState], None]] = None) -> Answered:
+                 rerun: Optional[Callable[[int, WorldState], None]] = None,
+                 same_ends: Optional[Callable[[Planner], bool]] = None) -> Answered:
     """Run ``job``; plan a service answer again on the newest world if it blocks it.
 
     ``attempt(state, planner, time_budget, values)`` runs the job once on ``state``
     within ``time_budget`` [s] (0: no limit) and returns its result or raises the core's
     :class:`PlanningError`; it fills ``values``, a fresh dict for each run, with that
     run's status key-values, which the answer keeps (``Answered.values``), so that a
-    status never mixes one run's path with another run's plan id or world. ``budget`` [s] (``max_planning_time``, 0: no limit) bounds
-    the whole job from now: every run (its smoothing included), every check against a
-    newer world (:meth:`Scheduler.check_answer`) and every rerun get what is left of
-    it, so a world stream cannot make a call outlive its budget. A rerun runs at once
-    on this thread, never behind other requests; ``rerun(old_plan_id, world)`` is told
-    before each one. A rerun that finds no path in what is left of the budget
-    (``PlanningTimeoutError``) leaves the run before it as the answer, on its world and
-    with its values, and names the world that blocks it (``Answered.blocked_in``).
+    status never mixes one run's path with another run's plan id or world. ``budget``
+    [s] (``max_planning_time``, 0: no limit) bounds the whole job from now: every run
+    (its smoothing included), every check against a newer world
+    (:meth:`Scheduler.check_answer`) and every rerun get what is left of it, so a world
+    stream cannot make a call outlive its budget. A rerun runs at once on this thread,
+    never behind other requests; ``rerun(old_plan_id, world)`` is told before each one;
+    ``same_ends`` goes to :meth:`Scheduler.check_answer` (a newest world that would give
+    the last run another start or goal blocks its answer). A rerun that finds no path in
+    what is left of the budget (``PlanningTimeoutError``) leaves the run before it as the
+    answer, on its world and with its values, and names the world that blocks it
+    (``Answered.blocked_in``).
     """
     deadline = time.perf_counter() + budget if budget > 0 else None
     before: Optional[Answered] = None          # the run a rerun replaces
@@ -130,7 +134,8 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
         except PlanningError as exc:
             return Answered(None, exc, state, state, values)
         plan_id = job.id                      # a rerun gets a new one
-        answer = scheduler.check_answer(job, state, planner, result.path, deadline=deadline)
+        answer = scheduler.check_answer(job, state, planner, result.path, deadline=deadline,
+                                        same_ends=same_ends)
         if answer.verdict is not Verdict.RERUN:
             return Answered(result, None, state, answer.state, values)
         before = Answered(result, None, state, state, values)
