@@ -17,7 +17,7 @@ import numpy as np
 from scipy import ndimage
 
 from . import coarse
-from .astar import astar
+from .astar import astar, tube_shortest
 from .collision import CollisionChecker
 from .colony import as_rng, Colony, padded_repulsion, Scratch, WarmStart
 from .errors import (GoalOccupiedError, NoPathError, PlanningCancelledError,
@@ -28,8 +28,8 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
-from .stopping import remaining, StopFlag
-from .world import World
+from .stopping import past, remaining, StopFlag
+from .world import inflation_reach, World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
 #: Share of a plan's time budget kept for smoothing when smoothing is on [-]: the
@@ -182,6 +182,7 @@ class Planner:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
             budget = remaining(t0 + share * budget)
+            search_end = time.perf_counter() + budget
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
         elif planner == 'astar':
@@ -210,6 +211,10 @@ class Planner:
                 finally:
                     if owned:
                         self._scratch.lock.release()
+                self._take_tube(colony, settings, cancel=cancel,
+                                until=None if deadline is None else search_end,
+                                hand=None if improved is None else
+                                (lambda n: self._hand_over(n, start, goal, improved)))
             stopped = colony.stopped_by
             history, steps, first = colony.history, colony.ant_steps, colony.first_path_time
             warm_out = colony.full_warm or colony.warm_start()
@@ -245,6 +250,39 @@ class Planner:
                           setup_time=self.setup_time,
                           planning_time=time.perf_counter() - t0, stopped_by=stopped,
                           first_path_time=first, ant_steps=steps, warm=warm_out)
+
+    def _take_tube(self, colony: Colony, settings: Settings, *, cancel=None,
+                   until: Optional[float] = None, stop: Optional[StopFlag] = None,
+                   hand: Optional[Callable[[np.ndarray], None]] = None) -> None:
+        """Settings.refine_tube: the colony's best path becomes the tube's shortest path.
+
+        The tube holds the cells within w = max(``refine_tube``, inflation reach + 1)
+        cells of the path (the reach + 1: the coarse blocks' largest edge): the colony
+        chose the route, this takes the slack a few cells wide that its last iterations
+        left. The path (in this world's flat indices) is in its own tube, so the result
+        is never longer; only a shorter one is taken (and handed to ``hand``, and to the
+        colony's warm start). A cancel, reaching ``until`` (a ``time.perf_counter()``
+        [s], the search's share of the budget) or ``stop`` raised keeps the colony's path.
+        """
+        nodes = colony.best_path
+        if settings.refine_tube <= 0 or nodes.size < 3 or not np.isfinite(colony.best_length):
+            return
+        if past(until):
+            return
+        reach = inflation_reach(self.world.robot_radius, self.world.resolution)
+        try:
+            nodes = tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
+                                  cancel=cancel, stop=stop,
+                                  time_budget=0.0 if until is None else remaining(until))
+        except PlanningError:                  # cancelled or out of time
+            return
+        length = self.graph.path_length(nodes)
+        if length < colony.best_length - 1e-9:        # the tube took slack
+            colony.best_path, colony.best_length = nodes, length
+            if colony.full_warm is not None:
+                colony.full_warm = WarmStart(colony.full_warm.pheromone, nodes.copy())
+            if hand is not None:
+                hand(nodes)
 
     def _anytime(self, colony: Colony, start: np.ndarray, goal: np.ndarray,
                  callback: Optional[Callable[[IterationStats], None]],
@@ -311,8 +349,11 @@ class Planner:
         # budget is what is left of this one). Started after the exits above, so that a
         # plan without blocks (the full colony then starts its own) never has two.
         with StopFlag(cancel, settings.time_budget) as stop:
-            return self._route_and_refine(s_cell, g_cell, f, blocks, settings, seed, cancel,
-                                          callback, stop)
+            colony = self._route_and_refine(s_cell, g_cell, f, blocks, settings, seed, cancel,
+                                            callback, stop)
+            if colony is not None:
+                self._take_tube(colony, settings, stop=stop)
+            return colony
 
     def _blocks(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings):
         """Return the blocks of ``f`` cells (graph, fields, start and goal block), or None.
@@ -427,11 +468,19 @@ class Planner:
                 return replace(h, iteration=h.iteration + n, elapsed=h.elapsed + since,
                                best_length=min(h.best_length, low))
             share = settings.iterations // runs + (k < settings.iterations % runs)
-            colony = Colony(cg, start, goal, _remaining(settings, t0, iterations=share),
+            # Every other colony walks from the goal back to the start: a route the
+            # greedy heuristic hides from one end (a lane that looks shorter from the
+            # start and ends in a detour) is often plain from the other.
+            back = settings.coarse_both_ways and k % 2 == 1
+            colony = Colony(cg, goal if back else start, start if back else goal,
+                            _remaining(settings, t0, iterations=share),
                             seed=rng, repulsion=field, scratch=Scratch(cg.mask.size))
             colony.keep_routes = True
             stopped = colony.run(stop=stop, callback=None if callback is None else
                                  (lambda h, f=renumbered: callback(f(h))))
+            if back:                              # routes start to goal, as the others
+                colony.best_path = colony.best_path[::-1].copy()
+                colony.routes = [(length, path[::-1].copy()) for length, path in colony.routes]
             history += [renumbered(h) for h in colony.history]
             steps += colony.ant_steps
             routes += colony.routes
