@@ -198,16 +198,22 @@ def test_the_check_and_the_reruns_share_the_calls_budget():
     assert len(t.runs) == 1 and done.reported is done.planned is t.task.state
 
 
-def test_a_check_past_its_deadline_stops_undecided():
-    path = np.array([[0.5, 3.5], [9.5, 3.5]])
-    with pytest.raises(PlanningTimeoutError):
-        path_blocked(PLANNER, path, deadline=time.perf_counter() - 1.0)
-    assert not path_blocked(PLANNER, path, deadline=time.perf_counter() + 10.0)
+def _running_call():
+    """Return a scheduler on WORLD (prepared), its state and a call that runs on it."""
     s = Scheduler()
     old = s.set_world(WORLD, WorldSource.MAP)
     s.set_prepared(s.next_task(timeout=0.0).state, PLANNER)
     job = s.submit_call('call')
     s.next_task(timeout=0.0)
+    return s, old, job
+
+
+def test_a_check_past_its_deadline_stops_undecided():
+    path = np.array([[0.5, 3.5], [9.5, 3.5]])
+    with pytest.raises(PlanningTimeoutError):
+        path_blocked(PLANNER, path, deadline=time.perf_counter() - 1.0)
+    assert not path_blocked(PLANNER, path, deadline=time.perf_counter() + 10.0)
+    s, old, job = _running_call()
     blocking = _wall(gap_top=False)
     s.set_prepared(s.set_world(blocking, WorldSource.MAP), Planner(blocking))
     answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() - 1.0)
@@ -282,11 +288,7 @@ def test_a_rerun_without_a_path_in_what_is_left_leaves_the_run_before_as_the_ans
 def test_a_check_waits_for_the_world_being_prepared_then_reruns_on_it():
     """One thread prepares a new world; a call's rerun starts on it, not on a stale one."""
     def pending():                       # the call runs; a blocking world is being prepared
-        s = Scheduler()
-        old = s.set_world(WORLD, WorldSource.MAP)
-        s.set_prepared(s.next_task(timeout=0.0).state, PLANNER)
-        job = s.submit_call('call')
-        s.next_task(timeout=0.0)
+        s, old, job = _running_call()
         blocking = _wall(gap_top=False)
         s.set_world(blocking, WorldSource.MAP)
         prepare = s.next_task(timeout=0.0)       # another thread takes the PREPARE task
