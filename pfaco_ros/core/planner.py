@@ -28,7 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
-from .stopping import StopFlag
+from .stopping import past, remaining, StopFlag
 from .world import inflation_reach, World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -181,7 +181,7 @@ class Planner:
         if deadline is not None:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
-            budget = max(t0 + share * budget - time.perf_counter(), 1e-3)
+            budget = remaining(t0 + share * budget)
             search_end = time.perf_counter() + budget
         if s_flat == g_flat:
             nodes = np.array([s_flat], dtype=np.int64)
@@ -267,13 +267,13 @@ class Planner:
         nodes = colony.best_path
         if settings.refine_tube <= 0 or nodes.size < 3 or not np.isfinite(colony.best_length):
             return
-        if until is not None and until <= time.perf_counter():
+        if past(until):
             return
         reach = inflation_reach(self.world.robot_radius, self.world.resolution)
         try:
             nodes = tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
-                                  cancel=cancel, stop=stop, time_budget=0.0 if until is None
-                                  else max(until - time.perf_counter(), 1e-3))
+                                  cancel=cancel, stop=stop,
+                                  time_budget=0.0 if until is None else remaining(until))
         except PlanningError:                  # cancelled or out of time
             return
         length = self.graph.path_length(nodes)
@@ -341,19 +341,25 @@ class Planner:
         f = coarse.block_factor(self.world, settings.coarse_cell, span)
         if f < 2:
             return None
+        t0 = time.perf_counter()
+        if (blocks := self._blocks(s_cell, g_cell, f, settings)) is None:
+            return None
+        settings = _remaining(settings, t0)       # what preparing the blocks left
         # One watchdog for every colony of the plan: its deadline is theirs (each run's
-        # budget is what is left of this one).
+        # budget is what is left of this one). Started after the exits above, so that a
+        # plan without blocks (the full colony then starts its own) never has two.
         with StopFlag(cancel, settings.time_budget) as stop:
-            colony = self._route_and_refine(s_cell, g_cell, f, settings, seed, cancel,
+            colony = self._route_and_refine(s_cell, g_cell, f, blocks, settings, seed, cancel,
                                             callback, stop)
             if colony is not None:
                 self._take_tube(colony, settings, stop=stop)
             return colony
 
-    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings,
-                          seed, cancel, callback, stop: StopFlag) -> Optional[Colony]:
-        """:meth:`_coarse_to_fine` on blocks of ``f`` cells, its colonies stopped by ``stop``."""
-        t0 = time.perf_counter()
+    def _blocks(self, s_cell: tuple, g_cell: tuple, f: int, settings: Settings):
+        """Return the blocks of ``f`` cells (graph, fields, start and goal block), or None.
+
+        None when the start or goal has no free block or both are in one.
+        """
         with self._repulsion_lock:
             if f not in self._coarse:
                 if len(self._coarse) >= 4:
@@ -369,12 +375,17 @@ class Planner:
         cgoal = coarse.free_block(cw, labels, g_cell, f, None if cs is None else labels[cs])
         if cs is None or cgoal is None or cs == cgoal:
             return None
+        return cg, fields.get(key), cs, cgoal
+
+    def _route_and_refine(self, s_cell: tuple, g_cell: tuple, f: int, blocks: tuple,
+                          settings: Settings, seed, cancel, callback,
+                          stop: StopFlag) -> Optional[Colony]:
+        """:meth:`_coarse_to_fine` on ``blocks`` (:meth:`_blocks`), stopped by ``stop``."""
+        t0 = time.perf_counter()
+        cg, block_field, cs, cgoal = blocks
         rng = as_rng(seed)
-        if settings.time_budget > 0:              # what preparing the blocks left
-            settings = _remaining(settings, t0)
-            t0 = time.perf_counter()
         route, stopped = self._coarse_routes(cg, cg.flat(cs), cg.flat(cgoal), settings, rng,
-                                             fields.get(key), stop, callback)
+                                             block_field, stop, callback)
         if not np.isfinite(route.best_length):
             return None
         ends = np.array([s_cell, g_cell])
@@ -544,7 +555,7 @@ def _remaining(settings: Settings, since: float, **changes) -> Settings:
     already late still stops at once instead of running without a limit.
     """
     if settings.time_budget > 0:
-        changes['time_budget'] = max(settings.time_budget - (time.perf_counter() - since), 1e-3)
+        changes['time_budget'] = remaining(since + settings.time_budget)
     return settings.replace(**changes) if changes else settings
 
 
