@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
 from . import conversions as conv
@@ -33,8 +34,8 @@ from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, plan_text,
-                          resolve_endpoints, verdict_error)
+from .core.runner import (AnytimeGate, Endpoints, failure_text, job_values, plan_checked,
+                          plan_text, resolve_endpoints, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
 from .core.warmup import warm_up
@@ -247,17 +248,20 @@ class PlanWorker:
         A service call planned on a world since replaced is checked against the newest
         one and, if blocked there, planned again on it at once (``plan_checked``).
         """
-        values: Dict[str, object] = {}
         orientation: list = []               # the goal's orientation, once checked
+        first_started: list = []             # when the job's first run started
+        used: list = []                      # the last run's start and goal [m]
 
         def attempt(state: Optional[WorldState], planner: Optional[Planner],
-                    budget: float) -> PlanResult:
+                    budget: float, values: Dict[str, object]) -> PlanResult:
             cfg = self._node.config          # a rerun plans with the parameters of its time
-            values.clear()                   # each run's status values, the last one kept
-            values.update(self._job_values(job, cfg))
+            values.update(self._job_values(job, cfg))   # this run's own status values
             # With goal_stamp and goal_received: where a request's time goes
-            # (bench/storm_timeline, bench/service_load).
+            # (bench/storm_timeline, bench/service_load). A rerun's queue wait ends when
+            # the job's first run started, not the rerun.
             values['plan_started'] = conv.format_stamp(self._out.now())
+            first_started[:] = first_started or [values['plan_started']]
+            values['first_plan_started'] = first_started[0]
             orientation.clear()
             if (refusal := self._refusal('plan')) is not None:  # lifecycle: not active
                 raise refusal
@@ -265,11 +269,19 @@ class PlanWorker:
                 raise NoMapError('no world yet: publish map, obstacles or obstacle_markers, or '
                                  'set world_file')
             values['world'] = state.key
-            start, goal, goal_q = conv.request_points(
-                job.request.goal, job.request.start, map_frame=cfg.map_frame,
-                ndim=planner.world.ndim, default_start=planner.world.start)
-            orientation.append(goal_q)
-            return self._plan(job, state, planner, cfg, values, start, goal, goal_q, budget)
+            return self._plan(job, state, planner, cfg, values, budget, used, orientation)
+
+        def same_ends(newest: Planner) -> bool:
+            # The last run's start (the world's default one if the request has none) and
+            # goal (moved within tolerance) are the ones it would use on the newest world.
+            if not used:
+                return True
+            try:
+                ends = self._endpoints(job, newest, self._node.config)
+            except PlanningError:            # e.g. the goal is occupied there
+                return False
+            return (len(ends.start) == len(used[0]) and np.allclose(ends.start, used[0])
+                    and np.allclose(ends.target, used[1]))
 
         def rerun(plan_id: int, newest: WorldState) -> None:
             if self._out.ok():
@@ -277,11 +289,14 @@ class PlanWorker:
                                    f'planning again on it as plan {job.id}')
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
-                            budget=self._node.config.max_planning_time, rerun=rerun)
-        result, error, state = done.result, done.error, done.planned
+                            budget=self._node.config.max_planning_time, rerun=rerun,
+                            same_ends=same_ends)
+        result, error, state, values = done.result, done.error, done.planned, done.values
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it
             values['planned_world'], values['world'] = state.key, done.reported.key
+        if done.blocked_in is not None:           # the run before, blocked in the newest
+            values['blocked_in'] = done.blocked_in.key
         verdict = self._scheduler.settle(job)
         if verdict is Verdict.RERUN:
             if self._out.ok():
@@ -295,12 +310,34 @@ class PlanWorker:
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q,
                      checked=done.reported)
 
-    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
-              values: Dict[str, object], start: np.ndarray, goal: np.ndarray, goal_q,
-              budget: float) -> PlanResult:
-        """Plan from ``start`` to ``goal`` [m]; raise the core's domain errors."""
-        ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
+    def _endpoints(self, job: Job, planner: Planner, cfg: NodeConfig,
+                   values: Optional[Dict[str, object]] = None,
+                   orientation: Optional[list] = None) -> Endpoints:
+        """Return where ``job`` plans from and to on ``planner``'s world (core points).
+
+        ``orientation``, if given, receives the goal's unit quaternion (checked once, here).
+        """
+        start, goal, goal_q = conv.request_points(
+            job.request.goal, job.request.start, map_frame=cfg.map_frame,
+            ndim=planner.world.ndim, default_start=planner.world.start)
+        if orientation is not None:
+            orientation[:] = [goal_q]
+        return resolve_endpoints(planner, start, goal, job.request.tolerance,
                                  source=job.source, values=values)
+
+    def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
+              values: Dict[str, object], budget: float, used: Optional[list] = None,
+              orientation: Optional[list] = None) -> PlanResult:
+        """Convert the request to core points and plan; raise the core's domain errors.
+
+        ``used``, if given, receives the start and goal [m] the colony plans between;
+        ``orientation``, the goal's unit quaternion.
+        """
+        orientation = [] if orientation is None else orientation
+        ends = self._endpoints(job, planner, cfg, values, orientation)
+        goal_q = orientation[0]
+        if used is not None:
+            used[:] = [ends.start, ends.target]
         plan_id = job.id
         warm = self._scheduler.warm_start(job, planner.world)
         values['warm_start'] = str(warm is not None).lower()
@@ -401,8 +438,9 @@ class PlanWorker:
                                           values=values, result=result, error=error))
 
     def _on_iteration(self, plan_id: int, stats: IterationStats) -> None:
-        self._out.publish(self._out.convergence, conv.convergence_msg(plan_id, stats))
-        if self._out.ok():
+        self._out.convergence_sample(plan_id, stats)
+        # The line is built only when DEBUG is on: thousands of iterations a second.
+        if self._out.ok() and self._out.log.is_enabled_for(LoggingSeverity.DEBUG):
             self._out.log.debug(f'plan {plan_id}: iteration {stats.iteration}, best '
                                 f'{stats.best_length:.3f} m, {stats.arrived} ants arrived',
                                 throttle_duration_sec=1.0)

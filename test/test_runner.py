@@ -1,5 +1,6 @@
 """A job's endpoints, status values, verdicts, anytime rate limit, newer worlds; no DDS."""
 
+import threading
 import time
 
 import numpy as np
@@ -9,7 +10,7 @@ from pfaco_ros.core.errors import (GoalOccupiedError, InvalidPoseError, Planning
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.runner import (AnytimeGate, failure_text, format_point, job_values,
                                    plan_checked, resolve_endpoints, verdict_error)
-from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, Verdict,
+from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, TaskKind, Verdict,
                                       WorldSource)
 from pfaco_ros.core.settings import Settings
 from pfaco_ros.core.warmup import warm_up
@@ -126,8 +127,10 @@ class _Stream:
         self.newest = newest
         self.runs = []              # (world state, time budget [s]) of each run
 
-    def attempt(self, state, planner, budget):
+    def attempt(self, state, planner, budget, values=None):
         self.runs.append((state, budget))
+        if values is not None:              # as the node's: the run's plan id and world
+            values.update(plan_id=self.call.id, world=state.key)
         result = planner.plan(START, GOAL, planner='astar', time_budget=budget)
         if len(self.runs) == 1:             # the stream: a newer world, prepared
             new = self.s.set_world(self.newest, WorldSource.MAP)
@@ -159,6 +162,7 @@ def test_a_call_whose_path_the_newest_world_blocks_is_planned_again_on_it_at_onc
     done = t.answer()
     assert [state.world for state, _ in t.runs] == [WORLD, t.newest]
     assert t.call.reruns == 1 and t.call.id != first_id, 'a rerun has its own plan id'
+    assert done.values == {'plan_id': t.call.id, 'world': done.reported.key}, "the rerun's"
     assert t.s.running_jobs == (t.call,), 'on the same thread, ahead of the waiting call'
     assert done.planned is done.reported and done.reported.world is t.newest
     assert not path_blocked(Planner(t.newest), done.result.path)
@@ -178,8 +182,8 @@ def test_past_the_rerun_limit_a_blocked_call_is_answered_on_the_world_it_was_pla
 def test_the_check_and_the_reruns_share_the_calls_budget():
     t = _Stream(_wall(gap_top=False))
 
-    def slow(state, planner, budget):           # each run takes 0.2 s of the budget
-        result = t.attempt(state, planner, budget)
+    def slow(state, planner, budget, values):   # each run takes 0.2 s of the budget
+        result = t.attempt(state, planner, budget, values)
         end = time.perf_counter() + 0.2
         while time.perf_counter() < end:
             pass
@@ -194,16 +198,22 @@ def test_the_check_and_the_reruns_share_the_calls_budget():
     assert len(t.runs) == 1 and done.reported is done.planned is t.task.state
 
 
-def test_a_check_past_its_deadline_stops_undecided():
-    path = np.array([[0.5, 3.5], [9.5, 3.5]])
-    with pytest.raises(PlanningTimeoutError):
-        path_blocked(PLANNER, path, deadline=time.perf_counter() - 1.0)
-    assert not path_blocked(PLANNER, path, deadline=time.perf_counter() + 10.0)
+def _running_call():
+    """Return a scheduler on WORLD (prepared), its state and a call that runs on it."""
     s = Scheduler()
     old = s.set_world(WORLD, WorldSource.MAP)
     s.set_prepared(s.next_task(timeout=0.0).state, PLANNER)
     job = s.submit_call('call')
     s.next_task(timeout=0.0)
+    return s, old, job
+
+
+def test_a_check_past_its_deadline_stops_undecided():
+    path = np.array([[0.5, 3.5], [9.5, 3.5]])
+    with pytest.raises(PlanningTimeoutError):
+        path_blocked(PLANNER, path, deadline=time.perf_counter() - 1.0)
+    assert not path_blocked(PLANNER, path, deadline=time.perf_counter() + 10.0)
+    s, old, job = _running_call()
     blocking = _wall(gap_top=False)
     s.set_prepared(s.set_world(blocking, WorldSource.MAP), Planner(blocking))
     answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() - 1.0)
@@ -232,7 +242,7 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
         task = s.next_task(timeout=0.0)
         runs = []                                 # (world, budget [s], started [s])
 
-        def attempt(state, planner, budget):
+        def attempt(state, planner, budget, values):
             quick = kind == 'astar' and not runs       # else it runs to its budget
             runs.append((state.world, budget, time.perf_counter()))
             result = planner.plan(paper_city.start, paper_city.goal,
@@ -245,8 +255,9 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
         t0 = time.perf_counter()
         done = plan_checked(s, job, task.state, task.planner, attempt, budget=0.5)
         if kind == 'astar':
-            (_, _, _), (world, left, started) = runs
-            assert world is blocking, 'the quick path is blocked there: planned again'
+            assert len(runs) > 1 and runs[1][0] is blocking, \
+                'the quick path is blocked there: planned again'
+        for _, left, started in runs:             # every run: what is left of the call's
             assert left <= 0.5 - (started - t0) + 1e-3, 'with what is left of the budget'
         # The answered run ended by the budget (in its search or its smoothing); if any
         # time was left, it was checked on the newest world, else it is on its own.
@@ -257,12 +268,54 @@ def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
 def test_a_rerun_without_a_path_in_what_is_left_leaves_the_run_before_as_the_answer():
     t = _Stream(_wall(gap_top=False))
 
-    def late(state, planner, budget):
-        result = t.attempt(state, planner, budget)
+    def late(state, planner, budget, values):
+        result = t.attempt(state, planner, budget, values)
         if len(t.runs) > 1:                      # the rerun finds nothing in time
             raise PlanningTimeoutError('no ant reached the goal within 0.001 s')
         return result
+    first_id = t.call.id
     done = t.answer(attempt=late)
     assert len(t.runs) == 2 and done.error is None
     assert done.reported is done.planned is t.task.state, 'the first run, on its world'
     assert not path_blocked(PLANNER, done.result.path)
+    # Its status values are the first run's (its plan id and world), not the rerun's,
+    # and it names the newest world, which blocks the path.
+    assert done.values == {'plan_id': first_id, 'world': t.task.state.key}
+    assert t.call.id != first_id and done.blocked_in is t.s.prepared
+    assert done.blocked_in.world is t.newest
+
+
+def test_a_check_waits_for_the_world_being_prepared_then_reruns_on_it():
+    """One thread prepares a new world; a call's rerun starts on it, not on a stale one."""
+    def pending():                       # the call runs; a blocking world is being prepared
+        s, old, job = _running_call()
+        blocking = _wall(gap_top=False)
+        s.set_world(blocking, WorldSource.MAP)
+        prepare = s.next_task(timeout=0.0)       # another thread takes the PREPARE task
+        assert prepare.kind is TaskKind.PREPARE
+        return s, old, job, prepare, blocking
+    path = np.array([[0.5, 3.5], [9.5, 3.5]])   # through the old gap
+    s, old, job, prepare, blocking = pending()
+    timer = threading.Timer(0.2, s.set_prepared, (prepare.state, Planner(blocking)))
+    timer.start()
+    answer = s.check_answer(job, old, PLANNER, path, deadline=time.perf_counter() + 10.0)
+    timer.join()
+    assert answer.verdict is Verdict.RERUN and answer.state is prepare.state
+    # Within its deadline only: past it, the call is answered on its own world.
+    s, old, job, prepare, blocking = pending()
+    t0 = time.perf_counter()
+    answer = s.check_answer(job, old, PLANNER, path, deadline=t0 + 0.1)
+    assert answer.verdict is Verdict.FINISH and answer.state is old and job.reruns == 0
+
+
+def test_a_newest_world_that_moves_the_calls_ends_counts_as_blocking_it():
+    """A default start or a goal moved within tolerance that differs there: plan again."""
+    t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # a box off the path
+    done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
+                        same_ends=lambda newest: newest.world is not t.newest)
+    assert [state.world for state, _ in t.runs] == [WORLD, t.newest] and t.call.reruns == 1
+    assert done.reported is done.planned and done.reported.world is t.newest
+    t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # the same ends there
+    done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
+                        same_ends=lambda newest: True)
+    assert len(t.runs) == 1 and done.reported.world is t.newest
