@@ -8,12 +8,15 @@ in the thread of :mod:`pfaco_ros.worker`, results go out through
 docs/ros_interface.md for the interface and the scheduler's docstring for the policy
 (queues, preemption, world versions and reruns).
 
-Concurrency, in short: subscriptions run in one mutually exclusive callback group and
-only convert and hand over to the scheduler; they never plan. ``plan_path`` runs in a
-reentrant group: each call queues a job and waits on its own ``threading.Event``
-(completed by the worker, never by the executor), so the other callbacks keep being
-served. A bug met by a callback is reported (code ``UNKNOWN``) instead of raised: rclpy
-would re-raise it from ``spin()`` and end the node.
+Concurrency, in short: ``planner_node`` spins one thread (rclpy's ``EventsExecutor``,
+:func:`pfaco_ros.spinner.node_executor`), and no callback holds it for long: poses and
+goals are converted and handed to the scheduler at once; world messages are converted by
+the inbox's thread, in arrival order (:class:`pfaco_ros.offload.Inbox`); a ``plan_path``
+call queues a job and returns, and a thread of :class:`pfaco_ros.offload.DeferredService`
+waits on the job's own ``threading.Event`` (completed by the worker) and sends the
+answer. They never plan. The callback groups keep the same rules on a multi-threaded
+executor. A bug met by a callback is reported (code ``UNKNOWN``) instead of raised:
+rclpy would re-raise it from ``spin()`` and end the node.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from __future__ import annotations
 import functools
 import os
 import threading
-from typing import Any, Callable, Dict, Optional
+from typing import Any, Callable, Dict, Optional, Union
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -39,16 +42,17 @@ from .core.errors import PlanningError
 from .core.scheduler import CancelReason, FlightEvent, Scheduler, WorldSource
 from .core.world import World
 from .lifecycle import ManagedPlanner
+from .offload import Deferred, DeferredService, Inbox
 from .outputs import Outputs
 from .parameters import all_specs, change_text, check_change, NodeConfig
 from .qos import latched, publisher, reliable, subscribe
 from .worker import PlanWorker, replan_request, Request
 
-#: Threads of the executor in ``main()``. Each ``plan_path`` call waiting for its plan
-#: holds one (blocked on an event, using no CPU), so this many minus one calls can wait
-#: while topics are still served; further calls, and then topic callbacks, queue until a
-#: call is answered.
-EXECUTOR_THREADS = 16
+#: Threads that wait for the plans of ``plan_path`` calls and send the answers (each
+#: blocked on its job's event, using no CPU; started as calls come). Calls beyond this many
+#: at once are planned all the same; their answers wait for a free thread. Topics never
+#: wait for calls.
+ANSWER_THREADS = 64
 
 
 def _default_world() -> str:
@@ -92,6 +96,8 @@ class PlannerNode(ManagedPlanner):
         self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
         self._marker_obstacles = conv.MarkerObstacles()
+        # World messages are converted here, off the executor's thread (offload.py).
+        self._inbox = Inbox()
 
         specs = all_specs(_default_world())
         self._param_names = [s.name for s in specs]
@@ -115,13 +121,13 @@ class PlannerNode(ManagedPlanner):
             diagnostics=publisher(self, DiagnosticArray, '/diagnostics', reliable(10)),
             markers=publisher(self, MarkerArray, '~/markers', latched()),
             plan_markers=publisher(self, MarkerArray, '~/plan_markers', latched()))
-        self._map_sub = self._input(OccupancyGrid, 'map', self._on_map, latched())
+        self._map_sub = self._world_input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
         # is repaired fragment by fragment instead of lost whole (README, QoS).
-        self._obstacles_sub = self._input(PointCloud2, 'obstacles', self._on_obstacles,
-                                          reliable(1))
-        self._markers_sub = self._input(MarkerArray, 'obstacle_markers',
-                                        self._on_obstacle_markers, reliable(10))
+        self._obstacles_sub = self._world_input(PointCloud2, 'obstacles', self._on_obstacles,
+                                                reliable(1))
+        self._markers_sub = self._world_input(MarkerArray, 'obstacle_markers',
+                                              self._on_obstacle_markers, reliable(10))
         self._start_sub = self._input(PoseStamped, 'start_pose', self._on_start,
                                       reliable(10), self._poses)
         self._goal_sub = self._input(PoseStamped, 'goal_pose', self._on_goal, reliable(10),
@@ -132,6 +138,9 @@ class PlannerNode(ManagedPlanner):
         self._service = self.create_service(GetPlan, 'plan_path', self._on_plan_path,
                                             qos_profile=reliable(100),
                                             callback_group=self._calls)
+        self._answers = DeferredService(
+            self._service, ANSWER_THREADS,
+            failed=lambda exc: self._out.callback_error('plan_path', exc))
         self._cancel_service = self.create_service(Trigger, '~/cancel', self._on_cancel,
                                                    callback_group=self._topics)
 
@@ -149,6 +158,12 @@ class PlannerNode(ManagedPlanner):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         return subscribe(self, msg_type, topic, callback, qos, group=group or self._topics,
                          warn=self._out.input_warning)
+
+    def _world_input(self, msg_type, topic: str, handler: Callable, qos: QoSProfile):
+        """Subscribe to a world input whose messages ``handler`` converts on the inbox's thread."""
+        sub = self._input(msg_type, topic, self._inbox.callback(topic, handler), qos)
+        self._inbox.keep_as(topic, sub)
+        return sub
 
     # ------------------------------------------------------------ parameters
     def _parameter_values(self) -> Dict[str, Any]:
@@ -290,7 +305,8 @@ class PlannerNode(ManagedPlanner):
             self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
 
     def _on_plan_path(self, request: GetPlan.Request,
-                      response: GetPlan.Response) -> GetPlan.Response:
+                      response: GetPlan.Response) -> Union[Deferred, GetPlan.Response]:
+        """Queue the call's job; its answer is sent by a thread of ``_answers`` when planned."""
         try:
             return self._serve_plan_path(request, response)
         except Exception as exc:  # an exception here would end the node: answer instead
@@ -299,7 +315,7 @@ class PlannerNode(ManagedPlanner):
             return response
 
     def _serve_plan_path(self, request: GetPlan.Request,
-                         response: GetPlan.Response) -> GetPlan.Response:
+                         response: GetPlan.Response) -> Deferred:
         goal = request.goal.pose.position
         track = self._config.flight.track_service_goals
         job = self._scheduler.submit_call(
@@ -308,8 +324,11 @@ class PlannerNode(ManagedPlanner):
             reach=self._scheduler.reach(self._config.goal_tolerance))
         if job.goal:
             self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
-        response.plan = self._worker.answer(job)
-        return response
+
+        def answer() -> GetPlan.Response:
+            response.plan = self._worker.answer(job)
+            return response
+        return Deferred(answer)
 
     def _replan_request(self, request: Request, position) -> Request:
         """Return the request of a replan: from the vehicle to the active goal."""
@@ -318,10 +337,15 @@ class PlannerNode(ManagedPlanner):
 
     # -------------------------------------------------------------- shutdown
     def stop(self, timeout: float = 5.0) -> None:
-        """Cancel the running plan, answer waiting calls with an empty path, join the worker."""
+        """Cancel the running plan, answer waiting calls with an empty path, join the worker.
+
+        World messages still waiting are dropped; one being converted is given at most
+        ``timeout`` [s] too (a conversion cannot be cut short).
+        """
         self._scheduler.stop()
         if not self._worker.join(timeout) and self.context.ok():
             self.get_logger().warn(f'the planner thread did not stop within {timeout} s')
+        self._inbox.close(timeout)
 
     def planning_stopped(self) -> bool:
         """Return True if no plan runs: the worker has ended, or it only warms up/prepares."""
@@ -329,6 +353,7 @@ class PlannerNode(ManagedPlanner):
         return not self._worker.alive or self._scheduler.running is None
 
     def destroy_node(self) -> None:
-        """Stop and join the worker, then destroy the node."""
+        """Stop and join the worker, then destroy the node; no more calls are answered."""
         self.stop()
+        self._answers.close()
         super().destroy_node()

@@ -207,12 +207,13 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
 
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     from . import node as planner
     from .core.errors import SettingsError
     from .core.pages import small_pages
+    from .spinner import node_executor
 
     small_pages()                        # fresh arrays of a large map fault in faster
 
@@ -220,7 +221,7 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     node = None
-    executor = MultiThreadedExecutor(num_threads=planner.EXECUTOR_THREADS)
+    executor = node_executor()
     code = 0
     try:
         node = planner.PlannerNode()

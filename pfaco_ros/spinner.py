@@ -1,7 +1,8 @@
-"""Nodes spun by a background thread, for programs that embed them (tests, benchmarks).
+"""Executors: the one ``planner_node`` spins, and nodes spun by a background thread.
 
-``planner_node`` itself spins in :mod:`pfaco_ros.node_process`; this is the helper for
-the test harness and the benches' peers (soaks, signals), in one place.
+``planner_node`` itself spins in :mod:`pfaco_ros.node_process` with
+:func:`node_executor`; :class:`Spinner` is the helper for the test harness and the
+benches' peers (soaks, signals), in one place.
 """
 
 from __future__ import annotations
@@ -10,8 +11,24 @@ import threading
 from typing import Iterable
 
 
+def node_executor(context=None):
+    """Return the executor of the planner node: rclpy's ``EventsExecutor``.
+
+    Why not ``MultiThreadedExecutor``: it rebuilds its wait set in Python on every wake-up
+    (every subscription, service, QoS event handler and guard condition of the node,
+    several wake-ups per message), in the main thread, holding the interpreter; in 200 Hz
+    goal bursts that was 58 % of the samples that held it, and a goal waited for it
+    before its callback (docs/robustness.md, "Goal latency"). The ``EventsExecutor`` is
+    told by DDS which entity has work and runs only that callback. It is single-threaded:
+    the node's callbacks that may take long hand their work to threads
+    (:mod:`pfaco_ros.offload`).
+    """
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor(context=context)
+
+
 class Spinner:
-    """An executor spun by a daemon thread until :meth:`close` (multi-threaded unless threads=1).
+    """An executor spun by a daemon thread until :meth:`close`.
 
     Parameters
     ----------
@@ -21,14 +38,23 @@ class Spinner:
         The nodes to spin.
     threads : int
         Threads of a ``MultiThreadedExecutor``; 1 spins a ``SingleThreadedExecutor``.
+    events : bool
+        Spin :func:`node_executor` instead (the planner node's, as ``planner_node`` does);
+        ``threads`` is then ignored.
     """
 
-    def __init__(self, context, nodes: Iterable, threads: int = 8) -> None:
+    def __init__(self, context, nodes: Iterable, threads: int = 8, *,
+                 events: bool = False) -> None:
         # Imported here: a bench sets its DDS domain before anything of rclpy is loaded.
         from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 
-        self.executor = (SingleThreadedExecutor(context=context) if threads == 1 else
-                         MultiThreadedExecutor(num_threads=threads, context=context))
+        if events:
+            self.executor = node_executor(context)
+        elif threads == 1:
+            self.executor = SingleThreadedExecutor(context=context)
+        else:
+            self.executor = MultiThreadedExecutor(num_threads=threads, context=context)
+        self._context = context
         for node in nodes:
             self.executor.add_node(node)
         self._halt = threading.Event()
@@ -38,8 +64,12 @@ class Spinner:
     def _spin(self) -> None:
         # spin_once in a loop, so close() can stop the loop before the executor is shut
         # down (shutting down a MultiThreadedExecutor mid-spin races with its own pool).
-        while not self._halt.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.1)
+        from rclpy.executors import ExternalShutdownException
+        while not self._halt.is_set() and self._context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:    # the EventsExecutor's way to say so
+                return
 
     @property
     def alive(self) -> bool:

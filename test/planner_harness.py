@@ -157,17 +157,18 @@ class Peer:
 class Harness:
     """A PlannerNode and a Peer in one context, each spun by its own executor thread.
 
-    The node gets a MultiThreadedExecutor like ``main()``; the peer, a separate program
-    in real use, its own single-threaded one. (On one shared MultiThreadedExecutor the
-    peer's callbacks for the node's per-iteration messages slowed the node's plans
-    through contention for the GIL: 1.5-2x on an idle machine, far more on a busy one.)
+    The node gets the executor ``main()`` spins (``node_executor()``: rclpy's
+    EventsExecutor); the peer, a separate program in real use, its own single-threaded
+    one. (On one shared executor the peer's callbacks for the node's per-iteration
+    messages slowed the node's plans through contention for the GIL: 1.5-2x on an idle
+    machine, far more on a busy one.)
     """
 
     def __init__(self, context: Context, overrides: Optional[dict] = None):
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         self.node = PlannerNode(context=context, parameter_overrides=params)
         self.peer = Peer(context)
-        self.spinner = Spinner(context, [self.node])
+        self.spinner = Spinner(context, [self.node], events=True)
         self.peer_spinner = Spinner(context, [self.peer.node], threads=1)
 
     def wait_matched(self, timeout: float = 10.0) -> None:

@@ -46,8 +46,10 @@ def reachable_points(world, count, seed):
 
 
 def _threads():
+    """Return the threads, and those that plan or watch plans (not the inbox nor answers)."""
     names = [t.name for t in threading.enumerate()]
-    return len(names), sum(n.startswith('pfaco') for n in names)
+    return len(names), sum(n.startswith(('pfaco-planner', 'pfaco-watchdog', 'pfaco-flight'))
+                           for n in names)
 
 
 def test_goal_storm_50hz_for_10s_plans_only_the_newest(harness):
