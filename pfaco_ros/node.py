@@ -190,6 +190,11 @@ class PlannerNode(ManagedPlanner):
         return self._scheduler
 
     @property
+    def warmed_up(self) -> bool:
+        """Return True once the planner's kernels are warm (compiled, or their warm-up failed)."""
+        return self._worker.warmed_up.is_set()
+
+    @property
     def worker_alive(self) -> bool:
         """Return True while the planner thread runs (it ends with :meth:`stop`)."""
         return self._worker.alive

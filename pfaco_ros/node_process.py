@@ -27,6 +27,7 @@ without needing the interpreter; a second signal forces the exit at once.
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import signal
 import sys
@@ -177,6 +178,22 @@ class StopRequest:
             end_process(code)
 
 
+def settle_heap() -> int:
+    """Collect once, then freeze every object alive into the collector's permanent generation.
+
+    Called once the node is built and its kernels are warm: the ~140,000 objects of the
+    imports and the warm-up (numba, LLVM, numpy, rclpy) live as long as the process. A
+    full collection walked all of them, holding the interpreter, so every thread stopped
+    meanwhile: in 200 Hz goal bursts, 5 such collections in 2 minutes took up to 0.8 s on
+    a busy machine (40-60 ms when it is idle), the stalls of the goal latency's maximum
+    (docs/robustness.md, "Goal latency"). Frozen, they are no longer walked; what the
+    node makes later is collected as before. Returns how many objects are frozen.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
+
+
 def end_process(code: int) -> None:
     """Flush the output and end the process with ``code``, skipping the interpreter's finalization.
 
@@ -227,8 +244,11 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
         node = planner.PlannerNode()
         stop.planning_stopped = node.planning_stopped
         executor.add_node(node)
+        settled = False
         while not stop.event.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=SPIN_PERIOD)
+            if not settled and node.warmed_up:
+                settled = bool(settle_heap())
     except ExternalShutdownException:
         pass
     except (SettingsError, ParameterException) as exc:

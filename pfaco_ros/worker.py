@@ -78,6 +78,9 @@ class PlanWorker:
         self._markers_due: Optional[WorldState] = None
         self._warm = threading.Lock()     # the first thread to prepare a world warms up
         self._warmed = False
+        #: Set once the warm-up has ended (compiled or failed): the process's start-up
+        #: objects are all made (node_process freezes them out of the collector).
+        self.warmed_up = threading.Event()
         self._threads = [threading.Thread(target=self._work, daemon=True,
                                           name='pfaco-planner' + (f'-{k + 1}' if k else ''))
                          for k in range(max(int(threads), 1))]
@@ -236,6 +239,8 @@ class PlanWorker:
                     cancel=lambda: self._scheduler.stopped)
         except (PlanningError, TypeError, ValueError) as exc:
             self._out.log.debug(f'warm-up plan failed: {exc}')
+        finally:
+            self.warmed_up.set()
         self._out.log.debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
 
     def _run(self, job: Job, state: Optional[WorldState],

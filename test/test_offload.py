@@ -178,3 +178,22 @@ def test_a_call_waiting_for_its_plan_holds_no_executor_thread(harness):
     assert not future.done(), 'the call was answered before the goal was taken'
     path_msg, _ = h.peer.result(future, 30)
     assert path_msg.poses
+
+
+# --------------------------------------------------------------- the heap
+def test_settling_the_heap_takes_the_objects_alive_out_of_the_collector():
+    import gc
+
+    from pfaco_ros.node_process import settle_heap
+    try:
+        alive = len(gc.get_objects())
+        frozen = settle_heap()
+        assert frozen >= alive // 2 and gc.get_freeze_count() == frozen
+        assert len(gc.get_objects()) < alive // 2, 'a full collection still walks them'
+    finally:
+        gc.unfreeze()
+
+
+def test_the_node_says_when_its_kernels_are_warm(harness):
+    h = harness(SMALL)
+    h.peer.wait_for(lambda: h.node.warmed_up, 90, 'the warm-up')
