@@ -16,6 +16,7 @@ is reported on the job (code ``UNKNOWN``) and the thread goes on.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import gc
 import threading
 import time
 from typing import Callable, Dict, Optional, Sequence
@@ -38,6 +39,10 @@ from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
+
+#: How often a thread with the world's markers due looks again whether the flight loop
+#: is quiet enough to build them [s].
+MARKERS_POLL = 0.05
 
 
 @dataclass(frozen=True)
@@ -74,7 +79,9 @@ class PlanWorker:
         self._lock = threading.Lock()
         self._marker_order = threading.Lock()
         #: The prepared world whose markers are not built yet: they wait until a thread
-        #: is idle or a plan was published (a blocked plan's replan must not wait for them).
+        #: is idle and the flight loop quiet, or a service call's plan was published (a
+        #: blocked plan's replan must not wait for them nor share the interpreter with
+        #: them: 20-60 ms of Python on depot).
         self._markers_due: Optional[WorldState] = None
         self._warm = threading.Lock()     # the first thread to prepare a world warms up
         self._warmed = False
@@ -143,11 +150,12 @@ class PlanWorker:
     def _work(self) -> None:
         """Run the scheduler's tasks until it stops; publish due world markers when idle."""
         while True:
-            task = self._scheduler.next_task(timeout=0.0 if self._markers_due else None)
+            task = self._scheduler.next_task(timeout=self._markers_wait())
             if task is None:
                 if self._scheduler.stopped:
                     return
-                self._publish_due_markers()
+                if not self._scheduler.flight_busy:
+                    self._publish_due_markers()
                 continue
             if task.kind is not TaskKind.RUN:
                 self._side(task)
@@ -162,6 +170,12 @@ class PlanWorker:
                 self._scheduler.finished(task.job)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task, exc)
+
+    def _markers_wait(self) -> Optional[float]:
+        """Return how long to wait for a task before looking at due markers [s] (None: ever)."""
+        if self._markers_due is None:
+            return None
+        return MARKERS_POLL if self._scheduler.flight_busy else 0.0
 
     def _watch_flight(self) -> None:
         """Prepare and check new worlds while a plan runs, until the scheduler stops."""
@@ -236,6 +250,11 @@ class PlanWorker:
                     cancel=lambda: self._scheduler.stopped)
         except (PlanningError, TypeError, ValueError) as exc:
             self._out.log.debug(f'warm-up plan failed: {exc}')
+        # What is alive now (rclpy, numpy, numba's kernels: ~200,000 objects) lives as
+        # long as the node. Frozen, a full garbage collection no longer walks it: it took
+        # 50-75 ms holding the interpreter, stalling a blocked plan's replan (measured on
+        # depot while the machine was shared; 0.01 ms after freezing, docs/performance.md).
+        gc.freeze()
         self._out.log.debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
 
     def _run(self, job: Job, state: Optional[WorldState],
@@ -345,7 +364,8 @@ class PlanWorker:
             pass                      # a periodic replan not shorter enough: not flown
         elif result is not None:
             self._out.publish(self._out.plan, path_msg)
-            self._publish_due_markers()
+            if job.source is Source.SERVICE:     # a flight job's wait for the idle thread
+                self._publish_due_markers()
             self._out.publish(self._out.plan_markers, conv.marker_array(
                 [], conv.plan_markers(result.path, frame_id=cfg.map_frame, stamp=stamp,
                                       resolution=state.world.resolution)))

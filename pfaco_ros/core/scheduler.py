@@ -399,6 +399,21 @@ class Scheduler:
         """Return the topic goal waiting to run, if any."""
         return self._topic_job
 
+    @property
+    def flight_busy(self) -> bool:
+        """Return True while the flight loop has work under way or due.
+
+        A flight job (topic goal or replan) started and not answered, a blocked plan's
+        replan waiting, or, while a goal is active, a world not yet prepared or a check
+        due: work whose latency the vehicle sees, which chores (the world's markers)
+        must not share the interpreter and the cores with.
+        """
+        with self._lock:
+            return (self._flight_job is not None or self._urgent is not None
+                    or (self._active is not None
+                        and (self._world is not self._prepared
+                             or self._monitor_due is not None)))
+
     def cancelled(self, job: Optional[Job] = None) -> bool:
         """Return True if ``job``'s run (default: any running job) should stop."""
         if job is not None:

@@ -24,7 +24,11 @@ def warm_up(planners: Sequence[str] = PLANNERS, *, settings: Optional[Settings] 
             smooth: bool = True, cancel: Optional[Callable[[], bool]] = None) -> float:
     """Plan once with each of ``planners`` on a tiny world; return the wall time [s].
 
-    ``settings`` (default ``Settings()``) is used with 2 ants x 2 iterations.
+    ``settings`` (default ``Settings()``) is used with 2 ants x 2 iterations. A colony
+    planner also replans once warm from a start off its path, as the flight loop does
+    after a block, so that the plan repair's A* is ready too: the first repair of a
+    node's life loaded it from numba's cache otherwise (37 ms on depot, measured while
+    the machine was shared), inside the blocked -> new plan time.
     """
     t0 = time.perf_counter()
     tiny = (settings or Settings()).replace(ants=2, iterations=2, time_budget=0.0)
@@ -34,8 +38,12 @@ def warm_up(planners: Sequence[str] = PLANNERS, *, settings: Optional[Settings] 
     world = World.from_voxels(raw, origin=[0.0, 0.0, 0.0], resolution=1.0)
     planner = Planner(world)
     for name in planners:
-        planner.plan([0.5, 0.5, 0.5], [4.5, 4.5, 4.5], planner=name, settings=tiny, seed=0,
-                     smooth=smooth, cancel=cancel)
+        result = planner.plan([0.5, 0.5, 0.5], [4.5, 4.5, 4.5], planner=name, settings=tiny,
+                              seed=0, smooth=smooth, cancel=cancel)
+        if name != 'astar' and result.warm is not None and tiny.warm_start:
+            planner.plan([0.5, 4.5, 0.5], [4.5, 4.5, 4.5], planner=name, settings=tiny,
+                         seed=0, smooth=smooth, cancel=cancel, warm=result.warm,
+                         improved=lambda path, repaired: None)
     return time.perf_counter() - t0
 
 
