@@ -78,6 +78,9 @@ class PlanWorker:
         self._refusal = refusal
         self._lock = threading.Lock()
         self._marker_order = threading.Lock()
+        #: Held from a flight plan's take_plan to its publication: a cancelled job
+        #: unwinding beside its replacement cannot publish after it.
+        self._plan_order = threading.Lock()
         #: The prepared world whose markers are not built yet: they wait until a thread
         #: is idle and the flight loop quiet, or a service call's plan was published (a
         #: blocked plan's replan must not wait for them nor share the interpreter with
@@ -325,10 +328,13 @@ class PlanWorker:
             if (passed := gate.offer(path, repaired)) is None:
                 return
             path, kind, elapsed = passed
-            self._scheduler.take_plan(job, path, state.version)
-            self._out.publish(self._out.plan, conv.path_to_msg(
-                path, frame_id=cfg.map_frame, stamp=self._out.now(), goal_orientation=goal_q,
-                pitch=cfg.path_orientation == 'yaw_pitch'))
+            msg = conv.path_to_msg(path, frame_id=cfg.map_frame, stamp=self._out.now(),
+                                   goal_orientation=goal_q,
+                                   pitch=cfg.path_orientation == 'yaw_pitch')
+            with self._plan_order:
+                if self._scheduler.take_plan(job, path, state.version) is FlightEvent.KEPT:
+                    return                # cancelled: its replacement may already fly
+                self._out.publish(self._out.plan, msg)
             self._out.status(conv.anytime_status(
                 name=self._out.name('anytime'), hardware_id=HARDWARE_ID, kind=kind,
                 values={**job_part, 'length_m': f'{path_length(path):.4f}',
@@ -351,19 +357,21 @@ class PlanWorker:
         quiet = not self._out.ok()
         event = None
         if result is not None:
-            event = self._scheduler.take_plan(job, result.path, state.version, result.warm,
-                                              state.world)
+            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
+                                        goal_orientation=goal_q,
+                                        pitch=cfg.path_orientation == 'yaw_pitch')
+            with self._plan_order:
+                event = self._scheduler.take_plan(job, result.path, state.version,
+                                                  result.warm, state.world)
+                if event is not FlightEvent.KEPT:
+                    self._out.publish(self._out.plan, path_msg)
             if event is not None:
                 values['flight'] = event
             if cfg.anytime:
                 values['anytime'] = 'final'
-            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
-                                        goal_orientation=goal_q,
-                                        pitch=cfg.path_orientation == 'yaw_pitch')
         if event is FlightEvent.KEPT:
             pass                      # a periodic replan not shorter enough: not flown
         elif result is not None:
-            self._out.publish(self._out.plan, path_msg)
             if job.source is Source.SERVICE:     # a flight job's wait for the idle thread
                 self._publish_due_markers()
             self._out.publish(self._out.plan_markers, conv.marker_array(

@@ -262,6 +262,70 @@ def test_a_new_world_that_blocks_the_plan_queues_a_replan_ahead_of_service_calls
     assert _run(s).job.request == 'call'
 
 
+def _blocked_while_flying(s, clock):
+    """Block the flown plan twice: return the first replan (cancelled, running) and the world."""
+    s.set_position([1.0, 0.5])
+    low = [([2.0, 0.0], [2.9, 1.9])]
+    for boxes in (low, low + [([2.0, 2.0], [2.9, 2.9])]):
+        clock.now += 1.0                           # past the checks' rate limit
+        state = s.set_world(_world(boxes=boxes), WorldSource.MAP)
+        task = s.side_task() or s.next_task(timeout=0.0)
+        assert task.kind is TaskKind.PREPARE
+        s.set_prepared(state, Planner(state.world))
+        task = s.side_task() or s.next_task(timeout=0.0)
+        assert task.kind is TaskKind.MONITOR and s.monitor(task) is FlightEvent.BLOCKED
+        if boxes is low:
+            running = _run(s).job                  # the first replan flies a way round
+            assert s.take_plan(running, np.array([[1.0, 0.5], [1.0, 2.5], [3.5, 2.5],
+                                                  [3.5, 0.5]]), state.version)
+    assert running.cancelled() and running.reason is CancelReason.GOAL
+    return running, state
+
+
+def test_a_blocked_plans_replan_does_not_wait_for_the_cancelled_flight_job_to_unwind():
+    clock = Clock()
+    s, _ = _flying(clock)
+    s.active.warm = 'warm'                 # what the flown plan's run learned
+    old, wall = _blocked_while_flying(s, clock)
+    # The cancelled job is still in its iteration, join or answer: not settled.
+    task = s.next_task(timeout=0.0)
+    assert task is not None and task.kind is TaskKind.RUN, 'waits for the cancelled job'
+    replan = task.job
+    assert replan.source is Source.REPLAN and replan.goal == s.active.number
+    new_path = np.array([[1.0, 0.5], [1.0, 3.5], [3.5, 3.5]])
+    # Whatever the cancelled job still offers is not flown, before or after its
+    # replacement's plan.
+    assert s.take_plan(old, np.array([[1.0, 0.5], [3.5, 0.5]]), 1) is FlightEvent.KEPT
+    assert s.take_plan(replan, new_path, wall.version) is FlightEvent.SWITCHED
+    assert s.take_plan(old, np.array([[1.0, 0.5], [3.5, 0.5]]), 1) is FlightEvent.KEPT
+    assert_allclose(s.active.plan, new_path)
+    assert s.settle(old) is Verdict.PREEMPTED
+    s.keep_warm(old, 'old warm', wall.world)
+    assert s.active.warm != 'old warm', 'the running replan supersedes what old learned'
+    s.finished(old)
+    assert s.next_task(timeout=0.0) is None or s.running_jobs == (replan,)
+    assert s.settle(replan) is Verdict.FINISH
+
+
+@pytest.mark.parametrize('warm, reason', [(None, CancelReason.GOAL),
+                                          ('warm', CancelReason.WORLD)])
+def test_a_cancelled_flight_job_is_waited_for_without_a_warm_start_or_for_other_cells(
+        warm, reason):
+    clock = Clock()
+    s, _ = _flying(clock)
+    s.active.warm = warm
+    old, wall = _blocked_while_flying(s, clock)
+    old.reason = reason
+    assert s.next_task(timeout=0.0) is None, 'the replan waits'
+    s.settle(old)
+    s.keep_warm(old, 'learned', wall.world)
+    s.finished(old)
+    task = s.next_task(timeout=0.0)
+    assert task.kind is TaskKind.RUN and task.job.source is Source.REPLAN
+    if warm is None:
+        assert s.warm_start(task.job, wall.world) == 'learned', 'what the cancelled run learned'
+
+
 def test_a_new_world_off_the_route_keeps_the_plan_and_checks_are_rate_limited():
     clock = Clock()
     s, _ = _flying(clock, monitor_period=0.5)

@@ -35,10 +35,12 @@ The rules:
   a newer goal. While a goal is active, every new world (at most every
   ``monitor_period`` s) is checked against the rest of the active plan from the point
   nearest the vehicle (a MONITOR task, fcl): blocked -> a replan from the vehicle's
-  position runs at once, ahead of waiting service calls; not blocked -> the plan is
-  kept. Every ``replan_period`` s (0: never) a periodic replan runs, and its plan
-  replaces the active one only if shorter than the rest of it by more than
-  ``switch_threshold`` (a fraction), so plans do not flicker between equal choices.
+  position runs at once, ahead of waiting service calls, and (when it has a warm start)
+  without waiting for the flight job it cancelled to unwind: nothing of a cancelled job
+  is flown (:meth:`take_plan` refuses its paths); not blocked -> the plan is kept.
+  Every ``replan_period`` s (0: never) a periodic replan runs, and its plan replaces
+  the active one only if shorter than the rest of it by more than ``switch_threshold``
+  (a fraction), so plans do not flicker between equal choices.
   While a plan runs, a second thread takes the PREPARE and MONITOR tasks
   (:meth:`next_side_task`); one world is prepared at a time, and a check waits for the
   newest world to be prepared.
@@ -426,7 +428,8 @@ class Scheduler:
             return False
         unprepared = self._world is not None and self._world is not self._prepared
         due = self._due_locked()
-        flight = self._flight_job is None and (self._topic_job or self._urgent)
+        flight = ((self._flight_job is None and self._topic_job is not None)
+                  or (self._urgent is not None and self._urgent_may_start_locked()))
         return bool(self._service_jobs or flight or unprepared
                     or (due is not None and due <= self.clock()))
 
@@ -474,7 +477,7 @@ class Scheduler:
                 else:                         # another plan of this goal comes first
                     self._replan_due = self._next_replan_locked()
         free = self._flight_job is None       # no other flight job unanswered
-        if self._urgent is not None and free:
+        if self._urgent is not None and self._urgent_may_start_locked():
             job, self._urgent = self._urgent, None
         elif self._service_jobs:
             job = self._service_jobs.popleft()
@@ -489,6 +492,23 @@ class Scheduler:
         job.reason = None
         self._wake.notify_all()               # the flight loop's watch: a plan runs
         return Task(TaskKind.RUN, self._prepared, job, self._planner)
+
+    def _urgent_may_start_locked(self) -> bool:
+        """Return True if a blocked plan's replan may start now.
+
+        It does not wait for the flight job the block cancelled to unwind (the end of
+        its iteration, its endpoint join, its answer: 5-90 ms on depot under load):
+        nothing of that job is flown any more (:meth:`take_plan`), and the replan warm
+        starts from the active plan's run. Without such a warm start (the goal's first
+        run was cancelled) it waits for what the cancelled run learned
+        (:meth:`keep_warm`): a cold replan's first path comes later than that wait. A
+        job cancelled for any other reason (a world with other cells reruns it) is
+        waited for.
+        """
+        job = self._flight_job
+        return job is None or (job.stop.is_set() and job.reason is CancelReason.GOAL
+                               and self._active is not None
+                               and self._active.warm is not None)
 
     def _prepare_task_locked(self) -> Optional[Task]:
         state = self._world
@@ -730,13 +750,16 @@ class Scheduler:
 
         Returns None if the job is not for the active goal (the plan is answered as
         usual), :attr:`FlightEvent.SWITCHED` (the plan is now the active plan: publish
-        it) or :attr:`FlightEvent.KEPT` (a periodic replan not shorter by
-        ``switch_threshold``: do not publish it).
+        it) or :attr:`FlightEvent.KEPT` (do not publish it: a periodic replan not
+        shorter by ``switch_threshold``, or a job already cancelled, whose replacement
+        may be running).
         """
         with self._wake:
             active = self._active
             if active is None or job.goal != active.number:
                 return None
+            if job.stop.is_set():
+                return FlightEvent.KEPT
             if job.periodic and active.plan is not None and self._position is not None:
                 ahead = path_length(remaining_path(active.plan, self._position))
                 if path_length(path) >= (1.0 - self.flight.switch_threshold) * ahead:
@@ -760,7 +783,9 @@ class Scheduler:
         """
         with self._lock:
             active = self._active
-            if warm is not None and active is not None and job.goal == active.number:
+            # Not once a replan that superseded it runs: that one's warm start wins.
+            if (warm is not None and active is not None and job.goal == active.number
+                    and self._flight_job in (None, job)):
                 active.warm, active.warm_world = warm, world
 
     def monitor(self, task: Task) -> FlightEvent:
