@@ -1,5 +1,7 @@
 """The flight loop over DDS: active goal, vehicle position, cancel, monitoring, anytime."""
 
+import gc
+
 from diagnostic_msgs.msg import DiagnosticStatus
 from messages import cube, pose
 from nav_msgs.msg import Odometry
@@ -54,6 +56,14 @@ def test_goal_is_active_until_the_vehicle_reaches_it(harness):
     assert s['_level'] == DiagnosticStatus.OK
     assert h.node.scheduler.active is None
     assert len([x for x in h.peer.statuses if x.get('event') == 'reached']) == 1
+
+
+def test_a_full_garbage_collection_skips_what_the_node_holds_from_its_start(harness):
+    # Frozen after the warm-up: a full collection walked ~200,000 objects (rclpy, numpy,
+    # numba's kernels) holding the interpreter for 50-75 ms, stalling blocked -> new plan.
+    h = harness(FAST)
+    _fly(h)
+    h.peer.wait_for(lambda: gc.get_freeze_count() > 10_000, 30, 'the start-up objects frozen')
 
 
 def test_odometry_moves_the_vehicle_and_reaches_the_goal(harness):
