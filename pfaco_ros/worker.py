@@ -257,6 +257,8 @@ class PlanWorker:
         # long as the node. Frozen, a full garbage collection no longer walks it: it took
         # 50-75 ms holding the interpreter, stalling a blocked plan's replan (measured on
         # depot while the machine was shared; 0.01 ms after freezing, docs/performance.md).
+        # Collected first, once, so that no garbage of the start is kept for ever.
+        gc.collect()
         gc.freeze()
         self._out.log.debug(f'warm-up took {time.perf_counter() - t0:.2f} s')
 
