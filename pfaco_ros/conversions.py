@@ -178,7 +178,12 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     check_frame(msg.header.frame_id, map_frame, 'the map')
     info = msg.info
     width, height = int(info.width), int(info.height)
-    res = float(info.resolution)
+    # The field is a float32: 0.05 arrives as 0.0500000007. The shortest decimal with
+    # the same float32 is the resolution the publisher meant (map_server's YAML says
+    # 0.05), so the same map from a file and from the topic has the same cells, and the
+    # flight loop's first replan after the switch keeps its warm start (it was a cold
+    # replan, 1 of 20 drops on bench/flight.py's depot).
+    res = float(str(np.float32(info.resolution)))
     if not math.isfinite(res) or res <= 0.0:
         raise WorldError(f'the map resolution must be positive, got {res}')
     if width == 0 or height == 0:

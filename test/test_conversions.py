@@ -1,6 +1,7 @@
 """Message <-> core conversions: correct parses, and a domain error for malformed input."""
 
 import math
+import os
 
 from geometry_msgs.msg import Point
 from hypothesis import given, settings, strategies as st
@@ -13,7 +14,7 @@ from pfaco_ros.core.errors import (InvalidPoseError, PlanningCancelledError, Pla
                                    StartOccupiedError, WorldError, WorldTooLargeError)
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.result import IterationStats, PlanResult
-from pfaco_ros.core.world import World
+from pfaco_ros.core.world import load_world_file, World
 import pytest
 from sensor_msgs.msg import PointCloud2, PointField
 from visualization_msgs.msg import Marker, MarkerArray
@@ -46,6 +47,18 @@ def test_grid_inflation_and_empty_frame():
     w = conv.grid_to_world(grid(values.ravel(), 5, 5, frame=''), robot_radius=1.0)
     assert w.frame_id == 'map'
     assert w.occupied[1:4, 1:4].all() and w.occupied.sum() == 9
+
+
+def test_a_map_from_the_topic_has_the_cells_of_the_same_map_from_its_file():
+    # info.resolution is a float32 on the wire: 0.05 arrives as 0.0500000007. Read as
+    # such, the topic's map had other cells than the map_server file's (a cold replan
+    # and a rerun of the running plan after the switch).
+    path = os.path.join(os.path.dirname(__file__), 'data', 'nav2', 'depot.yaml')
+    world = load_world_file(path, robot_radius=0.2)
+    msg = grid(np.where(world.raw.T, 100, 0).ravel(), *world.shape,
+               resolution=float(np.float32(world.resolution)), origin=tuple(world.origin))
+    topic = conv.grid_to_world(msg, robot_radius=0.2)
+    assert topic.same_geometry(world) and topic.same_obstacles(world)
 
 
 def test_grid_large_converts():

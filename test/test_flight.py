@@ -238,6 +238,8 @@ def test_a_blocked_plan_is_replaced_first_by_its_repair_and_markers_follow(harne
             path_length(pts) - float(done['length_m'])) < 1e-3 else None
     pts = h.peer.wait_for(final_plan, 10, 'the final plan')[0]
     h.peer.start_pub.publish(pose(pts[1]))
+    # Two topics, no order between them: the world must not overtake the position.
+    h.peer.wait_for(lambda: np.allclose(h.node.scheduler.position, pts[1]), 10, 'the vehicle')
     k = len(pts) // 2
     centre = (pts[k] + pts[k + 1]) / 2 if k + 1 < len(pts) else pts[k]
     block = (centre - 0.4, centre + 0.4)
