@@ -182,8 +182,13 @@ def grid_to_world(msg: OccupancyGrid, *, map_frame: str = 'map', occupied_thresh
     # the same float32 is the resolution the publisher meant (map_server's YAML says
     # 0.05), so the same map from a file and from the topic has the same cells, and the
     # flight loop's first replan after the switch keeps its warm start (it was a cold
-    # replan, 1 of 20 drops on bench/flight.py's depot).
-    res = float(str(np.float32(info.resolution)))
+    # replan, 1 of 20 drops on bench/flight.py's depot). A value that is no float32 (a
+    # message built in this process) is taken as it is.
+    res = float(info.resolution)
+    with np.errstate(over='ignore', under='ignore'):
+        single = np.float32(res)
+    if math.isfinite(res) and float(single) == res:
+        res = float(str(single))
     if not math.isfinite(res) or res <= 0.0:
         raise WorldError(f'the map resolution must be positive, got {res}')
     if width == 0 or height == 0:
