@@ -42,6 +42,10 @@ from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
 
+#: How often a thread with the world's markers due looks again whether the flight loop
+#: is quiet enough to build them [s].
+MARKERS_POLL = 0.05
+
 
 @dataclass(frozen=True)
 class Request:
@@ -76,8 +80,13 @@ class PlanWorker:
         self._refusal = refusal
         self._lock = threading.Lock()
         self._marker_order = threading.Lock()
+        #: Held from a flight plan's take_plan to its publication: a cancelled job
+        #: unwinding beside its replacement cannot publish after it.
+        self._plan_order = threading.Lock()
         #: The prepared world whose markers are not built yet: they wait until a thread
-        #: is idle or a plan was published (a blocked plan's replan must not wait for them).
+        #: is idle and the flight loop quiet, or a service call's plan was published (a
+        #: blocked plan's replan must not wait for them nor share the interpreter with
+        #: them: 20-60 ms of Python on depot).
         self._markers_due: Optional[WorldState] = None
         self._warm = threading.Lock()     # the first thread to prepare a world warms up
         self._warmed = False
@@ -149,11 +158,12 @@ class PlanWorker:
     def _work(self) -> None:
         """Run the scheduler's tasks until it stops; publish due world markers when idle."""
         while True:
-            task = self._scheduler.next_task(timeout=0.0 if self._markers_due else None)
+            task = self._scheduler.next_task(timeout=self._markers_wait())
             if task is None:
                 if self._scheduler.stopped:
                     return
-                self._publish_due_markers()
+                if not self._scheduler.flight_busy:
+                    self._publish_due_markers()
                 continue
             if task.kind is not TaskKind.RUN:
                 self._side(task)
@@ -168,6 +178,12 @@ class PlanWorker:
                 self._scheduler.finished(task.job)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task, exc)
+
+    def _markers_wait(self) -> Optional[float]:
+        """Return how long to wait for a task before looking at due markers [s] (None: ever)."""
+        if self._markers_due is None:
+            return None
+        return MARKERS_POLL if self._scheduler.flight_busy else 0.0
 
     def _watch_flight(self) -> None:
         """Prepare and check new worlds while a plan runs, until the scheduler stops."""
@@ -370,10 +386,13 @@ class PlanWorker:
             if (passed := gate.offer(path, repaired)) is None:
                 return
             path, kind, elapsed = passed
-            self._scheduler.take_plan(job, path, state.version)
-            self._out.publish(self._out.plan, conv.path_to_msg(
-                path, frame_id=cfg.map_frame, stamp=self._out.now(), goal_orientation=goal_q,
-                pitch=cfg.path_orientation == 'yaw_pitch'))
+            msg = conv.path_to_msg(path, frame_id=cfg.map_frame, stamp=self._out.now(),
+                                   goal_orientation=goal_q,
+                                   pitch=cfg.path_orientation == 'yaw_pitch')
+            with self._plan_order:
+                if self._scheduler.take_plan(job, path, state.version) is FlightEvent.KEPT:
+                    return                # cancelled: its replacement may already fly
+                self._out.publish(self._out.plan, msg)
             length = f'{path_length(path):.4f}'
             # The plan's own status (``anytime`` = 'final') follows the last of these.
             self._out.report('anytime', DiagnosticStatus.OK,
@@ -402,20 +421,24 @@ class PlanWorker:
         quiet = not self._out.ok()
         event = None
         if result is not None:
-            event = self._scheduler.take_plan(job, result.path, (checked or state).version,
-                                              result.warm, state.world)
+            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
+                                        goal_orientation=goal_q,
+                                        pitch=cfg.path_orientation == 'yaw_pitch')
+            with self._plan_order:
+                event = self._scheduler.take_plan(job, result.path,
+                                                  (checked or state).version, result.warm,
+                                                  state.world)
+                if event is not FlightEvent.KEPT:
+                    self._out.publish(self._out.plan, path_msg)
             if event is not None:
                 values['flight'] = event
             if cfg.anytime:
                 values['anytime'] = 'final'
-            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
-                                        goal_orientation=goal_q,
-                                        pitch=cfg.path_orientation == 'yaw_pitch')
         if event is FlightEvent.KEPT:
             pass                      # a periodic replan not shorter enough: not flown
         elif result is not None:
-            self._out.publish(self._out.plan, path_msg)
-            self._publish_due_markers()
+            if job.source is Source.SERVICE:     # a flight job's wait for the idle thread
+                self._publish_due_markers()
             self._out.publish(self._out.plan_markers, conv.marker_array(
                 [], conv.plan_markers(result.path, frame_id=cfg.map_frame, stamp=stamp,
                                       resolution=state.world.resolution)))
