@@ -20,6 +20,10 @@ from .stopping import StopFlag
 
 #: ``inside`` of the whole grid.
 _NO_CELLS = np.empty(0, dtype=np.int64)
+#: Tube cells are marked in the box around the path when the box holds at most this many
+#: times the cells the tube can hold (K nodes x (2w + 1)^ndim) [-]: beyond, sorting them is
+#: cheaper than the box (tube_cells).
+_BOX_FACTOR = 4
 
 
 @numba.njit(cache=True, nogil=True)
@@ -213,12 +217,41 @@ def tube_cells(graph: GridGraph, path: np.ndarray, width: int) -> np.ndarray:
     """
     flat = np.unique(np.asarray(path, dtype=np.int64))
     top = np.asarray(graph.world.shape) - 1
+    if flat.size == 0:
+        return flat
+    cells = graph.cells(flat)
+    lo = np.maximum(cells.min(axis=0) - width, 0)
+    hi = np.minimum(cells.max(axis=0) + width, top) + 1
+    # Where the path's box grown by the width is not much larger than the tube can be
+    # (a 2D map, a short path), marking cells in that box and growing the marks one
+    # axis at a time (a running window sum) costs the box's size once; np.unique over
+    # the repeated cells sorts (2w + 1) copies of the tube per axis. A long diagonal
+    # path in 3D keeps the sort: its box would be millions of cells.
+    if int(np.prod(hi - lo)) <= _BOX_FACTOR * flat.size * (2 * width + 1) ** graph.ndim:
+        marks = np.zeros(tuple(hi - lo), dtype=bool)
+        marks[tuple((cells - lo).T)] = True
+        for axis in range(graph.ndim):
+            marks = _grown(marks, axis, width)
+        return graph.flat_indices(np.argwhere(marks) + lo)
     offsets = np.arange(-width, width + 1)
     for axis in range(graph.ndim):
         cells = np.repeat(graph.cells(flat), offsets.size, axis=0)
         cells[:, axis] = np.clip(cells[:, axis] + np.tile(offsets, flat.size), 0, top[axis])
         flat = np.unique(graph.flat_indices(cells))
     return flat
+
+
+def _grown(marks: np.ndarray, axis: int, width: int) -> np.ndarray:
+    """Return ``marks`` with every cell within ``width`` cells along ``axis`` of a mark set."""
+    counts = np.cumsum(marks, axis=axis, dtype=np.int32)
+    n = marks.shape[axis]
+    pad = [(0, 0)] * marks.ndim
+    pad[axis] = (1, 0)
+    counts = np.pad(counts, pad)                     # counts[i] = marks before i
+    idx = np.arange(n)
+    upper = np.take(counts, np.minimum(idx + width + 1, n), axis=axis)
+    lower = np.take(counts, np.maximum(idx - width, 0), axis=axis)
+    return upper > lower
 
 
 def tube_shortest(graph: GridGraph, path: np.ndarray, *, width: int,
