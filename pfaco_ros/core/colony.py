@@ -214,6 +214,8 @@ class Colony:
         #: The warm start of a next run on the world's grid, when it differs from
         #: :meth:`warm_start`'s (set by the coarse-to-fine refinement on its corridor).
         self.full_warm: Optional[WarmStart] = None
+        #: Whether the run started from a previous run's pheromone (:meth:`_start_warm`).
+        self.warm_started = False
         if warm is not None and s.warm_start:
             self._start_warm(warm)
 
@@ -263,6 +265,7 @@ class Colony:
         tau = np.clip(warm.pheromone * (1.0 - s.warm_evaporation), s.tau_min, s.tau_max)
         tau[self.graph.mask == 0] = s.tau_min
         self.tau, self.scale = tau, 1.0
+        self.warm_started = True
         path = np.asarray(warm.best_path, dtype=np.int64)
         on = np.flatnonzero(path == self.start)
         if on.size and path[-1] == self.goal and self.graph.is_valid_path(path[on[0]:]):
@@ -476,17 +479,26 @@ class Colony:
         it (see :meth:`iterate`). ``stop``, an open :class:`StopFlag` shared by runs
         one after the other (a coarse-to-fine plan's colonies: one watchdog thread,
         whose start can wait for a CPU on a busy machine, instead of one per run),
-        replaces ``cancel`` and the budget. Returns 'cancel', 'timeout' or None
-        (completed), also kept as ``stopped_by``.
+        replaces ``cancel`` and the budget. A warm-started run (:meth:`_start_warm`)
+        also ends, completed, after ``settings.warm_patience`` iterations in a row
+        without a shorter best path. Returns 'cancel', 'timeout' or None (completed),
+        also kept as ``stopped_by``.
         """
         s = self.settings
         t0 = time.perf_counter()
+        # A warm-started run begins near the best of its route (the repaired previous
+        # path): once its pheromone stops finding shorter paths the rest of its
+        # iterations are the replan's wait, not its quality (settings.warm_patience).
+        patience = s.warm_patience if self.warm_started else 0
+        idle = 0
         own = StopFlag(cancel, s.time_budget) if stop is None else nullcontext(stop)
         with own as stop:
             for _ in range(s.iterations):
-                if stop.check():
+                if stop.check() or 0 < patience <= idle:
                     break
+                before = self.best_length
                 stats = self.iterate(stop.flag, first)
+                idle = idle + 1 if self.best_length >= before - 1e-9 else 0
                 if np.isfinite(self.best_length) and np.isnan(self.first_path_time):
                     self.first_path_time = time.perf_counter() - t0
                 if stats is None:
