@@ -322,7 +322,11 @@ def hover(args, peer: Peer, scene: Scene, rng) -> tuple:
 
 # ---------------------------------------------------------------- warm/cold
 def warm_vs_cold(args, scene: Scene, rng) -> List[float]:
-    """Return, per change, warm time to the cold final length / cold time (inf: never)."""
+    """Return, per change, the warm plan's time / the cold plan's (inf: warm plan longer).
+
+    Both are the call's wall time and both lengths the returned plan's (``length``:
+    the tube refinement applied, the exact endpoints joined), what the vehicle flies.
+    """
     from pfaco_ros.core.planner import Planner
     from pfaco_ros.core.polyline import path_length
     from pfaco_ros.core.scheduler import path_blocked
@@ -356,27 +360,24 @@ def warm_vs_cold(args, scene: Scene, rng) -> List[float]:
         except Exception:  # noqa: B902 - a drop that cuts the goal off: skip it
             continue
         drops.append(centre)
-        # The cold run's final length, reached by the warm run when (from its call, so
-        # the repair of the previous path counts; an iteration's end at the earliest).
-        target = cold.history[-1].best_length
-        reach = next((t for h, t in zip(warm.history, t_warm)
-                      if h.best_length <= target + 1e-9), np.inf)
-        ratios.append(reach / t_cold[-1])
+        # What the vehicle flies is each run's final plan (the tube refinement applied,
+        # endpoints joined), and it has it when the call returns: the warm replan
+        # reaches the cold one when its plan, no longer than the cold plan, returns.
+        target = cold.length
+        reach = t_warm if warm.length <= target + 1e-9 else np.inf
+        ratios.append(reach / t_cold)
         if os.environ.get('FLIGHT_DEBUG'):
-            print(f'  cold {target:.3f} in {t_cold[-1]:.3f} s, warm first '
-                  f'{warm.history[0].best_length:.3f} final {warm.history[-1].best_length:.3f} '
-                  f'in {t_warm[-1]:.3f} s', file=sys.stderr)
+            print(f'  cold {target:.3f} in {t_cold:.3f} s, warm {warm.length:.3f} in '
+                  f'{t_warm:.3f} s ({len(warm.history)} iterations)', file=sys.stderr)
         prev = warm
     return ratios
 
 
 def _timed_plan(planner, start, goal, settings, seed, warm=None) -> tuple:
-    """Plan; return the result and each iteration's end [s] since the call."""
+    """Plan; return the result and the call's wall time [s]."""
     t0 = time.perf_counter()
-    ends: List[float] = []
-    result = planner.plan(start, goal, settings=settings, seed=seed, warm=warm,
-                          callback=lambda _: ends.append(time.perf_counter() - t0))
-    return result, ends
+    result = planner.plan(start, goal, settings=settings, seed=seed, warm=warm)
+    return result, time.perf_counter() - t0
 
 
 # ------------------------------------------------------------------ anytime
@@ -495,7 +496,8 @@ def main(argv: Optional[List[str]] = None) -> int:
                     'plan changes while hovering with an active goal')
     t_warm = Table(['world', 'replans', 'median ratio', 'p90 ratio', 'share <= 0.3',
                     'never reached'],
-                   'warm replan: time to the cold final length / cold run time (in process)')
+                   'warm replan: time to a final plan no longer than the cold one / cold '
+                   'plan time (in process)')
     t_any = Table(['world', 'way', 'anytime', 'goals', 'first path median [ms]', 'p99 [ms]',
                    'max [ms]', 'of which in the run, median [ms]', 'final plan median [ms]'],
                   'goal published -> first path on `plan`, over DDS')
