@@ -187,7 +187,11 @@ class Colony:
             self.repulsion = no_repulsion(graph.ndim)
         self.scratch = scratch if scratch is not None else Scratch(n)
         self.arrays = kernel_arrays(graph)
-        self.tau = self._initial_pheromone()
+        # A warm start replaces eq. (8)'s pheromone (_start_warm): not built for nothing
+        # (its jitter over the corridor slab is a few ms of a replan's ~10 on depot).
+        warm_on = (warm is not None and s.warm_start
+                   and warm.pheromone.shape == (graph.mask.size,))
+        self.tau = np.empty(0) if warm_on else self._initial_pheromone()
         self.scale = 1.0
         self.rng_state = np.array([self.rng.integers(0, 2 ** 63)], dtype=np.uint64)
         self.rho = s.rho
@@ -260,7 +264,7 @@ class Colony:
         new start lies on it, it ends at this goal and every move is still allowed.
         """
         s = self.settings
-        if warm.pheromone.shape != self.tau.shape:
+        if warm.pheromone.shape != (self.graph.mask.size,):
             return                                  # another grid: start cold
         tau = np.clip(warm.pheromone * (1.0 - s.warm_evaporation), s.tau_min, s.tau_max)
         tau[self.graph.mask == 0] = s.tau_min

@@ -211,7 +211,7 @@ class Settings:
     warm_repair_margin: float = setting(1.0, 'Warm repair: how far the A* window (doubled on '
                                         'failure) and tube reach from the path', unit='m',
                                         low=0.0, high=MAX_DISTANCE)
-    warm_patience: int = setting(3, 'Warm start: a warm-started run stops after this many '
+    warm_patience: int = setting(2, 'Warm start: a warm-started run stops after this many '
                                  'iterations in a row without a shorter best path (0: it '
                                  'runs all iterations)', unit='iterations', low=0,
                                  high=MAX_ITERATIONS)
