@@ -99,6 +99,26 @@ def test_astar_in_a_tube_is_the_optimum_of_the_tube():
     assert room.path_length(tube_shortest(room, detour, width=2)) == pytest.approx(10.0)
 
 
+@pytest.mark.parametrize('ndim', [2, 3])
+def test_tube_cells_marked_in_the_box_are_the_cells_within_width_of_a_node(ndim, monkeypatch):
+    """tube_cells' two ways (marks in the path's box, sorted repeats) give the same cells."""
+    from pfaco_ros.core import astar as astar_module
+    rng = np.random.default_rng(ndim)
+    for _ in range(40):
+        shape = tuple(rng.integers(3, 25, size=ndim))
+        g = Planner(World.from_voxels(np.zeros(shape, dtype=bool), origin=[0.0] * ndim,
+                                      resolution=1.0)).graph
+        cells = np.stack([rng.integers(0, n, size=12) for n in shape], axis=1)
+        path, width = g.flat_indices(cells), int(rng.integers(0, 5))
+        # The reference: every cell within width (per axis) of a node, by brute force.
+        every = np.argwhere(np.ones(shape, dtype=bool))
+        near = np.abs(every[:, None, :] - cells[None]).max(axis=2).min(axis=1) <= width
+        expected = np.sort(g.flat_indices(every[near]))
+        for factor in (0, 10 ** 9):                # sorted repeats only, box marks only
+            monkeypatch.setattr(astar_module, '_BOX_FACTOR', factor)
+            assert np.array_equal(tube_cells(g, path, width), expected)
+
+
 def test_endpoint_errors(city):
     with pytest.raises(StartOutsideMapError):
         city.plan([50, 0, 1], [5, 17, 3], planner='astar')

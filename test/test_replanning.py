@@ -8,7 +8,7 @@ from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.polyline import drop_collinear, path_length
-from pfaco_ros.core.repair import repair_path, tube_shortest
+from pfaco_ros.core.repair import repair_path, repaired_warm, tube_shortest
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
 import pytest
@@ -208,3 +208,30 @@ def test_a_deferred_warm_start_is_built_once_and_stays_deferred_with_a_new_path(
     assert_allclose(moved.pheromone, np.arange(3.0))
     assert warm.built and moved.pheromone is warm.pheromone and calls == [1]
     assert moved.best_path.tolist() == [3] and warm.best_path.tolist() == [1, 2]
+
+
+def test_a_warm_run_stops_after_warm_patience_iterations_without_a_shorter_path():
+    """settings.warm_patience ends a warm-started run, never a cold one; 0 runs them all."""
+    planner = Planner(_world())
+    many = SMALL.replace(iterations=40)
+    cold = planner.plan(START, GOAL, settings=many, seed=1)
+    assert len(cold.history) == 40                     # a cold run: every iteration
+    for patience in (1, 2, 4):
+        warm = planner.plan(START, GOAL, settings=many.replace(warm_patience=patience),
+                            seed=2, warm=cold.warm)
+        g = planner.graph
+        start = repaired_warm(g, cold.warm, g.flat(planner.snap(START, is_goal=False)),
+                              g.flat(planner.snap(GOAL, is_goal=True)), many).best_path
+        lengths = [g.path_length(start)] + [h.best_length for h in warm.history]
+        # It stopped at the first run of `patience` iterations that found nothing shorter.
+        idle = 0
+        for k in range(1, len(lengths)):
+            idle = idle + 1 if lengths[k] >= lengths[k - 1] - 1e-9 else 0
+            assert idle < patience or k == len(lengths) - 1
+        assert idle == patience and len(warm.history) < 40
+        assert warm.stopped_by is None
+        assert warm.length <= cold.length + 1e-9
+    full = planner.plan(START, GOAL, settings=many.replace(warm_patience=0), seed=2,
+                        warm=cold.warm)
+    assert len(full.history) == 40
+    assert PAPER_PFACO.warm_patience == 0
