@@ -482,8 +482,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--node', help='planner_node executable (default: the installed one)')
     p.add_argument('--figure', help='write the paper_city flight figure here (PNG)')
     p.add_argument('--markdown', help='also write the tables to this markdown file')
+    p.add_argument('--warm-only', action='store_true',
+                   help='only the warm-vs-cold table (in process: no node, no DDS)')
     args = p.parse_args(argv)
-    exe = node_executable(args.node)
+    exe = None if args.warm_only else node_executable(args.node)
     t_block = Table(['world', 'drops', 'median [ms]', 'p99 [ms]', 'max [ms]', 'no new plan',
                      'replans failed'],
                     'blocked -> new valid plan on `plan`, over DDS (anytime:=true)')
@@ -503,18 +505,21 @@ def main(argv: Optional[List[str]] = None) -> int:
                   'goal published -> first path on `plan`, over DDS')
     for kind in args.worlds:
         scene = Scene(kind, robot_radius=0.2)
-        rng = np.random.default_rng(args.seed)
-        run = fly(args, exe, scene, rng)
-        failed = ', '.join(f'{c} x{run["failed"].count(c)}' for c in sorted(set(run['failed'])))
-        t_block.add(kind, len(run['latency']), *_quantiles(run['latency']), run['unanswered'],
-                    failed or '0')
-        stages = np.asarray(run['stages'], float).reshape(-1, 4)
-        t_stage.add(kind, len(stages), *(
-            f'{1000 * np.nanmedian(c):.1f}' if np.isfinite(c).any() else '—' for c in stages.T))
-        same, off = run['hover']
-        t_hover.add(kind, args.republish, same, args.off_route, off)
-        if kind == 'paper_city' and args.figure:
-            figure(args.figure, scene, run)
+        if not args.warm_only:
+            rng = np.random.default_rng(args.seed)
+            run = fly(args, exe, scene, rng)
+            failed = ', '.join(f'{c} x{run["failed"].count(c)}'
+                               for c in sorted(set(run['failed'])))
+            t_block.add(kind, len(run['latency']), *_quantiles(run['latency']),
+                        run['unanswered'], failed or '0')
+            stages = np.asarray(run['stages'], float).reshape(-1, 4)
+            t_stage.add(kind, len(stages), *(
+                f'{1000 * np.nanmedian(c):.1f}' if np.isfinite(c).any() else '—'
+                for c in stages.T))
+            same, off = run['hover']
+            t_hover.add(kind, args.republish, same, args.off_route, off)
+            if kind == 'paper_city' and args.figure:
+                figure(args.figure, scene, run)
         ratios = np.asarray(warm_vs_cold(args, Scene(kind, robot_radius=0.2),
                                          np.random.default_rng(args.seed)))
         # Order statistics (no interpolation), so that 'never' (inf) stays itself.
@@ -523,7 +528,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         t_warm.add(kind, len(ratios), *(f'{x:.3f}' if np.isfinite(x) else 'never' for x in q),
                    f'{np.mean(ratios <= 0.3):.0%}' if len(ratios) else '—',
                    int(np.sum(~np.isfinite(ratios))))
-        for anytime in (True, False):
+        for anytime in (True, False) if not args.warm_only else ():
             first, final, colony = anytime_latency(args, exe, scene, anytime)
             for k, way in enumerate(('start -> goal', 'goal -> start')):
                 inner = np.asarray(colony[k], float)
@@ -531,7 +536,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                           f'{1000 * np.nanmedian(inner):.1f}' if np.isfinite(inner).any()
                           else '—', _quantiles(final[k])[0])
         print(f'  {kind} done', file=sys.stderr)
-    tables = [t_block, t_stage, t_hover, t_warm, t_any]
+    tables = [t_warm] if args.warm_only else [t_block, t_stage, t_hover, t_warm, t_any]
     for t in tables:
         print()
         print(t.text())
