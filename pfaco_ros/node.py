@@ -342,15 +342,20 @@ class PlannerNode(ManagedPlanner):
                               stamp=self._out.now())
 
     # -------------------------------------------------------------- shutdown
-    def stop(self, timeout: float = 5.0) -> None:
+    def stop(self, timeout: float = 5.0,
+             on_planner_stopped: Optional[Callable[[], None]] = None) -> None:
         """Cancel the running plan, answer waiting calls with an empty path, join the worker.
 
         World messages still waiting are dropped; one being converted is given at most
-        ``timeout`` [s] too (a conversion cannot be cut short).
+        ``timeout`` [s] too (a conversion cannot be cut short). ``on_planner_stopped`` is
+        called once the worker has ended and before that wait: the process's forced exit
+        is 0 from then on, so a long conversion cannot turn a clean stop into exit 1.
         """
         self._scheduler.stop()
         if not self._worker.join(timeout) and self.context.ok():
             self.get_logger().warn(f'the planner thread did not stop within {timeout} s')
+        if on_planner_stopped is not None and self.planning_stopped():
+            on_planner_stopped()
         self._inbox.close(timeout)
 
     def planning_stopped(self) -> bool:

@@ -261,10 +261,10 @@ def main(args: Optional[List[str]] = None, early_signals: Sequence[int] = ()) ->
         rclpy.logging.get_logger('planner_node').fatal(f'invalid parameters: {exc}')
         code = 1
     finally:
-        if node is not None:
-            node.stop()
-        if node is None or node.planning_stopped():
+        if node is None:
             stop.planner_stopped()
+        else:
+            node.stop(on_planner_stopped=stop.planner_stopped)
         executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()

@@ -257,7 +257,7 @@ HOG_SCRIPT = textwrap.dedent("""
     import ctypes, sys
     from pfaco_ros import node, node_process
 
-    def stuck(self, timeout=5.0):
+    def stuck(self, timeout=5.0, on_planner_stopped=None):
         # A stop that holds the interpreter for 60 s: a C call through PyDLL keeps the GIL.
         ctypes.PyDLL(None).sleep(60)
 
@@ -282,6 +282,39 @@ def test_a_stop_stuck_holding_the_interpreter_still_ends_the_process_with_0(dds)
     finally:
         proc.kill()
         proc.wait()
+
+
+SLOW_INPUT_SCRIPT = textwrap.dedent("""
+    import sys, time
+    from pfaco_ros import node_process, offload
+
+    close = offload.Inbox.close
+
+    def slow_close(self, timeout):
+        # A world conversion still under way when the node stops: the stop waits for it.
+        time.sleep(5.0)
+        return close(self, timeout)
+
+    offload.Inbox.close = slow_close
+    sys.exit(node_process.main(sys.argv[1:]))
+""")
+
+
+@SIGNALS
+def test_signal_mid_plan_while_a_world_converts_exits_0(dds, sig):
+    """The planner joined, the forced exit is 0, whatever the world conversion still takes.
+
+    (With the exit code taken only after the whole stop, this was 1: the timer armed at
+    the signal, mid-plan, fired while the stop waited for the conversion.)
+    """
+    peer, env, start = dds
+    node = start([sys.executable, '-c', SLOW_INPUT_SCRIPT] + LONG)
+    world = load_world_file(default_world_path())
+    assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    peer.call_async(world.start, world.goal)
+    peer.wait_for(lambda: peer.samples, FIRST_PLAN_TIMEOUT, 'the plan to run')
+    assert node.stop(sig, timeout=10.0) == 0
+    _clean(node.output()[1])
 
 
 #: A bash script's background job (so the node inherits SIGINT ignored); bash prints the
