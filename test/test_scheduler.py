@@ -306,6 +306,23 @@ def test_a_blocked_plans_replan_does_not_wait_for_the_cancelled_flight_job_to_un
     assert s.settle(replan) is Verdict.FINISH
 
 
+def test_a_cancelled_flight_job_that_settles_after_its_replacement_keeps_no_warm_start():
+    clock = Clock()
+    s, _ = _flying(clock)
+    s.active.warm = 'warm'
+    old, wall = _blocked_while_flying(s, clock)
+    replan = s.next_task(timeout=0.0).job          # starts beside the unwinding job
+    assert s.take_plan(replan, np.array([[1.0, 0.5], [1.0, 3.5], [3.5, 3.5]]), wall.version,
+                       warm='replan warm', world=wall.world) is FlightEvent.SWITCHED
+    assert s.settle(replan) is Verdict.FINISH
+    s.finished(replan)
+    # Only now does the cancelled job end: what it learned is older than the flown plan's.
+    assert s.settle(old) is Verdict.PREEMPTED
+    s.keep_warm(old, 'old warm', wall.world)
+    s.finished(old)
+    assert s.active.warm == 'replan warm', 'a stale run replaced the flown plan\'s warm start'
+
+
 @pytest.mark.parametrize('warm, reason', [(None, CancelReason.GOAL),
                                           ('warm', CancelReason.WORLD)])
 def test_a_cancelled_flight_job_is_waited_for_without_a_warm_start_or_for_other_cells(

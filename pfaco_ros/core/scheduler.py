@@ -259,6 +259,8 @@ class ActiveGoal:
     """The :class:`~pfaco_ros.core.colony.WarmStart` of the active plan's run, or None."""
     warm_world: Optional[World] = None
     """The world that run planned on."""
+    warm_job: int = -1
+    """Id of the job whose run ``warm`` is from (-1: none yet); an older job's is refused."""
 
 
 class Scheduler:
@@ -854,7 +856,7 @@ class Scheduler:
                     return FlightEvent.KEPT
             active.plan, active.plan_version = np.asarray(path, dtype=float), version
             if warm is not None:                      # an anytime path keeps the last one
-                active.warm, active.warm_world = warm, world
+                active.warm, active.warm_world, active.warm_job = warm, world, job.id
             self._replan_due = self._next_replan_locked()
             if self._world is not None and self._world.version != version:
                 self._schedule_monitor_locked()       # planned on a world already replaced
@@ -870,10 +872,11 @@ class Scheduler:
         """
         with self._lock:
             active = self._active
-            # Not once a replan that superseded it runs: that one's warm start wins.
+            # Not once a replan that superseded it runs, nor once it has finished (the
+            # cancelled job may unwind after its replacement): the newer warm start wins.
             if (warm is not None and active is not None and job.goal == active.number
-                    and self._flight_job in (None, job)):
-                active.warm, active.warm_world = warm, world
+                    and self._flight_job in (None, job) and job.id >= active.warm_job):
+                active.warm, active.warm_world, active.warm_job = warm, world, job.id
 
     def monitor(self, task: Task) -> FlightEvent:
         """Run a MONITOR task: check the rest of the plan; on a collision, queue a replan.
