@@ -8,7 +8,7 @@ from pfaco_ros.core.errors import InvalidPoseError, StartOccupiedError
 from pfaco_ros.core.goal_tolerance import resolve_goal, resolve_start, with_leg
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.polyline import drop_collinear, path_length
-from pfaco_ros.core.repair import repair_path, tube_shortest
+from pfaco_ros.core.repair import repair_path, tube_shortest_within
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
 import pytest
@@ -182,10 +182,10 @@ def test_repair_reroutes_only_the_blocked_stretch_and_the_tube_gives_the_shortes
                                      + [[x, 9] for x in range(2, 18)]
                                      + [[18, y] for y in range(9, 4, -1)]))
     assert g.is_valid_path(detour)
-    best = tube_shortest(g, detour, margin=4.0)
+    best = tube_shortest_within(g, detour, margin=4.0)
     assert best[0] == start and best[-1] == goal and g.is_valid_path(best)
     assert g.path_length(best) == pytest.approx(astar(g, start, goal)[1])
-    assert g.path_length(tube_shortest(g, detour, margin=1.0)) < g.path_length(detour)
+    assert g.path_length(tube_shortest_within(g, detour, margin=1.0)) < g.path_length(detour)
 
 
 def test_a_cancelled_plan_returns_its_grid_path_unsmoothed():

@@ -8,7 +8,7 @@ to a good one. A warm replan (:func:`repaired_warm`) starts from it in two steps
    them (widened until it succeeds, the whole grid last); the rest of the path is kept.
    This is fast (a few milliseconds), valid at once, and the node publishes it before
    the colony has run an iteration;
-2. :func:`tube_shortest`: the shortest path within a tube of cells around that repaired
+2. :func:`tube_shortest_within`: the shortest path within a tube of cells around that repaired
    path (an A* on the tube): near the best of its route, the colony's first best path.
 
 docs/algorithm.md ("Warm start") describes both; neither is in the paper.
@@ -90,8 +90,8 @@ def repair_path(graph: GridGraph, path: np.ndarray, start: int, goal: int, *,
     return _without_loops(np.concatenate([head, path[r + 1:]]))
 
 
-def tube_shortest(graph: GridGraph, path: np.ndarray, *, margin: float,
-                  cancel: Optional[Callable[[], bool]] = None) -> np.ndarray:
+def tube_shortest_within(graph: GridGraph, path: np.ndarray, *, margin: float,
+                         cancel: Optional[Callable[[], bool]] = None) -> np.ndarray:
     """Return the shortest path between the ends of ``path`` within ``margin`` [m] of it.
 
     :func:`astar.tube_shortest` with the margin in cells (at least one). Raises
@@ -107,7 +107,7 @@ def repaired_warm(graph: GridGraph, warm: WarmStart, start: int, goal: int,
     """Return ``warm`` with its best path repaired for this start and world.
 
     ``first`` is called with the repaired path (:func:`repair_path`) before the tube
-    search (:func:`tube_shortest`) that gives the returned best path. Returns ``warm``
+    search (:func:`tube_shortest_within`) that gives the returned best path. Returns ``warm``
     itself when ``settings.warm_repair`` is off or it is of another grid, and ``warm``
     without a best path when no repair is found or the run is cancelled (the colony
     then starts from the pheromone only, or stops at once).
@@ -120,7 +120,7 @@ def repaired_warm(graph: GridGraph, warm: WarmStart, start: int, goal: int,
         if path is not None:
             if first is not None:
                 first(path)
-            path = tube_shortest(graph, path, margin=margin, cancel=cancel)
+            path = tube_shortest_within(graph, path, margin=margin, cancel=cancel)
     except PlanningError:                     # cancelled: the colony stops at once too
         path = None
     return WarmStart(warm.pheromone, np.empty(0, dtype=np.int64) if path is None else path)

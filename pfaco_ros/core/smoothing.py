@@ -21,7 +21,6 @@ fcl checks only the final path (the planner does).
 from __future__ import annotations
 
 import math
-from time import perf_counter
 from typing import Callable, Optional
 
 import numpy as np
@@ -31,6 +30,7 @@ from scipy import ndimage
 from ._kernels import clear_segment, random_shortcuts, SHORTCUTS_ASK, SHORTCUTS_FEW
 from .collision import CollisionChecker
 from .polyline import drop_zero_segments
+from .stopping import past
 from .world import World
 
 #: Extra clearance of every segment the smoother adds [m]: pieces of accepted segments
@@ -128,8 +128,8 @@ class _Deadline:
         self.passed = False
 
     def __call__(self) -> bool:
-        if self.deadline is not None and not self.passed:
-            self.passed = perf_counter() >= self.deadline
+        if not self.passed:
+            self.passed = past(self.deadline)
         if self.cancel is not None and not self.passed:
             # A preempted plan stops smoothing too: its answer is dropped anyway, and
             # the next plan waits for this thread (issue 12, goal latency).
