@@ -320,7 +320,7 @@ def test_a_cancelled_flight_job_that_settles_after_its_replacement_keeps_no_warm
     assert s.settle(old) is Verdict.PREEMPTED
     s.keep_warm(old, 'old warm', wall.world)
     s.finished(old)
-    assert s.active.warm == 'replan warm', 'a stale run replaced the flown plan\'s warm start'
+    assert s.active.warm == 'replan warm', "a stale run replaced the flown plan's warm start"
 
 
 @pytest.mark.parametrize('warm, reason', [(None, CancelReason.GOAL),
