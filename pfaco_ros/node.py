@@ -45,7 +45,8 @@ from .lifecycle import ManagedPlanner
 from .offload import Deferred, DeferredService, Inbox
 from .outputs import Outputs
 from .parameters import all_specs, change_text, check_change, NodeConfig
-from .qos import latched, publisher, reliable, subscribe
+from .qos import (latched, publisher, reliable, subscribe, UNHEARD_CHECK_PERIOD,
+                  UnheardPublishers)
 from .worker import PlanWorker, replan_request, Request
 
 #: Threads that wait for the plans of ``plan_path`` calls and send the answers (each
@@ -118,9 +119,14 @@ class PlannerNode(ManagedPlanner):
         self._out = Outputs(
             self, plan=publisher(self, Path, 'plan', latched()),
             convergence=publisher(self, Float64MultiArray, '~/convergence', reliable(100)),
-            diagnostics=publisher(self, DiagnosticArray, '/diagnostics', reliable(10)),
+            # A listener that matches late still gets the standing input warnings.
+            diagnostics=publisher(self, DiagnosticArray, '/diagnostics', reliable(10),
+                                  matched=self._on_diagnostics_matched),
             markers=publisher(self, MarkerArray, '~/markers', latched()),
             plan_markers=publisher(self, MarkerArray, '~/plan_markers', latched()))
+        # Publishers an input cannot hear, from the graph too: the event misses those found
+        # before the first spin (pfaco_ros.qos). The first check runs once the node spins.
+        self._unheard = UnheardPublishers(self, self._out.input_warning)
         self._map_sub = self._world_input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud
         # is repaired fragment by fragment instead of lost whole (README, QoS).
@@ -144,6 +150,8 @@ class PlannerNode(ManagedPlanner):
         self._cancel_service = self.create_service(Trigger, '~/cancel', self._on_cancel,
                                                    callback_group=self._topics)
 
+        self._unheard_timer = self.create_timer(UNHEARD_CHECK_PERIOD, self._unheard.check,
+                                                callback_group=self._topics)
         self._start_lifecycle(autostart=self._config.autostart)
         self._worker = PlanWorker(self, self._scheduler, self._out, self._refusal,
                                   threads=self._config.planner_threads)
@@ -153,11 +161,15 @@ class PlannerNode(ManagedPlanner):
             f"service '{self._service.srv_name}', goals on '{self._goal_sub.topic_name}'")
 
     # ------------------------------------------------------------------ QoS
+    def _on_diagnostics_matched(self, info) -> None:
+        if info.current_count_change > 0 and getattr(self, '_unheard', None) is not None:
+            self._unheard.repeat()
+
     def _input(self, msg_type, topic: str, callback: Callable, qos: QoSProfile,
                group: Optional[MutuallyExclusiveCallbackGroup] = None):
         """Subscribe to an input; a publisher it cannot hear, or lost data, is reported."""
         return subscribe(self, msg_type, topic, callback, qos, group=group or self._topics,
-                         warn=self._out.input_warning)
+                         warn=self._out.input_warning, unheard=self._unheard)
 
     def _world_input(self, msg_type, topic: str, handler: Callable, qos: QoSProfile):
         """Subscribe to a world input whose messages ``handler`` converts on the inbox's thread."""

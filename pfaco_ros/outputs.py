@@ -102,9 +102,13 @@ class Outputs:
         self.report('input', DiagnosticStatus.ERROR, f'{topic} refused: {exc.code}: {exc}',
                     {'topic': topic, 'error_code': exc.code})
 
-    def input_warning(self, topic: str, text: str, **values: str) -> None:
-        """Report an input that cannot arrive: a WARN log and a WARN status naming it."""
-        self.log.warn(f'{topic}: {text}', throttle_duration_sec=1.0)
+    def input_warning(self, topic: str, text: str, log: bool = True, **values: str) -> None:
+        """Report an input that cannot arrive: a WARN log and a WARN status naming it.
+
+        ``log=False`` sends the status alone (a standing warning sent again).
+        """
+        if log:
+            self.log.warn(f'{topic}: {text}', throttle_duration_sec=1.0)
         self.report('input', DiagnosticStatus.WARN, f'{topic}: {text}',
                     {'topic': self._node.resolve_topic_name(topic), **values})
 
