@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A publisher the node cannot hear, already up when the node starts: is it reported?
+"""A publisher the node cannot hear, up before the node starts: reported once, every time.
 
 Keeps a best-effort ``PointCloud2`` publisher on ``/obstacles`` up (the node's
 subscription is reliable: they cannot match), then starts the installed ``planner_node``

@@ -18,7 +18,7 @@ import threading
 import time
 
 from ament_index_python.packages import get_package_prefix
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from lifecycle_msgs.msg import Transition
 from messages import cloud, pose
 import numpy as np
@@ -390,11 +390,30 @@ def test_a_multi_mb_cloud_builds_the_world_on_its_first_publish(dds):
     assert node.stop() == 0
 
 
+WARNING = 'obstacles: a publisher offers QoS incompatible'
+
+
+def _wait_for_log(node: Process, text: str, timeout: float) -> str:
+    """Wait until the node's stderr has ``text`` (it writes no other signal of it)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        _, err = node.output()
+        if text in err:
+            return err
+        assert node.popen.poll() is None, err
+        assert time.monotonic() < deadline, f'no {text!r} within {timeout} s: {err}'
+        time.sleep(0.05)
+
+
 def test_a_publisher_the_node_cannot_hear_is_reported(dds):
     """A best-effort cloud publisher: WARN log and /diagnostics, naming topic and QoS."""
     peer, env, start = dds
     node = start([executable('planner_node')] + ARGS)
     assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
+    # The service seen does not mean our /diagnostics listener is matched yet (under load
+    # it was not): wait for it, the warning is a volatile status.
+    peer.wait_for(lambda: peer.node.count_publishers('/diagnostics') > 0, 30.0,
+                  "the node's /diagnostics publisher")
     lossy = peer.node.create_publisher(PointCloud2, '/obstacles', qos_profile_sensor_data)
     warning = peer.wait_for(lambda: peer.status(': input', topic='/obstacles'), 30.0,
                             'a warning about /obstacles')
@@ -403,4 +422,35 @@ def test_a_publisher_the_node_cannot_hear_is_reported(dds):
     peer.node.destroy_publisher(lossy)
     assert node.stop() == 0
     _, err = node.output()
-    assert 'obstacles: a publisher offers QoS incompatible' in err, err
+    assert err.count(WARNING) == 1, err        # the event and the graph: one warning
+
+
+def test_a_publisher_up_before_the_node_starts_is_reported_also_to_a_late_listener(dds):
+    """Up before the node: one WARN log; a /diagnostics listener joining later gets it too.
+
+    Before, the status was sent once, before any listener could match, so a listener that
+    joined after it (here: always; at start-up, 1 in 5 of a peer's) never had it.
+    """
+    peer, env, start = dds
+    lossy = peer.node.create_publisher(PointCloud2, '/obstacles', qos_profile_sensor_data)
+    node = start([executable('planner_node')] + ARGS)
+    _wait_for_log(node, WARNING, 60.0)
+    heard = []
+    got = threading.Event()
+
+    def on_diagnostics(msg):
+        for s in msg.status:
+            if s.name.endswith(': input') and conv.status_values(s).get('topic') == '/obstacles':
+                heard.append(s)
+                got.set()
+
+    late = peer.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    assert got.wait(30.0), 'a listener that joined after the warning never got it'
+    assert heard[0].level == DiagnosticStatus.WARN
+    assert 'RELIABILITY' in heard[0].message and 'reliable' in heard[0].message
+    time.sleep(1.5)     # two graph checks (UNHEARD_CHECK_PERIOD): a duplicate would be logged
+    peer.node.destroy_subscription(late)
+    peer.node.destroy_publisher(lossy)
+    assert node.stop() == 0
+    _, err = node.output()
+    assert err.count(WARNING) == 1, err
