@@ -16,7 +16,7 @@ from sensor_msgs.msg import PointCloud2
 @pytest.fixture
 def nodes():
     """Two nodes in one loopback context, never spun: no event callback can run."""
-    domain = dds_domain(offset=70)
+    domain = dds_domain(offset=60)
     isolate_dds(domain)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
