@@ -124,8 +124,8 @@ class PlannerNode(ManagedPlanner):
                                   matched=self._on_diagnostics_matched),
             markers=publisher(self, MarkerArray, '~/markers', latched()),
             plan_markers=publisher(self, MarkerArray, '~/plan_markers', latched()))
-        # Publishers an input cannot hear, from the graph too: the event misses those found
-        # before the first spin (pfaco_ros.qos). The first check runs once the node spins.
+        # Publishers an input cannot hear, from the graph too, not from the one-shot event
+        # alone (pfaco_ros.qos). The first check runs once the node spins.
         self._unheard = UnheardPublishers(self, self._out.input_warning)
         self._map_sub = self._world_input(OccupancyGrid, 'map', self._on_map, latched())
         # A cloud is a map too (OctoMap's occupied cells): reliable, so a multi-MB cloud

@@ -6,12 +6,14 @@ whose publisher offers an incompatible QoS, or that loses messages, is reported 
 the ``warn`` callback given to :func:`subscribe` (the node logs it and publishes a WARN
 status naming the topic).
 
-The incompatible-QoS event alone can miss a publisher: DDS raises it when the publisher is
-discovered, and a publisher found before the executor set the event's callback (the
-node's construction, before its first spin) was reported in only some starts. So
-:class:`UnheardPublishers` also reads the ROS graph, once the node spins and then
-periodically, and reports each incompatible publisher it finds there, once: the event and
-the graph together, never twice for one publisher (docs/robustness.md, QoS).
+The incompatible-QoS event is not relied on alone: it comes once, when DDS discovers the
+publisher, and an RMW may lose one raised before an executor set its callback (reported
+for rmw_cyclonedds; not seen with rmw_fastrtps here). :class:`UnheardPublishers` also
+reads the ROS graph, once the node spins and then every second, and reports each
+incompatible publisher once, whichever of the two sees it first; and it sends the standing
+warnings again to a ``/diagnostics`` listener that matches later, because the status is
+sent once and a listener not matched yet at start-up missed it (docs/robustness.md, *A
+publisher up before the node starts*).
 """
 
 from __future__ import annotations
