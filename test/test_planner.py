@@ -2,7 +2,6 @@
 
 import json
 import os
-import time
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -204,9 +203,9 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
     grid = p.plan(paper_city.start, paper_city.goal, planner='astar').grid_path
     full, complete = smooth_path_within(grid, p.checker)
     assert complete and path_length(full) < path_length(grid)
-    # The smoother's clock says the plan's deadline has passed: the A* path (found
-    # well within its budget) comes back unsmoothed, reported as cut short.
-    monkeypatch.setattr(smoothing, 'perf_counter', lambda: time.perf_counter() + 1e6)
+    # The smoother's deadline rule says the plan's deadline has passed: the A* path
+    # (found well within its budget) comes back unsmoothed, reported as cut short.
+    monkeypatch.setattr(smoothing, 'past', lambda deadline: deadline is not None)
     r = p.plan(paper_city.start, paper_city.goal, planner='astar', smooth=True,
                time_budget=30.0)
     assert r.stopped_by == 'timeout' and np.array_equal(r.path, r.grid_path)
