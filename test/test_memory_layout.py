@@ -193,6 +193,18 @@ def test_cli_plans_a_3dmap_above_the_limit_only_with_max_cells(benchmarks, capsy
     assert out['success'] and out['path'][0] == [3.0, 3.0, 3.0]
 
 
+def test_a_3dmap_above_the_limit_is_refused_from_its_header(benchmarks, monkeypatch):
+    # The line-by-line reader took 19 s to refuse a 6e7-voxel map (bench/large3d.py --cli).
+    from pfaco_ros.core import movingai
+    from pfaco_ros.core.errors import WorldTooLargeError
+    calls = []
+    monkeypatch.setattr(movingai, '_read_lines', lambda *a: calls.append(1) or [])
+    simple = os.path.join(benchmarks, '3d', 'Simple.3dmap')       # 105 x 132 x 105 voxels
+    with pytest.raises(WorldTooLargeError, match='105 x 132 x 105 voxels'):
+        movingai.load_3dmap(simple, max_cells=1_000_000)
+    assert not calls, 'read line by line before refusing'
+
+
 def test_small_pages_turns_numpys_huge_pages_off():
     from numpy._core.multiarray import _set_madvise_hugepage
     from pfaco_ros.core.pages import small_pages

@@ -104,7 +104,12 @@ def load_3dmap(path: str, *, max_cells: int = DEFAULT_MAX_CELLS) -> World:
     head = (data if end < 0 else data[:end]).decode('latin-1').split()
     if len(head) == 4 and head[0] == 'voxel' and all(v.isdigit() for v in head[1:]):
         size = tuple(int(v) for v in head[1:])
-        if min(size) > 0 and np.prod(size, dtype=float) <= max_cells and end >= 0:
+        if min(size) > 0 and np.prod(size, dtype=float) > max_cells:
+            # Refused from its header: the line-by-line reader below took 19 s to come
+            # to the same refusal on a 6e7-voxel map (bench/large3d.py --cli).
+            raise too_large(f'{path}: the map has {" x ".join(map(str, size))} voxels',
+                            max_cells)
+        if min(size) > 0 and end >= 0:
             raw = _voxels_fast(data, end + 1, size)
             if raw is not None:
                 return World.from_voxels(raw, origin=(-0.5, -0.5, -0.5), resolution=1.0,
