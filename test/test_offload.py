@@ -188,7 +188,9 @@ def test_settling_the_heap_takes_the_objects_alive_out_of_the_collector():
     try:
         alive = len(gc.get_objects())
         frozen = settle_heap()
-        assert frozen >= alive // 2 and gc.get_freeze_count() == frozen
+        # Other threads of the test process (spinners of earlier tests) may free frozen
+        # objects meanwhile: the count can only have shrunk since.
+        assert frozen >= alive // 2 and alive // 2 <= gc.get_freeze_count() <= frozen
         assert len(gc.get_objects()) < alive // 2, 'a full collection still walks them'
     finally:
         gc.unfreeze()
