@@ -32,6 +32,8 @@ Usage (from the repository root)::
     python3 bench/realmaps.py --maps geb079,depot,tb3_sandbox,warehouse --node --domain 161
     python3 bench/realmaps.py --quick         # 4 pairs per map, the small maps
     python3 bench/realmaps.py --maps depot,warehouse --pairs 20
+    python3 bench/realmaps.py --maps depot,tb3_sandbox,warehouse --seeds 6
+                                              # route sweep: 6 seeds per pair, no file
 
 Writes ``--out-md`` (default docs/performance_realmaps.md) with the machine described.
 """
@@ -82,6 +84,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--scenarios', type=int, default=10, help='Moving AI scenarios per map')
     p.add_argument('--presets', default='default,paper_pfaco')
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--seeds', type=int, default=0,
+                   help='route sweep instead of the tables: every pair with N seeds '
+                        '(PFACO default, smoothing off), per map the median and max of '
+                        'grid / opt and the runs over the grid target, each named')
     p.add_argument('--data', default=str(DATA),
                    help='benchmark folder (default: test/data, the copies in this repository)')
     tb.add_output_arguments(p, out_md='docs/performance_realmaps.md',
@@ -93,7 +99,10 @@ def parse_args(argv=None) -> argparse.Namespace:
                         'and false (needs `make build` and install/setup.bash sourced)')
     p.add_argument('--domain', type=int, default=None,
                    help='ROS_DOMAIN_ID of the --node runs (default 200 + pid %% 30)')
-    args = tb.output_targets(p.parse_args(argv))
+    args = p.parse_args(argv)
+    if args.seeds > 0 and args.out_md is None:
+        args.out_md = ''                  # a sweep writes no tables unless asked to
+    args = tb.output_targets(args)
     args.maps = [m for m in args.maps.split(',') if m]
     for m in args.maps:
         if m not in MAPS:
@@ -222,6 +231,38 @@ def free_pairs(planner: Planner, candidates: np.ndarray, n: int, min_dist: float
 
 
 # ------------------------------------------------------------------ running
+def sweep_pairs(planner: Planner, pairs, seeds: int, seed: int, limit: float) -> tb.Table:
+    """Plan every pair with ``seeds`` seeds (PFACO default, not smoothed): grid / opt.
+
+    Pair k's seeds are ``seed + k + 1000 s``, s < ``seeds`` (s = 0: the tables' own
+    seed). Returns a one-row table (runs, median, max, runs over ``limit``) whose note
+    names every run over ``limit`` (pair, its ends, seed, ratio) and every invalid path.
+    """
+    ratios, bad = [], []
+    bar = tb.progress(total=len(pairs) * seeds, desc=planner.world.name)
+    for k, (a, b) in enumerate(pairs):
+        opt = planner.plan(a, b, planner='astar').grid_length
+        for s in range(seeds):
+            r = planner.plan(a, b, settings=PRESETS['default'], seed=seed + k + 1000 * s,
+                             time_budget=NODE_BUDGET)
+            ratio = r.grid_length / opt
+            if not planner.checker.path_free(r.grid_path):
+                ratio = np.inf                     # counted, and named, as over the limit
+            ratios.append(ratio)
+            if ratio > limit:
+                bad.append(f'pair {k} {np.round(a, 2).tolist()} -> {np.round(b, 2).tolist()} '
+                           f'seed {seed + k + 1000 * s}: {ratio:.4f}')
+            bar.update()
+    bar.close()
+    t = tb.Table(['runs', 'grid / opt median', 'grid / opt max', f'runs > {limit}'],
+                 title=f'{planner.world.name}: {len(pairs)} pairs x {seeds} seeds, '
+                       'PFACO default, smoothing off')
+    t.add(len(ratios), tb.fmt(float(np.median(ratios)), 4), tb.fmt(float(np.max(ratios)), 4),
+          len(bad))
+    t.note('Over the limit (inf: an invalid path): ' + ('; '.join(bad) or 'none') + '.')
+    return t
+
+
 def run_pairs(planner: Planner, pairs, presets, seed: int) -> Dict[str, list]:
     """Plan every pair with A* and each preset; return per-method records."""
     out: Dict[str, list] = {'astar': []}
@@ -431,6 +472,12 @@ def main(argv=None) -> int:
                 cells = np.argwhere(free & ~world.occupied)
                 dist = 0.5 * float(np.linalg.norm(np.ptp(cells, axis=0))) * world.resolution
                 pairs = free_pairs(planner, free, n, dist, rng)
+            if args.seeds > 0:
+                tab = sweep_pairs(planner, pairs, args.seeds, args.seed, TARGETS[kind][4])
+                print(f'\n== {name} ({time.perf_counter() - t0:.1f} s)\n')
+                print(tab.text())
+                tables.append(tab)
+                continue
             records = run_pairs(planner, pairs, args.presets, args.seed)
             opts = [r['opt'] for r in records['astar']]
             firsts = []
