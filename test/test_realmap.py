@@ -74,6 +74,33 @@ def test_the_coarse_route_is_the_best_of_independent_colonies():
     assert sum(x > 1.05 for x in grid_ratio) <= 1, grid_ratio
 
 
+#: Pairs [m] of tb3_sandbox where every coarse colony of a plan can go round a pillar the
+#: long way (grid length 1.08-1.20 x the optimum; seeds 3, 0 and 4 below without
+#: coarse_shortest_route): the fine colony and the tube keep the way round they are given.
+SANDBOX_TRAPS = [((1.78, 0.68), (-1.82, 0.18)), ((2.08, 0.43), (-2.17, -0.17)),
+                 ((-0.47, -1.72), (2.08, 0.43))]
+
+
+def test_the_blocks_shortest_route_keeps_the_colony_off_the_long_way_round():
+    """coarse_shortest_route: the route round the pillars is short for every seed."""
+    p = Planner(load_world_file(SANDBOX, robot_radius=0.2))
+    without = PRESETS['default'].replace(coarse_shortest_route=False)
+    ratio, ratio_without = [], []
+    for a, b in SANDBOX_TRAPS:
+        opt = p.plan(a, b, planner='astar').grid_length
+        for seed in range(5):
+            r = p.plan(a, b, settings=PRESETS['default'], seed=seed)
+            assert p.checker.path_free(r.grid_path) and p.graph.is_valid_path(r.warm.best_path)
+            assert np.allclose(r.path[0], a) and np.allclose(r.path[-1], b)
+            ratio.append(r.grid_length / opt)
+            ratio_without.append(p.plan(a, b, settings=without, seed=seed).grid_length / opt)
+    assert max(ratio_without) > 1.05, ratio_without      # the trap is there ...
+    assert max(ratio) <= 1.05, ratio                     # ... and the check avoids it
+    assert np.median(ratio) <= 1.01, ratio
+    assert not any(PRESETS[n].coarse_shortest_route
+                   for n in ('paper_pfaco', 'paper_aco', 'aco_goal'))
+
+
 GEB079 = os.path.join(os.path.dirname(os.path.dirname(CROP)), 'octomap', 'geb079.bt')
 #: Pairs [m] along the OctoMap corridor scan geb079 (0.08 m voxels, unknown space free as
 #: in a cloud of its occupied cells), 13-26 m apart. The first crosses the corridor: from

@@ -388,6 +388,8 @@ class Planner:
                                              block_field, stop, callback)
         if not np.isfinite(route.best_length):
             return None
+        if settings.coarse_shortest_route:
+            _take_shortest_route(cg, route, stop)
         ends = np.array([s_cell, g_cell])
         routes = cg.cells(coarse.alternatives(route.best_length, route.best_path,
                                               route.routes))
@@ -401,6 +403,16 @@ class Planner:
         else:
             return None
         sg = GridGraph(sub)
+        first = None
+        if settings.coarse_shortest_route:
+            # The route's own shortest path (an A* in its own blocks: a third of the
+            # corridor's cells, 5 ms on the warehouse where the corridor took 17 ms) is
+            # the fine colony's first best path: given the short route, the fine ants
+            # still went the long way round in the corridor for some seeds (its
+            # pheromone C marks the route, the field's repulsion pulls to the wider
+            # side); now they keep another route only if it is shorter.
+            tube = coarse.route_tube(cg.cells(route.best_path), f, lo, sub.shape, 0)
+            first = _shortest_inside(sg, tube & ~sub.occupied, sg.flat(a), sg.flat(b), stop)
         field = None
         if settings.algorithm == 'pfaco':
             field = padded_repulsion(sg, eta_rep=settings.eta_rep,
@@ -421,6 +433,8 @@ class Planner:
             # for the first ants (a limit too short doubles, as after any failed iteration).
             colony.initial_limit = int(np.ceil(2.0 * settings.step_limit_factor
                                                * route.best_length / self.world.resolution))
+        if first is not None:
+            colony.best_path, colony.best_length = first, sg.path_length(first)
         t_fine = time.perf_counter() - t0
         n = len(route.history)
 
@@ -546,6 +560,42 @@ def component_labels(occupied: np.ndarray):
         return ndimage.label(free, output=np.uint16)
     except RuntimeError:                # 'insufficient bit-depth': too many regions
         return ndimage.label(free)
+
+
+def _take_shortest_route(cg: GridGraph, route: Colony, stop: StopFlag) -> None:
+    """Settings.coarse_shortest_route: the blocks' shortest route, if shorter, is refined.
+
+    ``route`` is the coarse colony of :meth:`Planner._coarse_routes`. Every restart can
+    go round an obstacle the same long way (the field's repulsion prefers the wider
+    side of a pillar), and nothing after the coarse stage changes the way round: the
+    A* on the blocks is the check of the route against another. If its route is
+    shorter on the blocks it becomes ``route``'s best path, and the colonies' best
+    route joins ``route.routes``, so both stay in the corridor and the fine colony
+    still chooses between them (block lengths are approximate). Out of time or
+    cancelled: the colonies' route stays.
+    """
+    try:
+        path, length, _ = astar(cg, int(route.best_path[0]), int(route.best_path[-1]),
+                                stop=stop)
+    except PlanningError:
+        return
+    if length < route.best_length - 1e-9:
+        route.routes.append((route.best_length, route.best_path))
+        route.best_path, route.best_length = path, length
+
+
+def _shortest_inside(graph: GridGraph, cells: np.ndarray, start: int, goal: int,
+                     stop: StopFlag) -> Optional[np.ndarray]:
+    """Return the shortest path of ``graph`` through the cells marked in ``cells``, or None.
+
+    ``cells`` (bool, the world's shape) must hold free cells only; None when they do
+    not join ``start`` and ``goal`` (padded flat indices) or ``stop`` is raised.
+    """
+    inside = graph.flat_indices(np.argwhere(cells))        # row-major: sorted
+    try:
+        return astar(graph, start, goal, inside=inside, stop=stop)[0]
+    except PlanningError:
+        return None
 
 
 def _remaining(settings: Settings, since: float, **changes) -> Settings:

@@ -189,6 +189,12 @@ class Settings:
                                      'from the goal to the start (a trap of the greedy '
                                      'heuristic seen from one end is often not one from the '
                                      'other)', unit='')
+    coarse_shortest_route: bool = setting(True, 'Coarse to fine: the shortest route on the '
+                                          'blocks (an A*) is refined instead of the '
+                                          "colonies' best route when it is shorter there "
+                                          "(theirs stay in the corridor), and the route's "
+                                          "shortest path in its blocks is the fine colony's "
+                                          'first best path (not in the paper)', unit='')
     refine_iterations: int = setting(10, 'Coarse to fine: iterations of the full-resolution '
                                      'colony in the corridor', low=1, high=MAX_ITERATIONS)
     corridor_cells: int = setting(1, 'Coarse to fine: the corridor holds the blocks within '
@@ -259,16 +265,19 @@ class Settings:
 DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
 PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False,
-                       warm_repair=False, refine_tube=0, warm_patience=0)
+                       warm_repair=False, refine_tube=0, warm_patience=0,
+                       coarse_shortest_route=False)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
                      step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                     warm_repair=False, refine_tube=0, warm_patience=0)
+                     warm_repair=False, refine_tube=0, warm_patience=0,
+                     coarse_shortest_route=False)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                    warm_repair=False, refine_tube=0, warm_patience=0)
+                    warm_repair=False, refine_tube=0, warm_patience=0,
+                    coarse_shortest_route=False)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
