@@ -1,9 +1,14 @@
 """Coarse to fine (core/coarse.py): blocks, the reach cap, the corridor, the fallback."""
 
+from types import SimpleNamespace
+
 import numpy as np
 from pfaco_ros.core import coarse
-from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.astar import astar
+from pfaco_ros.core.graph import GridGraph
+from pfaco_ros.core.planner import _take_shortest_route, Planner
 from pfaco_ros.core.settings import PRESETS, Settings
+from pfaco_ros.core.stopping import StopFlag
 from pfaco_ros.core.world import World
 import pytest
 from scipy import ndimage
@@ -151,3 +156,32 @@ def test_route_tube_marks_the_cells_the_slice_loop_did():
         assert got.shape == shape
         assert np.array_equal(got, _slice_tube(route, f, lo, shape, width)), \
             (nd, f, route.tolist(), lo.tolist(), shape, width)
+
+
+def test_a_route_longer_than_the_blocks_shortest_gives_way_and_stays_a_candidate():
+    """coarse_shortest_route: the A* route on the blocks replaces a longer colony route."""
+    occ = np.zeros((12, 12), dtype=bool)
+    occ[3:9, 4:6] = True                           # a pillar between start and goal
+    g = GridGraph(World(occupied=occ, origin=np.zeros(2), upper=np.array([1.2, 1.2]),
+                        resolution=0.1))
+    start, goal = g.flat((6, 1)), g.flat((6, 10))
+    # A long way round: two rows past the pillar's end where one would do.
+    cells = [(6, 1)] + [(r, 2) for r in range(7, 10)] + [(10, 3), (10, 4), (10, 5), (10, 6)] \
+        + [(r, 7) for r in range(9, 6, -1)] + [(6, 8), (6, 9), (6, 10)]
+    long = g.flat_indices(np.array(cells))
+    assert g.is_valid_path(long)
+    shortest = astar(g, start, goal)[1]
+    route = SimpleNamespace(best_path=long, best_length=g.path_length(long), routes=[])
+    assert route.best_length > shortest + 0.1
+    with StopFlag(lambda: True) as stop:            # cancelled: the colonies' route stays
+        _take_shortest_route(g, route, stop)
+    assert route.best_path is long and route.routes == []
+    with StopFlag() as stop:
+        _take_shortest_route(g, route, stop)
+    assert route.best_length == pytest.approx(shortest) and g.is_valid_path(route.best_path)
+    assert route.best_path[0] == start and route.best_path[-1] == goal
+    assert len(route.routes) == 1 and route.routes[0][1] is long    # still in the corridor
+    best = route.best_path
+    with StopFlag() as stop:                        # already the shortest: nothing changes
+        _take_shortest_route(g, route, stop)
+    assert route.best_path is best and len(route.routes) == 1
