@@ -24,7 +24,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-import numpy as np
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
@@ -34,10 +33,11 @@ from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, Endpoints, failure_text, job_values, plan_checked,
-                          plan_text, resolve_endpoints, verdict_error)
+from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, plan_text,
+                          resolve_endpoints, same_ends, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
+from .core.stopping import remaining
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
@@ -292,17 +292,16 @@ class PlanWorker:
             values['world'] = state.key
             return self._plan(job, state, planner, cfg, values, budget, used, orientation)
 
-        def same_ends(newest: Planner) -> bool:
+        def ends_hold(newest: Planner, deadline: Optional[float]) -> bool:
             # The last run's start (the world's default one if the request has none) and
-            # goal (moved within tolerance) are the ones it would use on the newest world.
-            if not used:
-                return True
+            # goal (moved within tolerance) are the ones it would use on the newest world;
+            # the search for them there is bounded by the call's deadline.
             try:
-                ends = self._endpoints(job, newest, self._node.config)
-            except PlanningError:            # e.g. the goal is occupied there
+                start, goal, _ = self._request_points(job, newest, self._node.config)
+            except PlanningError:            # e.g. the newest world has another dimension
                 return False
-            return (len(ends.start) == len(used[0]) and np.allclose(ends.start, used[0])
-                    and np.allclose(ends.target, used[1]))
+            return same_ends(newest, start, goal, job.request.tolerance, used,
+                             source=job.source, deadline=deadline)
 
         def rerun(plan_id: int, newest: WorldState) -> None:
             if self._out.ok():
@@ -311,7 +310,7 @@ class PlanWorker:
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
                             budget=self._node.config.max_planning_time, rerun=rerun,
-                            same_ends=same_ends)
+                            same_ends=ends_hold)
         result, error, state, values = done.result, done.error, done.planned, done.values
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it
@@ -331,32 +330,30 @@ class PlanWorker:
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q,
                      checked=done.reported)
 
-    def _endpoints(self, job: Job, planner: Planner, cfg: NodeConfig,
-                   values: Optional[Dict[str, object]] = None,
-                   orientation: Optional[list] = None) -> Endpoints:
-        """Return where ``job`` plans from and to on ``planner``'s world (core points).
+    def _request_points(self, job: Job, planner: Planner, cfg: NodeConfig) -> tuple:
+        """Return the request's start and goal [m] on ``planner``'s world, the goal's quaternion.
 
-        ``orientation``, if given, receives the goal's unit quaternion (checked once, here).
+        The start is the world's default one if the request has none.
         """
-        start, goal, goal_q = conv.request_points(
-            job.request.goal, job.request.start, map_frame=cfg.map_frame,
-            ndim=planner.world.ndim, default_start=planner.world.start)
-        if orientation is not None:
-            orientation[:] = [goal_q]
-        return resolve_endpoints(planner, start, goal, job.request.tolerance,
-                                 source=job.source, values=values)
+        return conv.request_points(job.request.goal, job.request.start,
+                                   map_frame=cfg.map_frame, ndim=planner.world.ndim,
+                                   default_start=planner.world.start)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
               values: Dict[str, object], budget: float, used: Optional[list] = None,
               orientation: Optional[list] = None) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors.
 
-        ``used``, if given, receives the start and goal [m] the colony plans between;
-        ``orientation``, the goal's unit quaternion.
+        ``budget`` [s] (0: no limit) bounds the search for a free start or goal and the
+        colony together. ``used``, if given, receives the start and goal [m] the colony
+        plans between; ``orientation``, the goal's unit quaternion.
         """
-        orientation = [] if orientation is None else orientation
-        ends = self._endpoints(job, planner, cfg, values, orientation)
-        goal_q = orientation[0]
+        deadline = time.perf_counter() + budget if budget > 0 else None
+        start, goal, goal_q = self._request_points(job, planner, cfg)
+        if orientation is not None:
+            orientation[:] = [goal_q]
+        ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
+                                 source=job.source, values=values, deadline=deadline)
         if used is not None:
             used[:] = [ends.start, ends.target]
         plan_id = job.id
@@ -367,7 +364,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=job.cancelled, time_budget=budget,
+            cancel=job.cancelled, time_budget=0.0 if deadline is None else remaining(deadline),
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)

@@ -9,7 +9,7 @@ from pfaco_ros.core.errors import (GoalOccupiedError, InvalidPoseError, Planning
                                    StartOccupiedError)
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.runner import (AnytimeGate, failure_text, format_point, job_values,
-                                   plan_checked, resolve_endpoints, verdict_error)
+                                   plan_checked, resolve_endpoints, same_ends, verdict_error)
 from pfaco_ros.core.scheduler import (Job, path_blocked, Scheduler, Source, TaskKind, Verdict,
                                       WorldSource)
 from pfaco_ros.core.settings import Settings
@@ -312,10 +312,66 @@ def test_a_newest_world_that_moves_the_calls_ends_counts_as_blocking_it():
     """A default start or a goal moved within tolerance that differs there: plan again."""
     t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # a box off the path
     done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
-                        same_ends=lambda newest: newest.world is not t.newest)
+                        same_ends=lambda newest, deadline: newest.world is not t.newest)
     assert [state.world for state, _ in t.runs] == [WORLD, t.newest] and t.call.reruns == 1
     assert done.reported is done.planned and done.reported.world is t.newest
     t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # the same ends there
     done = plan_checked(t.s, t.call, t.task.state, t.task.planner, t.attempt, budget=10.0,
-                        same_ends=lambda newest: True)
+                        same_ends=lambda newest, deadline: True)
     assert len(t.runs) == 1 and done.reported.world is t.newest
+
+
+def test_the_ends_check_on_a_newer_world_stops_at_the_calls_deadline():
+    """No search for a free goal goes on past the call's deadline: the check is undecided."""
+    inside = np.array([4.5, 1.5])                  # in the wall: moved within tolerance
+    t = _Stream(_wall(extra=[([8.0, 3.0], [9.0, 4.0])]))     # the same wall, a box aside
+    used = []
+    budget = 1.0
+    late = []                                        # fcl checks begun past the deadline
+    t0 = time.perf_counter()
+
+    def slow(point):                 # the newest world's first candidate outlasts the budget
+        if np.allclose(point, START):
+            return True                            # the start's own check
+        late.append(time.perf_counter() >= t0 + budget + 0.05)
+        while not late[0] and time.perf_counter() < t0 + budget + 0.05:
+            pass
+        return False
+
+    def attempt(state, planner, left, values):
+        ends = resolve_endpoints(planner, START, inside, 3.0, source=Source.SERVICE)
+        used[:] = [ends.start, ends.target]
+        result = planner.plan(ends.start, ends.target, planner='astar', time_budget=left)
+        new = t.s.set_world(t.newest, WorldSource.MAP)
+        newest = Planner(t.newest)
+        newest.checker.point_free = slow
+        t.s.set_prepared(new, newest)
+        return result
+
+    done = plan_checked(t.s, t.call, t.task.state, t.task.planner, attempt, budget=budget,
+                        same_ends=lambda newest, deadline: same_ends(
+                            newest, START, inside, 3.0, used, source=Source.SERVICE,
+                            deadline=deadline))
+    assert late and not any(late), 'an fcl check of the goal search began past the deadline'
+    assert t.call.reruns == 0 and done.reported is done.planned is t.task.state
+    assert done.error is None and not path_blocked(PLANNER, done.result.path)
+    # The first run's own search is bounded the same way.
+    with pytest.raises(PlanningTimeoutError):
+        resolve_endpoints(PLANNER, START, inside, 3.0, source=Source.SERVICE,
+                          deadline=time.perf_counter() - 1.0)
+    ends = resolve_endpoints(PLANNER, START, GOAL, 3.0, source=Source.SERVICE,
+                             deadline=time.perf_counter() - 1.0)
+    assert_allclose(ends.target, GOAL), 'a free goal needs no search'
+
+
+def test_a_newer_world_that_moves_a_goal_within_tolerance_changes_the_ends():
+    inside = np.array([4.5, 1.5])
+    ends = resolve_endpoints(PLANNER, START, inside, 3.0, source=Source.SERVICE)
+    used = [ends.start, ends.target]
+    assert same_ends(PLANNER, START, inside, 3.0, used, source=Source.SERVICE, deadline=None)
+    assert same_ends(PLANNER, START, inside, 3.0, [], source=Source.SERVICE, deadline=None)
+    wider = _wall(extra=[([3.0, 1.0], [3.9, 2.0])])      # the cell the goal moved to, filled
+    assert not same_ends(Planner(wider), START, inside, 3.0, used, source=Source.SERVICE,
+                         deadline=None)
+    assert not same_ends(Planner(wider), START, inside, 0.0, used, source=Source.SERVICE,
+                         deadline=None), 'refused there: another answer'

@@ -2,7 +2,8 @@
 
 The node converts a request's messages to core points and hands them here; this module
 resolves the start, the goal within its tolerance and the replan leg
-(:func:`resolve_endpoints`), runs a job until its answer holds in the newest world it
+(:func:`resolve_endpoints`), says whether a newer world would move them
+(:func:`same_ends`), runs a job until its answer holds in the newest world it
 was checked on (:func:`plan_checked`), names the key-values that tie a status to its
 request (:func:`job_values`), turns the scheduler's verdict on a returned run into the
 answer's error (:func:`verdict_error`), rate-limits anytime paths (:class:`AnytimeGate`)
@@ -54,7 +55,8 @@ def format_point(point: Sequence[float]) -> str:
 
 def resolve_endpoints(planner: Planner, start: np.ndarray, goal: np.ndarray,
                       tolerance: float, *, source: Source,
-                      values: Optional[Dict[str, object]] = None) -> Endpoints:
+                      values: Optional[Dict[str, object]] = None,
+                      deadline: Optional[float] = None) -> Endpoints:
     """Return the start and goal a job plans between; raise the core's domain errors.
 
     A replan starts from the vehicle, which may graze an inflated cell: the nearest free
@@ -62,18 +64,48 @@ def resolve_endpoints(planner: Planner, start: np.ndarray, goal: np.ndarray,
     nearest usable free cell within ``tolerance`` [m] (finite, >= 0: checked by
     :func:`resolve_goal`). ``values`` (the status key-values, also returned as
     ``Endpoints.values``) is filled as the checks pass, so that a failure's status still
-    says where the job planned from and to.
+    says where the job planned from and to. ``deadline`` (``time.perf_counter`` [s],
+    None: none) is the plan's: a search for a free start or goal still under way then
+    stops with ``PlanningTimeoutError``.
     """
     values = {} if values is None else values
     values['start'], values['goal'] = format_point(start), format_point(goal)
     leg = None
     if source is Source.REPLAN:      # a vehicle mid-flight: maybe in a grazed cell
-        start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution)
-    target, moved = resolve_goal(planner, start, goal, tolerance)
+        start, leg = resolve_start(planner, start, 2.0 * planner.world.resolution,
+                                   deadline=deadline)
+    target, moved = resolve_goal(planner, start, goal, tolerance, deadline=deadline)
     if moved > 0.0:
         values['goal_moved_m'] = f'{moved:.4f}'
         values['goal_used'] = format_point(target)
     return Endpoints(start=start, target=target, leg=leg, values=values)
+
+
+def same_ends(planner: Planner, start: np.ndarray, goal: np.ndarray, tolerance: float,
+              used: Sequence[np.ndarray], *, source: Source,
+              deadline: Optional[float]) -> bool:
+    """Return True if a job would plan between the ends it ``used`` on ``planner``'s world.
+
+    ``start``, ``goal`` [m] and ``tolerance`` [m] are the request's (the start the world's
+    default one if the request has none), ``used`` the start and goal [m] its last run
+    planned between (empty: no run yet, True). A start or goal that the newer world
+    moves (the goal moved within tolerance elsewhere) or refuses gives False: the path
+    answers another question there. ``deadline`` (``time.perf_counter`` [s], None: no
+    limit; required, as the call's budget bounds this check like any other step): the
+    search for a free goal is still under way then -> ``PlanningTimeoutError``
+    (undecided).
+    """
+    if not used:
+        return True
+    try:
+        ends = resolve_endpoints(planner, start, goal, tolerance, source=source,
+                                 deadline=deadline)
+    except PlanningTimeoutError:
+        raise
+    except PlanningError:            # e.g. the goal is occupied there
+        return False
+    return (len(ends.start) == len(used[0]) and np.allclose(ends.start, used[0])
+            and np.allclose(ends.target, used[1]))
 
 
 @dataclass(frozen=True)
@@ -101,7 +133,8 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
                                     Dict[str, object]], PlanResult],
                  *, budget: float,
                  rerun: Optional[Callable[[int, WorldState], None]] = None,
-                 same_ends: Optional[Callable[[Planner], bool]] = None) -> Answered:
+                 same_ends: Optional[Callable[[Planner, Optional[float]], bool]] = None
+                 ) -> Answered:
     """Run ``job``; plan a service answer again on the newest world if it blocks it.
 
     ``attempt(state, planner, time_budget, values)`` runs the job once on ``state``
@@ -114,8 +147,9 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
     (:meth:`Scheduler.check_answer`) and every rerun get what is left of it, so a world
     stream cannot make a call outlive its budget. A rerun runs at once on this thread,
     never behind other requests; ``rerun(old_plan_id, world)`` is told before each one;
-    ``same_ends`` goes to :meth:`Scheduler.check_answer` (a newest world that would give
-    the last run another start or goal blocks its answer). A rerun that finds no path in
+    ``same_ends(newest planner, deadline)`` goes to :meth:`Scheduler.check_answer` (a
+    newest world that would give the last run another start or goal blocks its answer;
+    see :func:`same_ends`). A rerun that finds no path in
     what is left of the budget (``PlanningTimeoutError``) leaves the run before it as the
     answer, on its world and with its values, and names the world that blocks it
     (``Answered.blocked_in``).

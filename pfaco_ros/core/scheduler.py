@@ -607,7 +607,8 @@ class Scheduler:
 
     def check_answer(self, job: Job, state: WorldState, planner: Optional[Planner],
                      path: np.ndarray, *, deadline: Optional[float] = None,
-                     same_ends: Optional[Callable[[Planner], bool]] = None) -> Answer:
+                     same_ends: Optional[Callable[[Planner, Optional[float]], bool]] = None
+                     ) -> Answer:
         """Check a service run's path, planned on ``state``, against the newest world.
 
         ``planner`` is the one the run used, ``path`` [m] its answer, ``deadline``
@@ -621,9 +622,10 @@ class Scheduler:
         caller to plan again at once); FINISH on ``state`` when nothing newer is
         prepared, for any other job, past ``max_world_reruns``, out of time or when the
         check does not end by the deadline. A world that reuses ``planner`` (the same
-        obstacles) needs no check. ``same_ends(newest planner)``, optional, says whether
-        the run would plan between the same start and goal there (its default start,
-        the goal moved within tolerance): if not, the path counts as blocked.
+        obstacles) needs no check. ``same_ends(newest planner, deadline)``, optional, says
+        whether the run would plan between the same start and goal there (its default
+        start, the goal moved within tolerance): if not, the path counts as blocked; it
+        is bounded by the same deadline (past it: ``PlanningTimeoutError``, undecided).
         """
         if job.source is Source.SERVICE and not self._await_preparation(job, deadline):
             return Answer(Verdict.FINISH, state, planner)   # out of time while waiting
@@ -635,7 +637,7 @@ class Scheduler:
         if ready is not planner:
             try:
                 blocked = (path_blocked(ready, path, deadline)
-                           or (same_ends is not None and not same_ends(ready)))
+                           or (same_ends is not None and not same_ends(ready, deadline)))
             except PlanningTimeoutError:          # undecided within the budget
                 return Answer(Verdict.FINISH, state, planner)
             if blocked:

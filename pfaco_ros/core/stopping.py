@@ -14,6 +14,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .errors import PlanningTimeoutError
+
 #: The least time budget [s] a run is given: a run already late still stops at once
 #: (a budget of 0 would mean no limit).
 MIN_BUDGET = 1e-3
@@ -27,6 +29,15 @@ def remaining(deadline: float) -> float:
 def past(deadline: Optional[float]) -> bool:
     """Return True once ``deadline`` (``time.perf_counter`` [s], None: never) is reached."""
     return deadline is not None and time.perf_counter() >= deadline
+
+
+def stop_if_past(deadline: Optional[float], what: str) -> None:
+    """Raise :class:`~pfaco_ros.core.errors.PlanningTimeoutError` once ``deadline`` is reached.
+
+    ``deadline`` as in :func:`past`; ``what`` names the step that stopped (the message).
+    """
+    if past(deadline):
+        raise PlanningTimeoutError(f'{what} stopped by the time budget')
 
 
 class StopFlag:
