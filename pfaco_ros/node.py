@@ -32,6 +32,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -333,18 +334,30 @@ class PlannerNode(ManagedPlanner):
 
     def _serve_plan_path(self, request: GetPlan.Request,
                          response: GetPlan.Response) -> Deferred:
-        goal = request.goal.pose.position
-        track = self._config.flight.track_service_goals
-        job = self._scheduler.submit_call(
-            Request(request.goal, request.start, float(request.tolerance),
-                    conv.format_stamp(self._out.now())),
-            point=[goal.x, goal.y, goal.z] if track else None,
-            reach=self._scheduler.reach(self._config.goal_tolerance))
-        if job.goal:
-            self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
+        started = []
+
+        def start() -> Callable[[], Path]:
+            goal = request.goal.pose.position
+            track = self._config.flight.track_service_goals
+            job = self._scheduler.submit_call(
+                Request(request.goal, request.start, float(request.tolerance),
+                        conv.format_stamp(self._out.now())),
+                point=[goal.x, goal.y, goal.z] if track else None,
+                reach=self._scheduler.reach(self._config.goal_tolerance))
+            started.append(job)
+            return functools.partial(self._worker.answer, job)
+
+        # A copy of a request still being planned (a client's re-send after 2 s without
+        # an answer, pfaco_ros.service_client) is answered from the same plan.
+        wait, joined = self._answers.join(serialize_message(request), start)
+        if joined:
+            self.get_logger().info('plan_path: an identical request is still being '
+                                   'planned: this one gets the same answer')
+        elif started[0].goal:
+            self._out.flight(FlightEvent.ACTIVE, started[0].goal, plan_id=started[0].id)
 
         def answer() -> GetPlan.Response:
-            response.plan = self._worker.answer(job)
+            response.plan = wait()
             return response
         return Deferred(answer)
 

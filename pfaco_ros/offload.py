@@ -15,7 +15,10 @@ elsewhere:
   :class:`Deferred`; a thread waits for the plan and sends the response with the
   request's header (rclpy 7.1.6's ``EventsExecutor`` cannot await a coroutine service
   callback: it sends what the callback returns). The executor sends every response
-  through ``Service.send_response``, so this works with any executor.
+  through ``Service.send_response``, so this works with any executor. A request
+  identical to one still waiting for its answer joins it (:meth:`DeferredService.join`):
+  a client that sends its request again (``ResendingClient``, after 2 s without an
+  answer) does not start a second plan.
 """
 
 from __future__ import annotations
@@ -134,11 +137,43 @@ class DeferredService:
     def __init__(self, service, threads: int, failed: Callable[[Exception], None]) -> None:
         self._send = service.send_response           # rclpy's, bound to the service
         self._failed = failed
+        self._lock = threading.Lock()
+        #: The waits of requests not answered yet, by the request's serialized bytes.
+        self._pending: Dict[bytes, Callable[[], Any]] = {}
+        #: Requests answered from the work of an identical one (for tests and benches).
+        self.joined = 0
         self._pool = ThreadPoolExecutor(max_workers=threads,
                                         thread_name_prefix='pfaco-answer')
         # The executor sends what the callback returned with
         # ``service.send_response(response, header)``: a Deferred goes to a thread.
         service.send_response = self._send_response
+
+    def join(self, key: bytes,
+             start: Callable[[], Callable[[], Any]]) -> Tuple[Callable[[], Any], bool]:
+        """Return the wait for the answer of request ``key`` and whether it joined one.
+
+        ``key`` is the request's serialized message. If an identical request is still
+        waiting for its answer, its wait is returned (joined: True) and nothing starts:
+        both are answered from one piece of work. Otherwise ``start()`` begins the work
+        (it is called here, once) and returns its wait, which blocks until the result.
+        The first wait to return forgets ``key``: a request that comes after the answer
+        starts new work.
+        """
+        with self._lock:
+            pending = self._pending.get(key)
+            if pending is not None:
+                self.joined += 1
+                return pending, True
+            begun = start()
+
+            def shared() -> Any:
+                result = begun()
+                with self._lock:
+                    if self._pending.get(key) is shared:
+                        del self._pending[key]
+                return result
+            self._pending[key] = shared
+            return shared, False
 
     def _send_response(self, response: Any, header: Any) -> None:
         if isinstance(response, Deferred):
@@ -158,3 +193,5 @@ class DeferredService:
     def close(self) -> None:
         """Take no more calls; the threads end once their calls are answered."""
         self._pool.shutdown(wait=False, cancel_futures=True)
+        with self._lock:
+            self._pending.clear()

@@ -17,8 +17,10 @@ an answer (then after twice that, and so on) when it was sent before any answer 
 current server had reached this client; the first answer completes the call and the
 other copies are dropped. Calls sent after a server's first answer are sent once (they
 were never lost in the measurements), until the service disappears and a new server
-comes up. The price is a duplicate plan when a fresh client's first plan takes longer than
-``resend_after``. A client in the server's own rclpy context needs none of this: they
+comes up. A copy that reaches planner_node while the request is still being planned (a
+first plan longer than ``resend_after``) joins that plan there (one plan, both answered:
+:meth:`pfaco_ros.offload.DeferredService.join`); one that comes after the answer is
+planned again. A client in the server's own rclpy context needs none of this: they
 share one DDS participant and match locally (the test harness uses a plain client there).
 """
 

@@ -81,7 +81,7 @@ class Peer:
                               self._record(self.plan_markers), latched())
         # A node in another process may lose a fresh client's first response (DDS
         # discovery, pfaco_ros.service_client); one in this context shares its DDS
-        # participant and matches locally: there a copy would only duplicate a long plan.
+        # participant and matches locally: there a copy is never needed.
         self.client = (n.create_client(GetPlan, 'plan_path') if node_in_context
                        else ResendingClient(n, GetPlan, 'plan_path'))
         self.cancel_client = n.create_client(Trigger, f'{node_name}/cancel')

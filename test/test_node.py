@@ -173,6 +173,27 @@ def test_service_is_not_blocking_topics(harness):
                     'the topic goal to be planned after the call')
 
 
+def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
+    """A client sends its request again while it is planned (a re-send): one plan, two answers."""
+    h = harness({**LONG, 'max_planning_time': 1.5, 'planner_threads': 1})
+    world = _world(h)
+    assert h.peer.client.wait_for_service(timeout_sec=10.0)
+    stamp = h.peer.node.get_clock().now().to_msg()
+    request = conv.plan_request(world.start, world.goal, frame_id='map', stamp=stamp)
+    first = h.peer.client.call_async(request)
+    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'the plan to run')
+    copy = h.peer.client.call_async(request)            # the same client, the same bytes
+    first.goal_stamp = copy.goal_stamp = conv.format_stamp(stamp)
+    answers = [h.peer.result(future, 60)[0] for future in (first, copy)]
+    assert answers[0].poses and answers[0].poses == answers[1].poses
+    # A later call (planned after any copy on the one thread) flushes the statuses.
+    inside = np.mean(world.boxes[0], axis=0)
+    _, later = h.peer.call(world.start, inside)
+    h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=later), 30, 'the later call')
+    plans = [s for s in _plan_statuses(h) if s['goal_stamp'] == first.goal_stamp]
+    assert len(plans) == 1, f'the copy was planned again: {len(plans)} plans'
+
+
 # ------------------------------------------------------------------------ topics
 def test_goal_topic_plans_from_start_pose(harness):
     h = harness()
