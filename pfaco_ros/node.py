@@ -97,6 +97,10 @@ class PlannerNode(ManagedPlanner):
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
         self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
+        #: Held by a world message from its last state check to its world being set, and
+        #: by cleanup while it drops the world (and the marker set): a conversion that
+        #: ends during cleanup cannot set its world after it.
+        self._world_lock = threading.Lock()
         self._marker_obstacles = conv.MarkerObstacles()
         # World messages are converted here, off the executor's thread (offload.py).
         self._inbox = Inbox()
@@ -234,9 +238,9 @@ class PlannerNode(ManagedPlanner):
 
     def _drop_world(self) -> None:
         """Forget the world, its planner, the start, the active goal and the marker set."""
-        self._scheduler.drop_world()
-        self._worker.drop_markers()
-        with self._lock:
+        with self._world_lock:
+            self._scheduler.drop_world()
+            self._worker.drop_markers()
             self._marker_obstacles = conv.MarkerObstacles()
 
     def _cancel_plans(self, reason: str) -> None:
@@ -251,6 +255,22 @@ class PlannerNode(ManagedPlanner):
                                f'{"x".join(map(str, world.shape))} cells'
                                + (f'; {summary}' if summary else ''))
 
+    def _take_world(self, world: World, source: WorldSource, summary: str = '',
+                    markers: Optional[conv.MarkerObstacles] = None) -> None:
+        """Set a world converted from a message, unless its input is refused by now.
+
+        A conversion takes milliseconds to seconds on the inbox's thread, and the node
+        may have been cleaned up meanwhile (lifecycle): the state is checked again under
+        the lock cleanup drops the world with, so the world (and ``markers``, the marker
+        set it was built from) is either set before the drop or refused after it.
+        """
+        with self._world_lock:
+            if (refusal := self._refusal(source)) is not None:
+                raise refusal
+            if markers is not None:
+                self._marker_obstacles = markers
+            self._set_world(world, source, summary=summary)
+
     @_guarded(WorldSource.MAP)
     def _on_map(self, msg: OccupancyGrid) -> None:
         cfg = self._config
@@ -258,7 +278,7 @@ class PlannerNode(ManagedPlanner):
                                    occupied_threshold=cfg.occupied_threshold,
                                    allow_unknown=cfg.allow_unknown,
                                    robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
-        self._set_world(world, WorldSource.MAP)
+        self._take_world(world, WorldSource.MAP)
 
     @_guarded(WorldSource.OBSTACLES)
     def _on_obstacles(self, msg: PointCloud2) -> None:
@@ -268,21 +288,22 @@ class PlannerNode(ManagedPlanner):
             resolution=cfg.resolution, robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
-        self._set_world(world, WorldSource.OBSTACLES, summary=str(summary))
+        self._take_world(world, WorldSource.OBSTACLES, summary=str(summary))
 
     @_guarded(WorldSource.OBSTACLE_MARKERS)
     def _on_obstacle_markers(self, msg: MarkerArray) -> None:
         cfg = self._config
-        obstacles, ignored = self._marker_obstacles.apply(msg, map_frame=cfg.map_frame)
+        with self._world_lock:
+            current = self._marker_obstacles
+        obstacles, ignored = current.apply(msg, map_frame=cfg.map_frame)
         world = conv.markers_to_world(obstacles, map_frame=cfg.map_frame,
                                       bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
                                       resolution=cfg.resolution, robot_radius=cfg.robot_radius,
                                       max_cells=cfg.max_cells)
-        self._marker_obstacles = obstacles
         summary = f'{len(world.boxes)} boxes'
         if ignored:
             summary += f', {ignored} markers of other types ignored'
-        self._set_world(world, WorldSource.OBSTACLE_MARKERS, summary=summary)
+        self._take_world(world, WorldSource.OBSTACLE_MARKERS, summary, markers=obstacles)
 
     # ------------------------------------------------------------ requests
     @_guarded('start_pose')

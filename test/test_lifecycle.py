@@ -9,11 +9,12 @@ import threading
 from diagnostic_msgs.msg import DiagnosticStatus
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
-from messages import pose, wall_grid
+from messages import cube, pose, wall_grid
 from pfaco_ros import conversions as conv
 from pfaco_ros.core.world import load_world_file
 from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
 import pytest
+from visualization_msgs.msg import MarkerArray
 
 LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
 MANUAL = {'lifecycle': True, 'autostart': False}
@@ -192,3 +193,46 @@ def test_deactivate_and_shutdown_cancel_the_running_plan(harness):
     cancelled_by(Transition.TRANSITION_ACTIVE_SHUTDOWN, 'shutting down')
     assert life.state() == 'finalized'
     assert not h.peer.plans, 'a cancelled plan is never published'
+
+
+def _wall_marker(mid):
+    return MarkerArray(markers=[cube('walls', mid, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0))])
+
+
+@pytest.mark.parametrize('topic,conversion,message', [
+    ('map', 'grid_to_world', wall_grid),
+    ('obstacle_markers', 'markers_to_world', lambda: _wall_marker(1))])
+def test_a_world_still_converting_at_cleanup_is_refused_not_set_after_it(
+        harness, monkeypatch, topic, conversion, message):
+    h = harness({**SMALL, 'lifecycle': True})          # autostart: active
+    life = Lifecycle(h.peer)
+    h.peer.wait_for(lambda: h.node.scheduler.prepared is not None, 60, 'the world_file world')
+    real = getattr(conv, conversion)
+    converting, release = threading.Event(), threading.Event()
+
+    def held(*args, **kwargs):       # the conversion of a large message, still under way
+        converting.set()
+        assert release.wait(30)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(conv, conversion, held)
+    publisher = {'map': h.peer.map_pub, 'obstacle_markers': h.peer.markers_pub}[topic]
+    publisher.publish(message())
+    assert converting.wait(30), 'the message did not reach the conversion'
+    assert life.change(Transition.TRANSITION_DEACTIVATE)
+    assert life.change(Transition.TRANSITION_CLEANUP)
+    release.set()
+    s = h.peer.wait_for(lambda: h.peer.status(': input', topic=topic), 30, 'the refusal')
+    assert s['error_code'] == 'NOT_ACTIVE' and 'unconfigured' in s['_message'], s
+    assert h.node.scheduler.world is None, 'a world was set after cleanup'
+    if topic != 'obstacle_markers':
+        return
+    # Nor did the refused message's marker set survive cleanup: a new marker after the
+    # next configure is the only box.
+    monkeypatch.undo()
+    assert life.change(Transition.TRANSITION_CONFIGURE)
+    assert life.change(Transition.TRANSITION_ACTIVATE)
+    h.peer.markers_pub.publish(_wall_marker(2))
+    state = h.peer.wait_for(
+        lambda: (w := h.node.scheduler.world) is not None and w.source == topic and w, 30,
+        'the new marker world')
+    assert len(state.world.boxes) == 1, 'a marker of before cleanup is back'
