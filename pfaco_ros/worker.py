@@ -45,6 +45,12 @@ from .parameters import NodeConfig
 #: How often a thread with the world's markers due looks again whether the flight loop
 #: is quiet enough to build them [s].
 MARKERS_POLL = 0.05
+#: The world's markers wait for a quiet flight loop at most this long after their world
+#: was prepared [s]; then they are built and published even while flight jobs run (the
+#: flight loop's watch thread does it, between its checks). Back-to-back flight jobs (a
+#: goal stream, replans) keep the loop busy for as long as they come, and RViz must not
+#: show an old world meanwhile; once a second costs a plan 20-60 ms of the interpreter.
+MARKERS_MAX_DELAY = 1.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,9 @@ class PlanWorker:
         #: blocked plan's replan must not wait for them nor share the interpreter with
         #: them: 20-60 ms of Python on depot).
         self._markers_due: Optional[WorldState] = None
+        #: Since when markers are due (``time.monotonic`` [s]): the first world whose
+        #: markers are not published yet (newer ones replace it in ``_markers_due``).
+        self._markers_since = 0.0
         self._warm = threading.Lock()     # the first thread to prepare a world warms up
         self._warmed = False
         #: Set once the warm-up has ended (compiled or failed): the process's start-up
@@ -162,7 +171,7 @@ class PlanWorker:
             if task is None:
                 if self._scheduler.stopped:
                     return
-                if not self._scheduler.flight_busy:
+                if not self._scheduler.flight_busy or self._markers_overdue_in() == 0.0:
                     self._publish_due_markers()
                 continue
             if task.kind is not TaskKind.RUN:
@@ -185,10 +194,29 @@ class PlanWorker:
             return None
         return MARKERS_POLL if self._scheduler.flight_busy else 0.0
 
+    def _markers_overdue_in(self) -> float:
+        """Return how long the due markers may still wait for a quiet flight loop [s].
+
+        :data:`MARKERS_MAX_DELAY` when none are due (the watch thread looks that often).
+        """
+        if self._markers_due is None:
+            return MARKERS_MAX_DELAY
+        return max(self._markers_since + MARKERS_MAX_DELAY - time.monotonic(), 0.0)
+
     def _watch_flight(self) -> None:
-        """Prepare and check new worlds while a plan runs, until the scheduler stops."""
-        while (task := self._scheduler.next_side_task()) is not None:
-            self._side(task)
+        """Prepare and check new worlds while a plan runs, until the scheduler stops.
+
+        Between them, markers that waited :data:`MARKERS_MAX_DELAY` for a quiet flight
+        loop are published here.
+        """
+        while True:
+            task = self._scheduler.next_side_task(timeout=self._markers_overdue_in())
+            if task is not None:
+                self._side(task)
+            elif self._scheduler.stopped:
+                return
+            elif self._markers_overdue_in() == 0.0:
+                self._publish_due_markers()
 
     def _side(self, task: Task) -> None:
         """Run a PREPARE or MONITOR task; report a bug instead of raising."""
@@ -243,6 +271,8 @@ class PlanWorker:
                                       NoMapError(f'cannot prepare the world: {exc!r}'))
                 return
             with self._lock:                  # built when idle or with the next plan
+                if self._markers_due is None:     # a world stream does not defer them
+                    self._markers_since = time.monotonic()
                 self._markers_due = state
         self._scheduler.set_prepared(state, planner)
         self._out.report('world', DiagnosticStatus.OK,

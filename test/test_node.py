@@ -12,6 +12,7 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.resources import default_params_path
+from pfaco_ros.worker import MARKERS_MAX_DELAY
 from planner_harness import SMALL
 import pytest
 from rclpy.parameter import Parameter
@@ -319,6 +320,32 @@ def test_obstacle_markers_become_the_world(harness):
                                  if s['_name'].endswith(': world')]) > n_worlds, 30, 'clear')
     path_msg, _ = h.peer.call(world.start, world.goal)
     assert len(path_msg.poses) == 2, 'an empty world gives the straight line'
+
+
+def test_world_markers_come_while_goals_keep_the_flight_loop_busy(harness):
+    """Back-to-back flight jobs defer the new world's markers at most MARKERS_MAX_DELAY."""
+    h = harness({**LONG, 'planner_threads': 1})       # its one thread always planning
+    h.peer.wait_for(lambda: h.peer.markers, 30, "the world_file world's markers")
+    h.peer.start_pub.publish(_pose(h, 1.0, -4.0, 1.0))
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start')
+    goals = [(8.0, 18.0, 2.0), (0.0, 18.0, 1.0)]        # free in both worlds
+    h.peer.goal_pub.publish(_pose(h, *goals[0]))
+    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'a flight job')
+    seen = len(h.peer.markers)
+    h.peer.map_pub.publish(wall_grid())
+    h.peer.wait_for(lambda: (w := h.node.scheduler.prepared) is not None
+                    and w.source == 'map', 30, 'the map prepared')
+    end = time.monotonic() + 10 * MARKERS_MAX_DELAY
+    k = 0
+    while len(h.peer.markers) == seen:      # each goal preempts the one before: never idle
+        assert time.monotonic() < end, 'no markers of the new world while goals came'
+        k += 1
+        h.peer.goal_pub.publish(_pose(h, *goals[k % 2]))
+        time.sleep(0.1)
+    assert h.node.scheduler.running is not None, 'the markers came while a flight job ran'
+    assert k >= 2, 'the flight loop did not stay busy before the markers came'
+    drawn = {m.ns for m in h.peer.markers[-1].markers}
+    assert 'obstacles' in drawn
 
 
 def test_bad_input_is_refused_and_the_node_keeps_serving(harness):

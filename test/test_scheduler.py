@@ -447,6 +447,7 @@ def test_the_flight_watch_takes_side_work_only_while_a_plan_runs_and_one_prepare
     off = s.set_world(_world(boxes=[([1.0, 2.0], [1.9, 3.0])]), WorldSource.MAP)
     watch.join(0.2)
     assert watch.is_alive(), 'no plan runs: the planner thread itself takes the work'
+    assert s.next_side_task(timeout=0.0) is None, 'none within the timeout'
     task = s.next_task(timeout=1.0)
     assert task.kind is TaskKind.PREPARE and task.state is off
     s.set_prepared(off, Planner(off.world))

@@ -580,21 +580,27 @@ class Scheduler:
             return None
         return self._prepare_task_locked() or self._monitor_task_locked()
 
-    def next_side_task(self) -> Optional[Task]:
+    def next_side_task(self, timeout: Optional[float] = None) -> Optional[Task]:
         """Block until a plan runs and a side task is due; return it (None once stopped).
 
         The flight loop's watch thread calls this: a new world is prepared and checked
         against the flown plan while the planner thread is busy with any part of a run
         (an iteration, the smoother), not only between two iterations. When no plan runs,
-        the planner thread takes these tasks from :meth:`next_task` itself.
+        the planner thread takes these tasks from :meth:`next_task` itself. ``timeout``
+        [s] (None: none): return None after it too.
         """
         with self._wake:
+            end = None if timeout is None else self.clock() + timeout
             while not self._stop.is_set():
                 task = self._side_task_locked() if self._running else None
                 if task is not None:
                     return task
+                now = self.clock()
+                if end is not None and now >= end:
+                    return None
                 due = self._monitor_due if self._running else None
-                self._wake.wait(None if due is None else max(due - self.clock(), 1e-3))
+                waits = [t - now for t in (due, end) if t is not None]
+                self._wake.wait(max(min(waits), 1e-3) if waits else None)
             return None
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
