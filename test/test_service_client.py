@@ -45,6 +45,10 @@ def peers():
     rclpy.try_shutdown(context=ctx)
 
 
+#: rclpy's own, for the injected loss (the copies recorder sees only the client's).
+_REMOVE = Client.remove_pending_request
+
+
 def _losing_first_response(monkeypatch, lost: int = 1):
     """Make the first ``lost`` requests of any rclpy client lose their response."""
     original = Client.call_async
@@ -54,9 +58,37 @@ def _losing_first_response(monkeypatch, lost: int = 1):
         future = original(self, request)
         count[0] += 1
         if count[0] <= lost:
-            self.remove_pending_request(future)   # its response will find no one
+            _REMOVE(self, future)                 # its response will find no one
         return future
     monkeypatch.setattr(Client, 'call_async', call_async)
+
+
+class _Copies:
+    """Every copy a client sends (``Client.call_async``) and each one it gives up.
+
+    Through rclpy's public client methods: a copy is given up with
+    ``remove_pending_request``, after which a late answer to it is dropped by rclpy.
+    Install it before :func:`_losing_first_response`, which wraps what it finds.
+    """
+
+    def __init__(self, monkeypatch):
+        self.sent, self.given_up = [], []
+        call = Client.call_async
+
+        def call_async(client, request):
+            future = call(client, request)
+            self.sent.append(future)
+            return future
+
+        def remove_pending_request(client, future):
+            self.given_up.append(future)
+            return _REMOVE(client, future)
+        monkeypatch.setattr(Client, 'call_async', call_async)
+        monkeypatch.setattr(Client, 'remove_pending_request', remove_pending_request)
+
+    def waiting(self) -> list:
+        """Return the copies neither answered nor given up (an answer would still land)."""
+        return [f for f in self.sent if not f.done() and not any(f is g for g in self.given_up)]
 
 
 def _client(node, resend_after: float = RESEND_AFTER) -> ResendingClient:
@@ -98,6 +130,7 @@ def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given
         peers, monkeypatch):
     node, taken = peers
     client = _client(node)
+    copies = _Copies(monkeypatch)
     first = client.call_async(Trigger.Request())
     assert _wait(first, 10.0)
     # The server has answered this client: a later call is not copied, even unanswered.
@@ -105,25 +138,28 @@ def test_after_an_answer_calls_are_sent_once_and_an_unanswered_call_can_be_given
     second = client.call_async(Trigger.Request())
     assert not _wait(second, 5 * RESEND_AFTER)
     assert client.resends == 0 and len(taken) == 2
+    assert copies.waiting(), 'the lost call waits for its answer'
     second.cancel()                         # given up: nothing is pending any more
-    assert not client.client._pending_requests
+    assert not copies.waiting() and len(copies.sent) == 2
 
 
-def test_a_slow_answer_completes_the_call_once(peers):
+def test_a_slow_answer_completes_the_call_once(peers, monkeypatch):
     node, taken = peers
     client = _client(node, resend_after=0.001)
+    copies = _Copies(monkeypatch)
     future = client.call_async(Trigger.Request())
     assert _wait(future, 10.0)
     answers = future.result().message
     assert answers.startswith('answer ')
     # Whatever copies went out, one answer completed the call and none is left pending.
-    assert _wait_empty(client, 5.0)
+    assert _wait_settled(copies, 5.0)
 
 
-def _wait_empty(client, timeout: float) -> bool:
+def _wait_settled(copies: _Copies, timeout: float) -> bool:
+    """Wait until every copy is answered or given up; False after ``timeout`` [s]."""
     done = threading.Event()
     for _ in range(int(timeout / 0.05)):
-        if not client.client._pending_requests:
+        if not copies.waiting():
             return True
         done.wait(0.05)
     return False
