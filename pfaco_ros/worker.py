@@ -216,7 +216,11 @@ class PlanWorker:
             elif self._scheduler.stopped:
                 return
             elif self._markers_overdue_in() == 0.0:
-                self._publish_due_markers()
+                try:
+                    self._publish_due_markers()
+                except Exception as exc:  # the watch must outlive any bug: it guards flights
+                    if self._out.ok():
+                        self._out.log.error(f'building the world markers failed: {exc!r}')
 
     def _side(self, task: Task) -> None:
         """Run a PREPARE or MONITOR task; report a bug instead of raising."""
