@@ -37,7 +37,7 @@ from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, p
                           resolve_endpoints, same_ends, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
-from .core.stopping import remaining
+from .core.stopping import budget_left, deadline_in
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
@@ -382,7 +382,7 @@ class PlanWorker:
         colony together. ``used``, if given, receives the start and goal [m] the colony
         plans between; ``orientation``, the goal's unit quaternion.
         """
-        deadline = time.perf_counter() + budget if budget > 0 else None
+        deadline = deadline_in(budget)
         start, goal, goal_q = self._request_points(job, planner, cfg)
         if orientation is not None:
             orientation[:] = [goal_q]
@@ -398,7 +398,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=job.cancelled, time_budget=0.0 if deadline is None else remaining(deadline),
+            cancel=job.cancelled, time_budget=budget_left(deadline),
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)

@@ -23,7 +23,7 @@ from .goal_tolerance import resolve_goal, resolve_start
 from .planner import Planner
 from .result import PlanResult
 from .scheduler import Job, Scheduler, Source, Verdict, WorldState
-from .stopping import remaining
+from .stopping import budget_left, deadline_in
 
 #: The answer's error for each verdict that ends a run without its own result.
 _VERDICT_ERRORS = {
@@ -154,10 +154,10 @@ def plan_checked(scheduler: Scheduler, job: Job, state: Optional[WorldState],
     answer, on its world and with its values, and names the world that blocks it
     (``Answered.blocked_in``).
     """
-    deadline = time.perf_counter() + budget if budget > 0 else None
+    deadline = deadline_in(budget)
     before: Optional[Answered] = None          # the run a rerun replaces
     while True:
-        left = 0.0 if deadline is None else remaining(deadline)
+        left = budget_left(deadline)
         values: Dict[str, object] = {}
         try:
             result = attempt(state, planner, left, values)

@@ -21,6 +21,16 @@ from .errors import PlanningTimeoutError
 MIN_BUDGET = 1e-3
 
 
+def deadline_in(budget: float) -> Optional[float]:
+    """Return the deadline (``time.perf_counter`` [s]) ``budget`` [s] from now; None for 0."""
+    return time.perf_counter() + budget if budget > 0 else None
+
+
+def budget_left(deadline: Optional[float]) -> float:
+    """Return the time budget [s] left until ``deadline`` (at least 1 ms); 0 (none) for None."""
+    return 0.0 if deadline is None else remaining(deadline)
+
+
 def remaining(deadline: float) -> float:
     """Return what is left [s] until ``deadline`` (``time.perf_counter`` [s]), at least 1 ms."""
     return max(deadline - time.perf_counter(), MIN_BUDGET)
@@ -53,7 +63,7 @@ class StopFlag:
         self.flag = np.zeros(1, dtype=np.uint8)
         self.reason: Optional[str] = None
         self._cancel = cancel
-        self._deadline = time.perf_counter() + time_budget if time_budget > 0 else None
+        self._deadline = deadline_in(time_budget)
         self._period = period
         self._done = threading.Event()
         self._thread: Optional[threading.Thread] = None
