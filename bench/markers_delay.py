@@ -22,9 +22,7 @@ Exit code 0 when every trial's markers came within ``--timeout``, 1 otherwise.
 from __future__ import annotations
 
 import os
-import signal
 import statistics
-import subprocess
 import sys
 import threading
 import time
@@ -32,7 +30,7 @@ from typing import List, Optional
 
 from _machine import command_line
 from _tables import bench_parser, Table
-from soak import node_executable
+from soak import node_executable, NodeProcess
 
 NODE_ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
              '-p', 'max_planning_time:=0.0', '-p', 'planner_threads:=1']
@@ -118,8 +116,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     def pose(point) -> PoseStamped:
         return conv.point_to_pose(point, 'map', peer.get_clock().now().to_msg())
 
-    node = subprocess.Popen([node_executable(args.node)] + NODE_ARGS,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = NodeProcess(node_executable(args.node), NODE_ARGS)
     delays: List[Optional[float]] = []
     try:
         if not wait(lambda: markers, 90.0):
@@ -148,11 +145,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 came = markers[seen_markers] if len(markers) > seen_markers else None
             delays.append(None if came is None else came - prepared)
     finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(10.0)
-        except subprocess.TimeoutExpired:
-            node.kill()
+        node.stop()
         spinner.close(2.0)
         peer.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import collections
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -30,7 +29,7 @@ from typing import List, Optional
 
 from _machine import command_line
 from _tables import bench_parser, Table
-from soak import node_executable
+from soak import node_executable, NodeProcess
 
 
 def main(argv: Optional[List[str]] = None) -> int:
@@ -66,9 +65,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     spinner = Spinner(ctx, [peer], threads=1)
     node_bin = node_executable(args.node)
     client_bin = os.path.join(os.path.dirname(node_bin), 'plan_client')
-    node = subprocess.Popen([node_bin, '--ros-args', '-p', f'max_planning_time:={args.budget}',
-                             '-p', 'colony.iterations:=1000000'],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    node = NodeProcess(node_bin, ['--ros-args', '-p', f'max_planning_time:={args.budget}',
+                                  '-p', 'colony.iterations:=1000000'])
     rows = []
     try:
         for _ in range(args.calls):
@@ -83,11 +81,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 new = {k: n for k, n in plans.items() if k not in before}
             rows.append((done.returncode, wall, sum(new.values())))
     finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            node.wait(10.0)
-        except subprocess.TimeoutExpired:
-            node.kill()
+        node.stop()
         spinner.close(2.0)
         peer.destroy_node()
         rclpy.try_shutdown(context=ctx)
