@@ -14,9 +14,10 @@ goals are converted and handed to the scheduler at once; world messages are conv
 the inbox's thread, in arrival order (:class:`pfaco_ros.offload.Inbox`); a ``plan_path``
 call queues a job (or joins the one of an identical call still waiting) and returns, and
 a thread of :class:`pfaco_ros.offload.DeferredService` waits on the job's own
-``threading.Event`` (completed by the worker) and sends the answer. They never plan. The callback groups keep the same rules on a multi-threaded
-executor. A bug met by a callback is reported (code ``UNKNOWN``) instead of raised:
-rclpy would re-raise it from ``spin()`` and end the node.
+``threading.Event`` (completed by the worker) and sends the answer. They never plan.
+The callback groups keep the same rules on a multi-threaded executor. A bug met by a
+callback is reported (code ``UNKNOWN``) instead of raised: rclpy would re-raise it from
+``spin()`` and end the node.
 """
 
 from __future__ import annotations
