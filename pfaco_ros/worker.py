@@ -24,7 +24,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-import numpy as np
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 
@@ -34,10 +33,11 @@ from .core.goal_tolerance import with_leg
 from .core.planner import Planner
 from .core.polyline import path_length
 from .core.result import IterationStats, PlanResult
-from .core.runner import (AnytimeGate, Endpoints, failure_text, job_values, plan_checked,
-                          plan_text, resolve_endpoints, verdict_error)
+from .core.runner import (AnytimeGate, failure_text, job_values, plan_checked, plan_text,
+                          resolve_endpoints, same_ends, verdict_error)
 from .core.scheduler import (FlightEvent, Job, Scheduler, Source, Task, TaskKind, Verdict,
                              WorldState)
+from .core.stopping import budget_left, deadline_in
 from .core.warmup import warm_up
 from .outputs import HARDWARE_ID, Outputs
 from .parameters import NodeConfig
@@ -45,6 +45,12 @@ from .parameters import NodeConfig
 #: How often a thread with the world's markers due looks again whether the flight loop
 #: is quiet enough to build them [s].
 MARKERS_POLL = 0.05
+#: The world's markers wait for a quiet flight loop at most this long after their world
+#: was prepared [s]; then they are built and published even while flight jobs run (the
+#: flight loop's watch thread does it, between its checks). Back-to-back flight jobs (a
+#: goal stream, replans) keep the loop busy for as long as they come, and RViz must not
+#: show an old world meanwhile; once a second costs a plan 20-60 ms of the interpreter.
+MARKERS_MAX_DELAY = 1.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,9 @@ class PlanWorker:
         #: blocked plan's replan must not wait for them nor share the interpreter with
         #: them: 20-60 ms of Python on depot).
         self._markers_due: Optional[WorldState] = None
+        #: Since when markers are due (``time.monotonic`` [s]): the first world whose
+        #: markers are not published yet (newer ones replace it in ``_markers_due``).
+        self._markers_since = 0.0
         self._warm = threading.Lock()     # the first thread to prepare a world warms up
         self._warmed = False
         #: Set once the warm-up has ended (compiled or failed): the process's start-up
@@ -162,7 +171,7 @@ class PlanWorker:
             if task is None:
                 if self._scheduler.stopped:
                     return
-                if not self._scheduler.flight_busy:
+                if not self._scheduler.flight_busy or self._markers_overdue_in() == 0.0:
                     self._publish_due_markers()
                 continue
             if task.kind is not TaskKind.RUN:
@@ -185,10 +194,33 @@ class PlanWorker:
             return None
         return MARKERS_POLL if self._scheduler.flight_busy else 0.0
 
+    def _markers_overdue_in(self) -> float:
+        """Return how long the due markers may still wait for a quiet flight loop [s].
+
+        :data:`MARKERS_MAX_DELAY` when none are due (the watch thread looks that often).
+        """
+        if self._markers_due is None:
+            return MARKERS_MAX_DELAY
+        return max(self._markers_since + MARKERS_MAX_DELAY - time.monotonic(), 0.0)
+
     def _watch_flight(self) -> None:
-        """Prepare and check new worlds while a plan runs, until the scheduler stops."""
-        while (task := self._scheduler.next_side_task()) is not None:
-            self._side(task)
+        """Prepare and check new worlds while a plan runs, until the scheduler stops.
+
+        Between them, markers that waited :data:`MARKERS_MAX_DELAY` for a quiet flight
+        loop are published here.
+        """
+        while True:
+            task = self._scheduler.next_side_task(timeout=self._markers_overdue_in())
+            if task is not None:
+                self._side(task)
+            elif self._scheduler.stopped:
+                return
+            elif self._markers_overdue_in() == 0.0:
+                try:
+                    self._publish_due_markers()
+                except Exception as exc:  # the watch must outlive any bug: it guards flights
+                    if self._out.ok():
+                        self._out.log.error(f'building the world markers failed: {exc!r}')
 
     def _side(self, task: Task) -> None:
         """Run a PREPARE or MONITOR task; report a bug instead of raising."""
@@ -243,6 +275,8 @@ class PlanWorker:
                                       NoMapError(f'cannot prepare the world: {exc!r}'))
                 return
             with self._lock:                  # built when idle or with the next plan
+                if self._markers_due is None:     # a world stream does not defer them
+                    self._markers_since = time.monotonic()
                 self._markers_due = state
         self._scheduler.set_prepared(state, planner)
         self._out.report('world', DiagnosticStatus.OK,
@@ -292,17 +326,16 @@ class PlanWorker:
             values['world'] = state.key
             return self._plan(job, state, planner, cfg, values, budget, used, orientation)
 
-        def same_ends(newest: Planner) -> bool:
+        def ends_hold(newest: Planner, deadline: Optional[float]) -> bool:
             # The last run's start (the world's default one if the request has none) and
-            # goal (moved within tolerance) are the ones it would use on the newest world.
-            if not used:
-                return True
+            # goal (moved within tolerance) are the ones it would use on the newest world;
+            # the search for them there is bounded by the call's deadline.
             try:
-                ends = self._endpoints(job, newest, self._node.config)
-            except PlanningError:            # e.g. the goal is occupied there
+                start, goal, _ = self._request_points(job, newest, self._node.config)
+            except PlanningError:            # e.g. the newest world has another dimension
                 return False
-            return (len(ends.start) == len(used[0]) and np.allclose(ends.start, used[0])
-                    and np.allclose(ends.target, used[1]))
+            return same_ends(newest, start, goal, job.request.tolerance, used,
+                             source=job.source, deadline=deadline)
 
         def rerun(plan_id: int, newest: WorldState) -> None:
             if self._out.ok():
@@ -311,7 +344,7 @@ class PlanWorker:
 
         done = plan_checked(self._scheduler, job, state, planner, attempt,
                             budget=self._node.config.max_planning_time, rerun=rerun,
-                            same_ends=same_ends)
+                            same_ends=ends_hold)
         result, error, state, values = done.result, done.error, done.planned, done.values
         goal_q = orientation[0] if orientation else None
         if done.reported is not done.planned:     # free in a newer world: reported for it
@@ -331,32 +364,30 @@ class PlanWorker:
         self._finish(job, state, result=result, error=error, values=values, goal_q=goal_q,
                      checked=done.reported)
 
-    def _endpoints(self, job: Job, planner: Planner, cfg: NodeConfig,
-                   values: Optional[Dict[str, object]] = None,
-                   orientation: Optional[list] = None) -> Endpoints:
-        """Return where ``job`` plans from and to on ``planner``'s world (core points).
+    def _request_points(self, job: Job, planner: Planner, cfg: NodeConfig) -> tuple:
+        """Return the request's start and goal [m] on ``planner``'s world, the goal's quaternion.
 
-        ``orientation``, if given, receives the goal's unit quaternion (checked once, here).
+        The start is the world's default one if the request has none.
         """
-        start, goal, goal_q = conv.request_points(
-            job.request.goal, job.request.start, map_frame=cfg.map_frame,
-            ndim=planner.world.ndim, default_start=planner.world.start)
-        if orientation is not None:
-            orientation[:] = [goal_q]
-        return resolve_endpoints(planner, start, goal, job.request.tolerance,
-                                 source=job.source, values=values)
+        return conv.request_points(job.request.goal, job.request.start,
+                                   map_frame=cfg.map_frame, ndim=planner.world.ndim,
+                                   default_start=planner.world.start)
 
     def _plan(self, job: Job, state: WorldState, planner: Planner, cfg: NodeConfig,
               values: Dict[str, object], budget: float, used: Optional[list] = None,
               orientation: Optional[list] = None) -> PlanResult:
         """Convert the request to core points and plan; raise the core's domain errors.
 
-        ``used``, if given, receives the start and goal [m] the colony plans between;
-        ``orientation``, the goal's unit quaternion.
+        ``budget`` [s] (0: no limit) bounds the search for a free start or goal and the
+        colony together. ``used``, if given, receives the start and goal [m] the colony
+        plans between; ``orientation``, the goal's unit quaternion.
         """
-        orientation = [] if orientation is None else orientation
-        ends = self._endpoints(job, planner, cfg, values, orientation)
-        goal_q = orientation[0]
+        deadline = deadline_in(budget)
+        start, goal, goal_q = self._request_points(job, planner, cfg)
+        if orientation is not None:
+            orientation[:] = [goal_q]
+        ends = resolve_endpoints(planner, start, goal, job.request.tolerance,
+                                 source=job.source, values=values, deadline=deadline)
         if used is not None:
             used[:] = [ends.start, ends.target]
         plan_id = job.id
@@ -367,7 +398,7 @@ class PlanWorker:
         result = planner.plan(
             ends.start, ends.target, planner=cfg.planner, settings=cfg.settings,
             seed=cfg.seed if cfg.seed >= 0 else None, smooth=cfg.smooth,
-            cancel=job.cancelled, time_budget=budget,
+            cancel=job.cancelled, time_budget=budget_left(deadline),
             callback=lambda stats: self._on_iteration(plan_id, stats), warm=warm,
             improved=anytime)
         return result if ends.leg is None else with_leg(result, ends.leg)

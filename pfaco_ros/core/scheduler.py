@@ -580,21 +580,27 @@ class Scheduler:
             return None
         return self._prepare_task_locked() or self._monitor_task_locked()
 
-    def next_side_task(self) -> Optional[Task]:
+    def next_side_task(self, timeout: Optional[float] = None) -> Optional[Task]:
         """Block until a plan runs and a side task is due; return it (None once stopped).
 
         The flight loop's watch thread calls this: a new world is prepared and checked
         against the flown plan while the planner thread is busy with any part of a run
         (an iteration, the smoother), not only between two iterations. When no plan runs,
-        the planner thread takes these tasks from :meth:`next_task` itself.
+        the planner thread takes these tasks from :meth:`next_task` itself. ``timeout``
+        [s] (None: none): return None after it too.
         """
         with self._wake:
+            end = None if timeout is None else self.clock() + timeout
             while not self._stop.is_set():
                 task = self._side_task_locked() if self._running else None
                 if task is not None:
                     return task
+                now = self.clock()
+                if end is not None and now >= end:
+                    return None
                 due = self._monitor_due if self._running else None
-                self._wake.wait(None if due is None else max(due - self.clock(), 1e-3))
+                waits = [t - now for t in (due, end) if t is not None]
+                self._wake.wait(max(min(waits), 1e-3) if waits else None)
             return None
 
     def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
@@ -607,7 +613,8 @@ class Scheduler:
 
     def check_answer(self, job: Job, state: WorldState, planner: Optional[Planner],
                      path: np.ndarray, *, deadline: Optional[float] = None,
-                     same_ends: Optional[Callable[[Planner], bool]] = None) -> Answer:
+                     same_ends: Optional[Callable[[Planner, Optional[float]], bool]] = None
+                     ) -> Answer:
         """Check a service run's path, planned on ``state``, against the newest world.
 
         ``planner`` is the one the run used, ``path`` [m] its answer, ``deadline``
@@ -621,9 +628,10 @@ class Scheduler:
         caller to plan again at once); FINISH on ``state`` when nothing newer is
         prepared, for any other job, past ``max_world_reruns``, out of time or when the
         check does not end by the deadline. A world that reuses ``planner`` (the same
-        obstacles) needs no check. ``same_ends(newest planner)``, optional, says whether
-        the run would plan between the same start and goal there (its default start,
-        the goal moved within tolerance): if not, the path counts as blocked.
+        obstacles) needs no check. ``same_ends(newest planner, deadline)``, optional, says
+        whether the run would plan between the same start and goal there (its default
+        start, the goal moved within tolerance): if not, the path counts as blocked; it
+        is bounded by the same deadline (past it: ``PlanningTimeoutError``, undecided).
         """
         if job.source is Source.SERVICE and not self._await_preparation(job, deadline):
             return Answer(Verdict.FINISH, state, planner)   # out of time while waiting
@@ -635,7 +643,7 @@ class Scheduler:
         if ready is not planner:
             try:
                 blocked = (path_blocked(ready, path, deadline)
-                           or (same_ends is not None and not same_ends(ready)))
+                           or (same_ends is not None and not same_ends(ready, deadline)))
             except PlanningTimeoutError:          # undecided within the budget
                 return Answer(Verdict.FINISH, state, planner)
             if blocked:

@@ -14,9 +14,21 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .errors import PlanningTimeoutError
+
 #: The least time budget [s] a run is given: a run already late still stops at once
 #: (a budget of 0 would mean no limit).
 MIN_BUDGET = 1e-3
+
+
+def deadline_in(budget: float) -> Optional[float]:
+    """Return the deadline (``time.perf_counter`` [s]) ``budget`` [s] from now; None for 0."""
+    return time.perf_counter() + budget if budget > 0 else None
+
+
+def budget_left(deadline: Optional[float]) -> float:
+    """Return the time budget [s] left until ``deadline`` (at least 1 ms); 0 (none) for None."""
+    return 0.0 if deadline is None else remaining(deadline)
 
 
 def remaining(deadline: float) -> float:
@@ -27,6 +39,15 @@ def remaining(deadline: float) -> float:
 def past(deadline: Optional[float]) -> bool:
     """Return True once ``deadline`` (``time.perf_counter`` [s], None: never) is reached."""
     return deadline is not None and time.perf_counter() >= deadline
+
+
+def stop_if_past(deadline: Optional[float], what: str) -> None:
+    """Raise :class:`~pfaco_ros.core.errors.PlanningTimeoutError` once ``deadline`` is reached.
+
+    ``deadline`` as in :func:`past`; ``what`` names the step that stopped (the message).
+    """
+    if past(deadline):
+        raise PlanningTimeoutError(f'{what} stopped by the time budget')
 
 
 class StopFlag:
@@ -42,7 +63,7 @@ class StopFlag:
         self.flag = np.zeros(1, dtype=np.uint8)
         self.reason: Optional[str] = None
         self._cancel = cancel
-        self._deadline = time.perf_counter() + time_budget if time_budget > 0 else None
+        self._deadline = deadline_in(time_budget)
         self._period = period
         self._done = threading.Event()
         self._thread: Optional[threading.Thread] = None
