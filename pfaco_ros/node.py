@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import os
 import threading
-from typing import Any, Callable, Dict, Optional, Union
+from typing import Any, Callable, Dict, Optional, Tuple, Union
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
@@ -41,7 +41,7 @@ from visualization_msgs.msg import MarkerArray
 
 from . import conversions as conv
 from .core.errors import PlanningError
-from .core.scheduler import CancelReason, FlightEvent, Scheduler, WorldSource
+from .core.scheduler import CancelReason, FlightEvent, Job, Scheduler, WorldSource
 from .core.world import World
 from .lifecycle import ManagedPlanner
 from .offload import Deferred, DeferredService, Inbox
@@ -358,7 +358,7 @@ class PlannerNode(ManagedPlanner):
                          response: GetPlan.Response) -> Deferred:
         started = []
 
-        def start() -> Callable[[], Path]:
+        def start() -> Tuple[Callable[[], Path], Job]:
             goal = request.goal.pose.position
             track = self._config.flight.track_service_goals
             job = self._scheduler.submit_call(
@@ -367,11 +367,18 @@ class PlannerNode(ManagedPlanner):
                 point=[goal.x, goal.y, goal.z] if track else None,
                 reach=self._scheduler.reach(self._config.goal_tolerance))
             started.append(job)
-            return functools.partial(self._worker.answer, job)
+            return functools.partial(self._worker.answer, job), job
+
+        def fits(job: Job) -> bool:
+            # Its run plans with the parameters of now, or has not started (then it
+            # takes the parameters of its start, as this call would): a call sent after
+            # a parameter change never gets a plan of the old parameters.
+            config = job.config
+            return config is None or config == self._config
 
         # A copy of a request still being planned (a client's re-send after 2 s without
         # an answer, pfaco_ros.service_client) is answered from the same plan.
-        wait, joined = self._answers.join(serialize_message(request), start)
+        wait, joined = self._answers.join(serialize_message(request), start, fits)
         if joined:
             self.get_logger().info('plan_path: an identical request is still being '
                                    'planned: this one gets the same answer')

@@ -138,8 +138,9 @@ class DeferredService:
         self._send = service.send_response           # rclpy's, bound to the service
         self._failed = failed
         self._lock = threading.Lock()
-        #: The waits of requests not answered yet, by the request's serialized bytes.
-        self._pending: Dict[bytes, Callable[[], Any]] = {}
+        #: The waits of requests not answered yet and their tokens, by the request's
+        #: serialized bytes.
+        self._pending: Dict[bytes, Tuple[Callable[[], Any], Any]] = {}
         #: Requests answered from the work of an identical one (for tests and benches).
         self.joined = 0
         self._pool = ThreadPoolExecutor(max_workers=threads,
@@ -148,31 +149,34 @@ class DeferredService:
         # ``service.send_response(response, header)``: a Deferred goes to a thread.
         service.send_response = self._send_response
 
-    def join(self, key: bytes,
-             start: Callable[[], Callable[[], Any]]) -> Tuple[Callable[[], Any], bool]:
+    def join(self, key: bytes, start: Callable[[], Tuple[Callable[[], Any], Any]],
+             fits: Callable[[Any], bool] = lambda token: True
+             ) -> Tuple[Callable[[], Any], bool]:
         """Return the wait for the answer of request ``key`` and whether it joined one.
 
         ``key`` is the request's serialized message. If an identical request is still
-        waiting for its answer, its wait is returned (joined: True) and nothing starts:
-        both are answered from one piece of work. Otherwise ``start()`` begins the work
-        (it is called here, once) and returns its wait, which blocks until the result.
-        The first wait to return forgets ``key``: a request that comes after the answer
-        starts new work.
+        waiting for its answer and ``fits(token)`` holds for the token its ``start()``
+        returned (the node's: the job, whose run must plan with the parameters of now),
+        its wait is returned (joined: True) and nothing starts: both are answered from
+        one piece of work. Otherwise ``start()`` begins the work (it is called here,
+        once) and returns its wait, which blocks until the result, and its token; the new
+        work replaces an unfitting one as the one later copies join. The first wait to
+        return forgets ``key``: a request that comes after the answer starts new work.
         """
         with self._lock:
             pending = self._pending.get(key)
-            if pending is not None:
+            if pending is not None and fits(pending[1]):
                 self.joined += 1
-                return pending, True
-            begun = start()
+                return pending[0], True
+            begun, token = start()
 
             def shared() -> Any:
                 result = begun()
                 with self._lock:
-                    if self._pending.get(key) is shared:
+                    if (entry := self._pending.get(key)) is not None and entry[0] is shared:
                         del self._pending[key]
                 return result
-            self._pending[key] = shared
+            self._pending[key] = (shared, token)
             return shared, False
 
     def _send_response(self, response: Any, header: Any) -> None:

@@ -195,6 +195,28 @@ def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
     assert len(plans) == 1, f'the copy was planned again: {len(plans)} plans'
 
 
+def test_a_copy_sent_after_a_parameter_change_is_planned_with_the_new_parameters(harness):
+    """A byte-identical call sent after ``planner`` changed does not join the old plan."""
+    h = harness({**LONG, 'max_planning_time': 2.5, 'planner_threads': 1})
+    world = _world(h)
+    assert h.peer.client.wait_for_service(timeout_sec=10.0)
+    stamp = h.peer.node.get_clock().now().to_msg()
+    request = conv.plan_request(world.start, world.goal, frame_id='map', stamp=stamp)
+    first = h.peer.client.call_async(request)
+    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'the plan to run')
+    h.node.set_parameters([Parameter('planner', value='astar')])
+    second = h.peer.client.call_async(request)          # the same bytes: an A* plan now
+    first.goal_stamp = second.goal_stamp = conv.format_stamp(stamp)
+    answers = [h.peer.result(future, 60)[0] for future in (first, second)]
+    assert answers[0].poses and answers[1].poses
+    h.peer.wait_for(lambda: len([s for s in _plan_statuses(h)
+                                 if s['goal_stamp'] == first.goal_stamp]) >= 2, 10,
+                    'a plan status for each call')
+    planners = sorted(s['planner'] for s in _plan_statuses(h)
+                      if s['goal_stamp'] == first.goal_stamp)
+    assert planners == ['astar', 'pfaco'], f'planned with {planners}'
+
+
 # ------------------------------------------------------------------------ topics
 def test_goal_topic_plans_from_start_pose(harness):
     h = harness()
@@ -345,6 +367,24 @@ def test_world_markers_come_while_goals_keep_the_flight_loop_busy(harness):
     assert k >= 2, 'the flight loop did not stay busy before the markers came'
     drawn = {m.ns for m in h.peer.markers[-1].markers}
     assert 'obstacles' in drawn
+
+
+def test_a_marker_set_that_cannot_be_built_leaves_the_planner_thread_serving(harness,
+                                                                            monkeypatch):
+    """A failure building the world's markers on an idle planner thread is logged only."""
+    failed = []
+
+    def fail(*args, **kwargs):
+        failed.append(True)
+        raise MemoryError('world markers of a huge map')
+    monkeypatch.setattr(conv, 'world_markers', fail)
+    h = harness({'planner_threads': 1})
+    h.peer.wait_for(lambda: failed, 60, 'the markers of the world_file world')
+    monkeypatch.undo()
+    world = _world(h)
+    path_msg, _ = h.peer.call(world.start, world.goal)
+    assert path_msg.poses, 'the planner thread died of the markers'
+    assert h.node.worker_alive
 
 
 def test_bad_input_is_refused_and_the_node_keeps_serving(harness):
