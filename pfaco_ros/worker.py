@@ -172,7 +172,7 @@ class PlanWorker:
                 if self._scheduler.stopped:
                     return
                 if not self._scheduler.flight_busy or self._markers_overdue_in() == 0.0:
-                    self._publish_due_markers()
+                    self._publish_markers_guarded()
                 continue
             if task.kind is not TaskKind.RUN:
                 self._side(task)
@@ -187,6 +187,18 @@ class PlanWorker:
                 self._scheduler.finished(task.job)
             except Exception as exc:  # the worker must survive any bug
                 self._internal_error(task, exc)
+
+    def _publish_markers_guarded(self) -> None:
+        """Publish the due world markers; log a failure instead of raising.
+
+        Both kinds of thread call this: neither a planner thread nor the flight loop's
+        watch may die of a marker set it cannot build (e.g. out of memory on a huge map).
+        """
+        try:
+            self._publish_due_markers()
+        except Exception as exc:  # no thread may die of it
+            if self._out.ok():
+                self._out.log.error(f'building the world markers failed: {exc!r}')
 
     def _markers_wait(self) -> Optional[float]:
         """Return how long to wait for a task before looking at due markers [s] (None: ever)."""
@@ -206,8 +218,9 @@ class PlanWorker:
     def _watch_flight(self) -> None:
         """Prepare and check new worlds while a plan runs, until the scheduler stops.
 
-        Between them, markers that waited :data:`MARKERS_MAX_DELAY` for a quiet flight
-        loop are published here.
+        Between them, and after each of them (worlds may come as fast as they are
+        prepared, keeping a side task always due), markers that waited
+        :data:`MARKERS_MAX_DELAY` for a quiet flight loop are published here.
         """
         while True:
             task = self._scheduler.next_side_task(timeout=self._markers_overdue_in())
@@ -215,12 +228,8 @@ class PlanWorker:
                 self._side(task)
             elif self._scheduler.stopped:
                 return
-            elif self._markers_overdue_in() == 0.0:
-                try:
-                    self._publish_due_markers()
-                except Exception as exc:  # the watch must outlive any bug: it guards flights
-                    if self._out.ok():
-                        self._out.log.error(f'building the world markers failed: {exc!r}')
+            if self._markers_overdue_in() == 0.0:
+                self._publish_markers_guarded()
 
     def _side(self, task: Task) -> None:
         """Run a PREPARE or MONITOR task; report a bug instead of raising."""
@@ -265,20 +274,26 @@ class PlanWorker:
         ``planner`` is the prepared one when the world's obstacles did not change.
         """
         t0 = time.perf_counter()
-        if planner is None:
+        built = planner is None
+        if built:
             try:
                 planner = Planner(state.world)
             except Exception as exc:  # e.g. out of memory: NO_MAP until a new world
-                self.drop_markers()
-                self._scheduler.set_prepared(state, None)
-                self._out.input_error(state.source,
-                                      NoMapError(f'cannot prepare the world: {exc!r}'))
+                if self._scheduler.set_prepared(state, None):   # not dropped meanwhile
+                    self.drop_markers()
+                    self._out.input_error(state.source,
+                                          NoMapError(f'cannot prepare the world: {exc!r}'))
                 return
-            with self._lock:                  # built when idle or with the next plan
+        # Under the markers' lock: a drop (cleanup) comes either before set_prepared,
+        # which then ignores the dropped world, or after the markers are due, and
+        # drop_markers forgets them.
+        with self._lock:
+            if not self._scheduler.set_prepared(state, planner):
+                return                        # dropped while it was built: forgotten
+            if built:                         # drawn when idle or with the next plan
                 if self._markers_due is None:     # a world stream does not defer them
                     self._markers_since = time.monotonic()
                 self._markers_due = state
-        self._scheduler.set_prepared(state, planner)
         self._out.report('world', DiagnosticStatus.OK,
                          f'{state.world.ndim}D world from {state.label}',
                          conv.world_values(state, time.perf_counter() - t0))
@@ -310,6 +325,7 @@ class PlanWorker:
         def attempt(state: Optional[WorldState], planner: Optional[Planner],
                     budget: float, values: Dict[str, object]) -> PlanResult:
             cfg = self._node.config          # a rerun plans with the parameters of its time
+            job.config = cfg                 # a copy of the call joins it only under them
             values.update(self._job_values(job, cfg))   # this run's own status values
             # With goal_stamp and goal_received: where a request's time goes
             # (bench/storm_timeline, bench/service_load). A rerun's queue wait ends when
@@ -469,7 +485,7 @@ class PlanWorker:
             pass                      # a periodic replan not shorter enough: not flown
         elif result is not None:
             if job.source is Source.SERVICE:     # a flight job's wait for the idle thread
-                self._publish_due_markers()
+                self._publish_markers_guarded()
             self._out.publish(self._out.plan_markers, conv.marker_array(
                 [], conv.plan_markers(result.path, frame_id=cfg.map_frame, stamp=stamp,
                                       resolution=state.world.resolution)))

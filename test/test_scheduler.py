@@ -173,6 +173,22 @@ def test_drop_world_forgets_the_world_the_start_and_the_active_goal():
     assert state.world is not None
 
 
+def test_a_world_whose_preparation_ends_after_drop_world_is_ignored():
+    """A cleanup while a thread builds a world's planner: that world does not come back."""
+    s = Scheduler()
+    s.set_world(_world(), WorldSource.MAP)
+    task = s.next_task(timeout=1.0)
+    assert task.kind is TaskKind.PREPARE
+    planner = Planner(task.state.world)       # the thread builds the planner...
+    s.drop_world()                            # ...when cleanup drops the world
+    accepted = s.set_prepared(task.state, planner)
+    assert s.prepared is None and accepted is False
+    s.submit_call('a call after cleanup, configure and activate, no new world yet')
+    assert s.next_task(timeout=0.0).state is None, 'planned on the dropped world'
+    state = _prepared(s)                      # a world set after the drop is taken
+    assert s.prepared is state
+
+
 def test_next_task_times_out_without_work():
     s = Scheduler()
     assert s.next_task(timeout=0.01) is None and not s.stopped

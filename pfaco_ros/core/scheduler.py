@@ -185,6 +185,9 @@ class Job:
     """Set when this job's run should stop (see :meth:`cancelled`)."""
     reason: Optional['CancelReason'] = None
     """Why this job's run was cancelled (None while it is not)."""
+    config: Any = None
+    """What the caller's current run of it plans with (the node's parameters; None before
+    its first run); the scheduler never looks inside it."""
 
     def cancelled(self) -> bool:
         """Return True if this job's run should stop (polled by the colony)."""
@@ -304,6 +307,10 @@ class Scheduler:
         self._service_jobs: Deque[Job] = deque()
         self._ids = itertools.count(1)
         self._versions = itertools.count(1)
+        #: The newest world version given out, and the newest one :meth:`drop_world`
+        #: forgot: a preparation of a dropped world that ends after the drop is ignored.
+        self._issued = 0
+        self._dropped = 0
         self._world: Optional[WorldState] = None
         self._prepared: Optional[WorldState] = None
         self._planner: Optional[Planner] = None
@@ -373,7 +380,7 @@ class Scheduler:
             old = self._world
             state = WorldState(next(self._versions), world, source, label or str(source),
                                summary)
-            self._world = state
+            self._world, self._issued = state, state.version
             if self._active is not None and self._active.plan is not None:
                 self._schedule_monitor_locked()
             if old is None or not old.world.same_geometry(world):
@@ -603,13 +610,24 @@ class Scheduler:
                 self._wake.wait(max(min(waits), 1e-3) if waits else None)
             return None
 
-    def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> None:
-        """Record that ``state`` is prepared (``planner`` None: it could not be)."""
+    def set_prepared(self, state: WorldState, planner: Optional[Planner]) -> bool:
+        """Record that ``state`` is prepared (``planner`` None: it could not be).
+
+        Returns
+        -------
+        bool
+            False if ``state`` was dropped (:meth:`drop_world`) since it was set: its
+            preparation ended after a cleanup, and it is ignored (the node must not plan
+            on it, nor draw it, after reconfiguring).
+        """
         with self._wake:
+            if state.version <= self._dropped:
+                return False
             self._prepared, self._planner = state, planner
             if self._preparing is state:
                 self._preparing = None
             self._wake.notify_all()          # the other threads may start plans again
+            return True
 
     def check_answer(self, job: Job, state: WorldState, planner: Optional[Planner],
                      path: np.ndarray, *, deadline: Optional[float] = None,
@@ -744,6 +762,7 @@ class Scheduler:
             self._clear_locked()
             self._world = self._prepared = self._planner = self._start = None
             self._preparing = None
+            self._dropped = self._issued
 
     def cancel_running(self, reason: CancelReason) -> None:
         """Cancel every running plan for ``reason``."""
