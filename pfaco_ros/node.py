@@ -77,13 +77,13 @@ def _guarded(what: str) -> Callable:
     """
     def decorate(method: Callable) -> Callable:
         @functools.wraps(method)
-        def callback(self: 'PlannerNode', msg: Any) -> None:
+        def callback(self: 'PlannerNode', msg: Any, **kwargs: Any) -> None:
             try:
                 try:
                     refusal = self._refusal(what)
                     if refusal is not None:
                         raise refusal
-                    method(self, msg)
+                    method(self, msg, **kwargs)
                 except PlanningError as exc:  # refused: the node goes on
                     self._out.input_error(what, exc)
             except Exception as exc:  # the node must survive any message
@@ -102,6 +102,10 @@ class PlannerNode(ManagedPlanner):
         #: by cleanup while it drops the world (and the marker set): a conversion that
         #: ends during cleanup cannot set its world after it.
         self._world_lock = threading.Lock()
+        #: Bumped by each cleanup's drop (under ``_world_lock``): a world message whose
+        #: conversion began before a cleanup is refused even if the node is active again
+        #: when it ends (configure and activate meanwhile).
+        self._world_generation = 0
         self._marker_obstacles = conv.MarkerObstacles()
         # World messages are converted here, off the executor's thread (offload.py).
         self._inbox = Inbox()
@@ -178,8 +182,15 @@ class PlannerNode(ManagedPlanner):
                          warn=self._out.input_warning, unheard=self._unheard)
 
     def _world_input(self, msg_type, topic: str, handler: Callable, qos: QoSProfile):
-        """Subscribe to a world input whose messages ``handler`` converts on the inbox's thread."""
-        sub = self._input(msg_type, topic, self._inbox.callback(topic, handler), qos)
+        """Subscribe to a world input whose messages ``handler`` converts on the inbox's thread.
+
+        ``handler(msg, generation=...)`` gets the cleanup count the message arrived under
+        (:meth:`_take_world`).
+        """
+        def arrived(msg: Any) -> None:
+            self._inbox.put(topic, functools.partial(handler, generation=self._world_generation),
+                            msg)
+        sub = self._input(msg_type, topic, arrived, qos)
         self._inbox.keep_as(topic, sub)
         return sub
 
@@ -240,6 +251,7 @@ class PlannerNode(ManagedPlanner):
     def _drop_world(self) -> None:
         """Forget the world, its planner, the start, the active goal and the marker set."""
         with self._world_lock:
+            self._world_generation += 1
             self._scheduler.drop_world()
             self._worker.drop_markers()
             self._marker_obstacles = conv.MarkerObstacles()
@@ -256,43 +268,50 @@ class PlannerNode(ManagedPlanner):
                                f'{"x".join(map(str, world.shape))} cells'
                                + (f'; {summary}' if summary else ''))
 
-    def _take_world(self, world: World, source: WorldSource, summary: str = '',
-                    markers: Optional[conv.MarkerObstacles] = None) -> None:
+    def _take_world(self, world: World, source: WorldSource, generation: int,
+                    summary: str = '', markers: Optional[conv.MarkerObstacles] = None) -> None:
         """Set a world converted from a message, unless its input is refused by now.
 
         A conversion takes milliseconds to seconds on the inbox's thread, and the node
         may have been cleaned up meanwhile (lifecycle): the state is checked again under
         the lock cleanup drops the world with, so the world (and ``markers``, the marker
         set it was built from) is either set before the drop or refused after it.
+        ``generation`` is the cleanup count when the message arrived: a message of
+        before a cleanup is dropped even if the node was configured and activated again
+        while it waited or was converted (its world, or marker set, is of the old session).
         """
         with self._world_lock:
             if (refusal := self._refusal(source)) is not None:
                 raise refusal
+            if generation != self._world_generation:
+                self.get_logger().info(f'{source}: a message of before the last cleanup '
+                                       'was dropped')
+                return
             if markers is not None:
                 self._marker_obstacles = markers
             self._set_world(world, source, summary=summary)
 
     @_guarded(WorldSource.MAP)
-    def _on_map(self, msg: OccupancyGrid) -> None:
+    def _on_map(self, msg: OccupancyGrid, generation: int) -> None:
         cfg = self._config
         world = conv.grid_to_world(msg, map_frame=cfg.map_frame,
                                    occupied_threshold=cfg.occupied_threshold,
                                    allow_unknown=cfg.allow_unknown,
                                    robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
-        self._take_world(world, WorldSource.MAP)
+        self._take_world(world, WorldSource.MAP, generation)
 
     @_guarded(WorldSource.OBSTACLES)
-    def _on_obstacles(self, msg: PointCloud2) -> None:
+    def _on_obstacles(self, msg: PointCloud2, generation: int) -> None:
         cfg = self._config
         world, summary = conv.cloud_to_world(
             msg, map_frame=cfg.map_frame, bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
             resolution=cfg.resolution, robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
-        self._take_world(world, WorldSource.OBSTACLES, summary=str(summary))
+        self._take_world(world, WorldSource.OBSTACLES, generation, summary=str(summary))
 
     @_guarded(WorldSource.OBSTACLE_MARKERS)
-    def _on_obstacle_markers(self, msg: MarkerArray) -> None:
+    def _on_obstacle_markers(self, msg: MarkerArray, generation: int) -> None:
         cfg = self._config
         with self._world_lock:
             current = self._marker_obstacles
@@ -304,7 +323,8 @@ class PlannerNode(ManagedPlanner):
         summary = f'{len(world.boxes)} boxes'
         if ignored:
             summary += f', {ignored} markers of other types ignored'
-        self._take_world(world, WorldSource.OBSTACLE_MARKERS, summary, markers=obstacles)
+        self._take_world(world, WorldSource.OBSTACLE_MARKERS, generation, summary,
+                         markers=obstacles)
 
     # ------------------------------------------------------------ requests
     @_guarded('start_pose')

@@ -50,10 +50,6 @@ class Inbox:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
-    def callback(self, key: str, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        """Return a subscription callback that hands its message to ``handler`` here."""
-        return lambda msg: self.put(key, handler, msg)
-
     def keep_as(self, key: str, subscription) -> None:
         """Keep at most as many messages of ``key`` waiting as ``subscription``'s QoS does."""
         qos = subscription.qos_profile     # after the qos_overrides.* parameters

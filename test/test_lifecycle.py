@@ -5,12 +5,14 @@ from the peer node, as ``ros2 lifecycle`` or Nav2's lifecycle manager would.
 """
 
 import threading
+import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from messages import cube, pose, wall_grid
 from pfaco_ros import conversions as conv
+from pfaco_ros import worker
 from pfaco_ros.core.world import load_world_file
 from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
 import pytest
@@ -236,3 +238,60 @@ def test_a_world_still_converting_at_cleanup_is_refused_not_set_after_it(
         lambda: (w := h.node.scheduler.world) is not None and w.source == topic and w, 30,
         'the new marker world')
     assert len(state.world.boxes) == 1, 'a marker of before cleanup is back'
+
+
+def test_a_marker_set_converted_across_cleanup_and_reactivation_is_dropped(
+        harness, monkeypatch):
+    """A conversion begun before cleanup and ended after configure+activate sets nothing."""
+    h = harness({**SMALL, 'lifecycle': True})
+    life = Lifecycle(h.peer)
+    h.peer.wait_for(lambda: h.node.scheduler.prepared is not None, 60, 'the world_file world')
+    real = conv.markers_to_world
+    converting, release = threading.Event(), threading.Event()
+
+    def held(*args, **kwargs):
+        converting.set()
+        assert release.wait(30)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(conv, 'markers_to_world', held)
+    h.peer.markers_pub.publish(_wall_marker(1))        # before cleanup
+    assert converting.wait(30), 'the message did not reach the conversion'
+    for transition in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP,
+                       Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        assert life.change(transition)
+    release.set()
+    monkeypatch.undo()
+    h.peer.markers_pub.publish(_wall_marker(2))        # the new session's only marker
+    state = h.peer.wait_for(
+        lambda: (w := h.node.scheduler.world) is not None
+        and w.source == 'obstacle_markers' and w, 30, 'the new marker world')
+    assert len(state.world.boxes) == 1, 'a marker of before cleanup is back'
+
+
+def test_a_world_prepared_across_cleanup_is_forgotten(harness, monkeypatch):
+    """A world whose planner is still being built at cleanup is neither planned on nor drawn."""
+    h = harness({**SMALL, 'lifecycle': True})
+    life = Lifecycle(h.peer)
+    h.peer.wait_for(lambda: h.node.scheduler.prepared is not None, 60, 'the world_file world')
+    real = worker.Planner
+    building, release, built = threading.Event(), threading.Event(), threading.Event()
+
+    def held(world):                     # a large map's move graph, still being built
+        building.set()
+        assert release.wait(30)
+        try:
+            return real(world)
+        finally:
+            built.set()
+    monkeypatch.setattr(worker, 'Planner', held)
+    h.peer.map_pub.publish(wall_grid())
+    assert building.wait(30), 'the map was not prepared'
+    assert life.change(Transition.TRANSITION_DEACTIVATE)
+    assert life.change(Transition.TRANSITION_CLEANUP)
+    seen = len(h.peer.markers)
+    release.set()
+    assert built.wait(30)
+    time.sleep(0.5)                      # the thread ends the preparation, idles (draws)
+    assert h.node.scheduler.prepared is None, 'the dropped map is prepared again'
+    drawn = [sorted({m.ns for m in a.markers}) for a in h.peer.markers[seen:]]
+    assert not any(drawn), f'the dropped map was drawn: {drawn}'

@@ -369,8 +369,8 @@ def test_world_markers_come_while_goals_keep_the_flight_loop_busy(harness):
     assert 'obstacles' in drawn
 
 
-def test_a_marker_set_that_cannot_be_built_leaves_the_planner_thread_serving(harness,
-                                                                            monkeypatch):
+def test_a_marker_set_that_cannot_be_built_leaves_the_planner_thread_serving(
+        harness, monkeypatch):
     """A failure building the world's markers on an idle planner thread is logged only."""
     failed = []
 

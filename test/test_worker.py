@@ -60,9 +60,9 @@ class _Flying:
         if self.stopped:
             return None
         self.version += 1                  # a newer world is always waiting
+        top = float(self.version % 3 + 1)  # other obstacles: prepared anew
         world = World.from_boxes(bounds_min=[0.0, 0.0], bounds_max=[4.0, 4.0],
-                                 resolution=1.0, boxes=[[[0.0, 0.0], [1.0, float(self.version
-                                                                                % 3 + 1)]]])
+                                 resolution=1.0, boxes=[[[0.0, 0.0], [1.0, top]]])
         time.sleep(self.prepare_time)      # a big map's preparation
         return Task(TaskKind.PREPARE, WorldState(self.version, world, WorldSource.MAP,
                                                  'map', ''))
