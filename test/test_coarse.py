@@ -180,8 +180,30 @@ def test_a_route_longer_than_the_blocks_shortest_gives_way_and_stays_a_candidate
         _take_shortest_route(g, route, stop)
     assert route.best_length == pytest.approx(shortest) and g.is_valid_path(route.best_path)
     assert route.best_path[0] == start and route.best_path[-1] == goal
-    assert len(route.routes) == 1 and route.routes[0][1] is long    # still in the corridor
+    assert len(route.routes) == 1 and route.routes[0][1] is long
+    # 1.21 x the A* route, past ROUTE_SLACK: a route of step 3 no longer (alternatives).
+    assert route.routes[0][0] > (1.0 + coarse.ROUTE_SLACK) * route.best_length
+    kept = coarse.alternatives(route.best_length, route.best_path, route.routes)
+    assert np.isin(route.best_path, kept).all() and not np.isin(long, kept).all()
     best = route.best_path
     with StopFlag() as stop:                        # already the shortest: nothing changes
         _take_shortest_route(g, route, stop)
     assert route.best_path is best and len(route.routes) == 1
+
+
+def test_a_colony_route_within_the_slack_of_the_blocks_shortest_stays_in_the_corridor():
+    """The colonies' route stays a candidate of the corridor within ROUTE_SLACK of A*'s."""
+    occ = np.zeros((12, 12), dtype=bool)
+    occ[3:9, 4:6] = True                           # a pillar between start and goal
+    g = GridGraph(World(occupied=occ, origin=np.zeros(2), upper=np.array([1.2, 1.2]),
+                        resolution=0.1))
+    start, goal = g.flat((6, 1)), g.flat((6, 10))
+    top = g.flat_indices(np.argwhere(np.indices(occ.shape)[0] <= 6))   # rows 0-6
+    other = astar(g, start, goal, inside=top)[0]   # round the pillar's far (top) end
+    route = SimpleNamespace(best_path=other, best_length=g.path_length(other), routes=[])
+    with StopFlag() as stop:
+        _take_shortest_route(g, route, stop)
+    assert len(route.routes) == 1 and route.routes[0][1] is other, 'not the longer way'
+    assert route.routes[0][0] <= (1.0 + coarse.ROUTE_SLACK) * route.best_length
+    kept = coarse.alternatives(route.best_length, route.best_path, route.routes)
+    assert np.isin(other, kept).all() and np.isin(route.best_path, kept).all()
