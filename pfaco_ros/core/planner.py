@@ -28,7 +28,7 @@ from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
 from .smoothing import GridTest, smooth_path_within
-from .stopping import past, remaining, StopFlag
+from .stopping import budget_left, deadline_in, past, remaining, StopFlag
 from .world import inflation_reach, World
 
 PLANNERS = ('astar', 'aco', 'pfaco')
@@ -162,7 +162,7 @@ class Planner:
         steps = 0
         settings = settings or Settings()
         budget = settings.time_budget if time_budget is None else float(time_budget)
-        deadline = t0 + budget if budget > 0 else None
+        deadline = deadline_in(budget, since=t0)
         handed = [np.inf]              # length [m] of the cell path handed over first
 
         def hand_first(nodes: np.ndarray) -> None:
@@ -273,7 +273,7 @@ class Planner:
         try:
             nodes = tube_shortest(self.graph, nodes, width=max(settings.refine_tube, reach + 1),
                                   cancel=cancel, stop=stop,
-                                  time_budget=0.0 if until is None else remaining(until))
+                                  time_budget=budget_left(until))
         except PlanningError:                  # cancelled or out of time
             return
         length = self.graph.path_length(nodes)
@@ -570,9 +570,11 @@ def _take_shortest_route(cg: GridGraph, route: Colony, stop: StopFlag) -> None:
     side of a pillar), and nothing after the coarse stage changes the way round: the
     A* on the blocks is the check of the route against another. If its route is
     shorter on the blocks it becomes ``route``'s best path, and the colonies' best
-    route joins ``route.routes``, so both stay in the corridor and the fine colony
-    still chooses between them (block lengths are approximate). Out of time or
-    cancelled: the colonies' route stays.
+    route joins ``route.routes``: it stays a candidate of the corridor, for the fine
+    colony to choose between them (block lengths are approximate), only while it is
+    within :data:`~pfaco_ros.core.coarse.ROUTE_SLACK` of the A* route's length
+    (:func:`~pfaco_ros.core.coarse.alternatives`); a longer one is left out. Out of
+    time or cancelled: the colonies' route stays.
     """
     try:
         path, length, _ = astar(cg, int(route.best_path[0]), int(route.best_path[-1]),
@@ -602,11 +604,11 @@ def _remaining(settings: Settings, since: float, **changes) -> Settings:
     """Return ``settings`` (with ``changes``) whose time budget is what is left since ``since``.
 
     A budget of 0 (no limit) stays 0; what is left is at least 1 ms, so a run that is
-    already late still stops at once instead of running without a limit.
+    already late still stops at once instead of running without a limit
+    (:func:`~pfaco_ros.core.stopping.budget_left`).
     """
-    if settings.time_budget > 0:
-        changes['time_budget'] = remaining(since + settings.time_budget)
-    return settings.replace(**changes) if changes else settings
+    changes['time_budget'] = budget_left(deadline_in(settings.time_budget, since=since))
+    return settings.replace(**changes)
 
 
 def _with_endpoints(centres: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:

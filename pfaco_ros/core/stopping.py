@@ -21,9 +21,14 @@ from .errors import PlanningTimeoutError
 MIN_BUDGET = 1e-3
 
 
-def deadline_in(budget: float) -> Optional[float]:
-    """Return the deadline (``time.perf_counter`` [s]) ``budget`` [s] from now; None for 0."""
-    return time.perf_counter() + budget if budget > 0 else None
+def deadline_in(budget: float, since: Optional[float] = None) -> Optional[float]:
+    """Return the deadline ``budget`` [s] after ``since``; None for a budget of 0 (none).
+
+    Times are ``time.perf_counter`` [s]; ``since`` defaults to now.
+    """
+    if budget <= 0:
+        return None
+    return (time.perf_counter() if since is None else since) + budget
 
 
 def budget_left(deadline: Optional[float]) -> float:
