@@ -303,3 +303,48 @@ def test_first_path_hook_runs_before_the_other_ants_walk(paper_city):
     plain = Colony(g, *ends, SMALL, seed=5)
     assert plain.iterate(np.zeros(1, dtype=np.uint8)) is not None
     assert 0 < hooked.ant_steps < plain.ant_steps / 2
+
+
+def _idle_runs(lengths):
+    """Per iteration, how many iterations in a row (so far) found no shorter best path."""
+    idle, out = 0, []
+    for k in range(len(lengths)):
+        better = k == 0 or lengths[k] < lengths[k - 1] - 1e-9
+        idle = 0 if better or not np.isfinite(lengths[k]) else idle + 1
+        out.append(idle)
+    return out
+
+
+@pytest.mark.parametrize('patience', [1, 3])
+def test_a_cold_run_stops_after_patience_iterations_without_a_shorter_path(paper_city,
+                                                                          patience):
+    """settings.patience ends a cold run at its first idle streak of that length."""
+    planner = Planner(paper_city)
+    many = SMALL.replace(iterations=60, patience=patience)
+    r = planner.plan(paper_city.start, paper_city.goal, settings=many, seed=3)
+    idle = _idle_runs([h.best_length for h in r.history])
+    assert len(r.history) < 60 and r.stopped_by is None
+    assert idle[-1] == patience and max(idle[:-1], default=0) < patience
+    full = planner.plan(paper_city.start, paper_city.goal, settings=many.replace(patience=0),
+                        seed=3)
+    assert len(full.history) == 60
+    # The same run up to the stop: the stop changes when it ends, nothing before.
+    assert [h.best_length for h in full.history[:len(r.history)]] == \
+        [h.best_length for h in r.history]
+
+
+def test_the_patience_stop_waits_for_the_first_path():
+    """Iterations without any arrival are not idle: the run goes on until a path exists."""
+    g, s, t = corridor()
+    c = Colony(g, s, t, SMALL.replace(iterations=20, patience=1), seed=0)
+    c.initial_limit = 1          # 1 step for a 4-step corridor, doubled after each miss
+    c.run()
+    lengths = [h.best_length for h in c.history]
+    misses = next(k for k, x in enumerate(lengths) if np.isfinite(x))
+    assert misses >= 2, 'the case must have iterations without a path before the first'
+    assert lengths[-1] == 4.0 and len(lengths) == misses + 2   # then one idle iteration
+
+
+def test_the_paper_presets_run_every_iteration():
+    assert all(PRESETS[name].patience == 0 for name in ('paper_pfaco', 'paper_aco', 'aco_goal'))
+    assert Settings().patience > 0

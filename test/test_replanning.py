@@ -213,8 +213,8 @@ def test_a_deferred_warm_start_is_built_once_and_stays_deferred_with_a_new_path(
 def test_a_warm_run_stops_after_warm_patience_iterations_without_a_shorter_path():
     """settings.warm_patience ends a warm-started run, never a cold one; 0 runs them all."""
     planner = Planner(_world())
-    many = SMALL.replace(iterations=40)
-    cold = planner.plan(START, GOAL, settings=many, seed=1)
+    many = SMALL.replace(iterations=40, patience=0)    # patience: the cold runs' own stop
+    cold = planner.plan(START, GOAL, settings=many.replace(warm_patience=1), seed=1)
     assert len(cold.history) == 40                     # a cold run: every iteration
     for patience in (1, 2, 4):
         warm = planner.plan(START, GOAL, settings=many.replace(warm_patience=patience),

@@ -485,7 +485,8 @@ class Colony:
         whose start can wait for a CPU on a busy machine, instead of one per run),
         replaces ``cancel`` and the budget. A warm-started run (:meth:`_start_warm`)
         also ends, completed, after ``settings.warm_patience`` iterations in a row
-        without a shorter best path. Returns 'cancel', 'timeout' or None (completed),
+        without a shorter best path, a cold one after ``settings.patience`` (counted from
+        its first path). Returns 'cancel', 'timeout' or None (completed),
         also kept as ``stopped_by``.
         """
         s = self.settings
@@ -493,7 +494,12 @@ class Colony:
         # A warm-started run begins near the best of its route (the repaired previous
         # path): once its pheromone stops finding shorter paths the rest of its
         # iterations are the replan's wait, not its quality (settings.warm_patience).
-        patience = s.warm_patience if self.warm_started else 0
+        # A cold run gets the same stop with a longer patience (settings.patience): its
+        # best path stops improving at iteration 2-10 on most maps, and the final tube
+        # refinement (refine_tube) takes the slack the later iterations would have.
+        # Idle iterations count only once there is a path: a run whose ants have not
+        # arrived yet is still searching, however long that takes.
+        patience = s.warm_patience if self.warm_started else s.patience
         idle = 0
         own = StopFlag(cancel, s.time_budget) if stop is None else nullcontext(stop)
         with own as stop:
@@ -502,7 +508,8 @@ class Colony:
                     break
                 before = self.best_length
                 stats = self.iterate(stop.flag, first)
-                idle = idle + 1 if self.best_length >= before - 1e-9 else 0
+                idle = (idle + 1 if np.isfinite(self.best_length)
+                        and self.best_length >= before - 1e-9 else 0)
                 if np.isfinite(self.best_length) and np.isnan(self.first_path_time):
                     self.first_path_time = time.perf_counter() - t0
                 if stats is None:

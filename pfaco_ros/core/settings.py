@@ -217,6 +217,11 @@ class Settings:
     warm_repair_margin: float = setting(1.0, 'Warm repair: how far the A* window (doubled on '
                                         'failure) and tube reach from the path', unit='m',
                                         low=0.0, high=MAX_DISTANCE)
+    # --- stagnation stop (not in the paper; docs/algorithm.md)
+    patience: int = setting(10, 'A cold run stops after this many iterations in a row '
+                            'without a shorter best path, once it has one (0: it runs all '
+                            'iterations; warm runs use warm_patience)', unit='iterations',
+                            low=0, high=MAX_ITERATIONS)
     warm_patience: int = setting(2, 'Warm start: a warm-started run stops after this many '
                                  'iterations in a row without a shorter best path (0: it '
                                  'runs all iterations)', unit='iterations', low=0,
@@ -266,18 +271,18 @@ DEFAULT = Settings()
 #: The paper's PFACO (section VII's values; the rest as documented), nothing added.
 PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False,
                        warm_repair=False, refine_tube=0, warm_patience=0,
-                       coarse_shortest_route=False)
+                       coarse_shortest_route=False, patience=0)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
 #: Its ants walk until they arrive, as in classic ACO (no step limit).
 PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
                      step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
                      warm_repair=False, refine_tube=0, warm_patience=0,
-                     coarse_shortest_route=False)
+                     coarse_shortest_route=False, patience=0)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
 ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
                     warm_repair=False, refine_tube=0, warm_patience=0,
-                    coarse_shortest_route=False)
+                    coarse_shortest_route=False, patience=0)
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
