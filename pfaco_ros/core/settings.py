@@ -218,7 +218,7 @@ class Settings:
                                         'failure) and tube reach from the path', unit='m',
                                         low=0.0, high=MAX_DISTANCE)
     # --- stagnation stop (not in the paper; docs/algorithm.md)
-    patience: int = setting(10, 'A cold run stops after this many iterations in a row '
+    patience: int = setting(20, 'A cold run stops after this many iterations in a row '
                             'without a shorter best path, once it has one (0: it runs all '
                             'iterations; warm runs use warm_patience)', unit='iterations',
                             low=0, high=MAX_ITERATIONS)
