@@ -316,8 +316,7 @@ def _idle_runs(lengths):
 
 
 @pytest.mark.parametrize('patience', [1, 3])
-def test_a_cold_run_stops_after_patience_iterations_without_a_shorter_path(paper_city,
-                                                                          patience):
+def test_a_cold_run_stops_after_patience_idle_iterations(paper_city, patience):
     """settings.patience ends a cold run at its first idle streak of that length."""
     planner = Planner(paper_city)
     many = SMALL.replace(iterations=60, patience=patience)
