@@ -73,7 +73,7 @@ from test_node_process import wait_for_python  # noqa: E402  (test/, one rule fo
 KINDS = ('SIGINT python', 'SIGTERM python', 'SIGINT bash &', 'SIGTERM bash &')
 PHASES = ('start-up', 'idle', 'mid-plan', 'after reply')
 NODE_ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
-             '-p', 'max_planning_time:=0.5', '-p', 'smooth:=false']
+             '-p', 'colony.patience:=0', '-p', 'max_planning_time:=0.5', '-p', 'smooth:=false']
 #: bash starts the node as a background job and reports its pid and exit code.
 BASH = '"$@" >"$PFACO_LOG" 2>&1 & echo "pid $!"; wait "$!"; echo "rc $?"'
 #: How node_process prints the steps of a stop (PFACO_STOP_TRACE=1).

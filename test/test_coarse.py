@@ -66,7 +66,7 @@ def test_a_corridor_that_misses_the_ends_falls_back_to_the_full_colony():
     w = _world(raw)
     p = Planner(w)
     # No route at all: the start and goal share a block, so the full colony runs.
-    r = p.plan((0.51, 0.51), (0.59, 0.59), seed=0)
+    r = p.plan((0.51, 0.51), (0.59, 0.59), settings=Settings(patience=0), seed=0)
     assert r.iterations == Settings().iterations and np.allclose(r.path[-1], (0.59, 0.59))
 
 

@@ -164,7 +164,7 @@ def test_cancel_and_time_budget(paper_city):
         p.plan(paper_city.start, paper_city.goal, settings=SMALL, seed=0,
                cancel=lambda: True)
     r = p.plan(paper_city.start, paper_city.goal, seed=0, time_budget=0.3,
-               settings=Settings(iterations=100_000))
+               settings=Settings(iterations=100_000, patience=0))
     assert r.stopped_by == 'timeout' and r.iterations < 100_000
     assert r.planning_time < 5.0 and p.checker.path_free(r.path)
 

@@ -128,7 +128,8 @@ def test_planner_threads_default_to_the_usable_cores(harness):
 
 def test_two_calls_are_planned_at_the_same_time_with_two_threads(harness, paper_city):
     # Each plan runs its whole 1.5 s budget (the colony never completes its iterations).
-    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 1.5,
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+                 'max_planning_time': 1.5,
                  'smooth': False, 'planner_threads': 2})
     h.peer.call(paper_city.start, paper_city.goal)       # warm: kernels, pools
     futures = [h.peer.call_async(paper_city.start, paper_city.goal) for _ in range(2)]

@@ -78,7 +78,8 @@ def _boom_type_error(*args, **kwargs):
 
 
 def test_a_client_that_vanishes_before_its_answer_does_not_hurt(harness):
-    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 1.0,
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+                 'max_planning_time': 1.0,
                  'smooth': False})
     t = Session(h)
     gone = rclpy.create_node('vanishing_client', context=h.context)
@@ -111,7 +112,8 @@ def _gap_grid(gap_left: bool, width: int):
 
 def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
     # Runs end by their 2 s budget, so a run that is not cancelled answers by itself.
-    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 2.0,
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+                 'max_planning_time': 2.0,
                  'smooth': False})
     base = load_world_file(h.node.config.world_file)
     radius = h.node.config.robot_radius
@@ -176,6 +178,7 @@ def test_maps_replaced_during_a_plan_never_mix_in_the_answer(harness):
     check(conv.path_to_points(path_msg), s, 24)
     # A topic goal: rerun once on a new map; the plan published is free in that map.
     h.node.set_parameters([Parameter('colony.iterations', value=1_000_000),
+                           Parameter('colony.patience', value=0),
                            Parameter('max_planning_time', value=2.0)])
     goal = [8.0, 18.0, 0.0]
     h.peer.start_pub.publish(pose(base.start))

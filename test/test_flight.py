@@ -154,7 +154,8 @@ def test_periodic_replans_switch_only_to_a_shorter_plan(harness):
 
 
 def test_anytime_publishes_the_first_path_before_the_final_plan(harness):
-    h = harness({'colony.ants': 10, 'colony.iterations': 200, 'smooth': False,
+    h = harness({'colony.ants': 10, 'colony.iterations': 200, 'colony.patience': 0,
+                 'smooth': False,
                  'anytime': True, 'anytime_period': 0.0})
     _fly(h)
     final = h.peer.wait_for(lambda: h.peer.status(': plan', source='topic'), 60, 'the plan')
@@ -184,7 +185,8 @@ def test_tracked_service_goals_become_active(harness):
 
 def test_a_plan_still_running_is_checked_against_a_new_world_at_once(harness):
     # The goal's plan never ends by itself (no budget); its first path is flown.
-    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0,
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+                 'max_planning_time': 0.0,
                  'smooth': False, 'anytime': True, 'anytime_period': 0.0})
     world = _world(h)
     _, pts = _fly(h)

@@ -16,7 +16,8 @@ from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
 import pytest
 from visualization_msgs.msg import MarkerArray
 
-LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
+LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+        'max_planning_time': 0.0}
 MANUAL = {'lifecycle': True, 'autostart': False}
 #: Start and goal on both sides of wall_grid()'s wall (2D, in the default world's bounds).
 MAP_START, MAP_GOAL = (1.0, -4.0), (1.0, 10.0)

@@ -31,6 +31,7 @@ START, GOAL = (10.0, 3.0), (10.0, 17.0)
 #: A colony that never completes: each plan runs until its time budget and returns its
 #: best path, so the two plans overlap in time.
 ARGS = ['-p', "world_file:=''", '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
+        '-p', 'colony.patience:=0',
         '-p', 'max_planning_time:=3.0']
 
 

@@ -20,7 +20,8 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
-LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
+LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+        'max_planning_time': 0.0}
 
 
 def _world(h):

@@ -37,6 +37,7 @@ from test_lifecycle import Lifecycle
 
 ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=10']
 LONG = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
+        '-p', 'colony.patience:=0',
         '-p', 'max_planning_time:=0.0']
 
 
@@ -161,7 +162,8 @@ def test_signal_during_a_plan_exits_promptly_with_0(dds, sig):
 def test_a_plan_cut_short_by_its_time_budget_logs_warn(dds):
     peer, env, start = dds
     node = start([executable('planner_node'), '--ros-args', '-p', 'colony.ants:=10',
-                  '-p', 'colony.iterations:=1000000', '-p', 'max_planning_time:=0.3'])
+                  '-p', 'colony.iterations:=1000000', '-p', 'colony.patience:=0',
+                  '-p', 'max_planning_time:=0.3'])
     world = load_world_file(default_world_path())
     assert peer.client.wait_for_service(timeout_sec=30.0), 'plan_path did not appear'
     path_msg, _ = peer.call(world.start, world.goal, timeout=FIRST_PLAN_TIMEOUT)

@@ -163,7 +163,8 @@ def test_a_goal_is_planned_while_a_world_message_is_still_converted(harness, mon
 
 
 def test_a_call_waiting_for_its_plan_holds_no_executor_thread(harness):
-    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 3.0,
+    h = harness({'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+                 'max_planning_time': 3.0,
                  'smooth': False, 'planner_threads': 1})
     t = Session(h)
     assert h.peer.client.wait_for_service(timeout_sec=10.0)

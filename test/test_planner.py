@@ -204,7 +204,7 @@ def test_smoothed_paths_stay_free_where_they_graze_corners(city, paper_city):
 def test_values_at_the_ends_of_their_ranges_keep_the_colony_finite_and_stoppable(
         city, paper_city, extreme):
     """colony.tau_max = 1e308 stalled the ants for good; the ranges now keep them going."""
-    settings = Settings(ants=10, iterations=MAX_ITERATIONS).replace(**extreme)
+    settings = Settings(ants=10, iterations=MAX_ITERATIONS, patience=0).replace(**extreme)
     result = city.plan(paper_city.start, paper_city.goal, settings=settings, seed=0,
                        time_budget=0.3, smooth=False)
     assert result.stopped_by == 'timeout' and np.isfinite(result.length)
@@ -215,7 +215,7 @@ def test_time_budget_covers_smoothing(paper_city, monkeypatch):
     """max_planning_time is a wall limit of the whole plan: smoothing is cut short too."""
     p = Planner(paper_city)
     warm_up()                                     # no kernel loading inside the budget
-    endless = Settings(iterations=1_000_000)
+    endless = Settings(iterations=1_000_000, patience=0)
     r = p.plan(paper_city.start, paper_city.goal, seed=0, smooth=True, time_budget=0.3,
                settings=endless)
     assert r.stopped_by == 'timeout' and p.checker.path_free(r.path)

@@ -28,7 +28,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 NAN, INF = math.nan, math.inf
 ANSWER = 60.0   # generous: a fresh process may compile numba kernels
-LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'max_planning_time': 0.0}
+LONG = {'colony.ants': 10, 'colony.iterations': 1_000_000, 'colony.patience': 0,
+        'max_planning_time': 0.0}
 
 WALLS = [cube('walls', 0, (2.5, 5.5, 3.0), (9.0, 1.0, 6.0)),
          cube('walls', 1, (5.0, 12.0, 3.0), (4.0, 1.0, 6.0))]

@@ -225,7 +225,7 @@ def test_a_check_past_its_deadline_stops_undecided():
 def test_a_call_keeps_its_budget_whatever_the_world_stream_does(paper_city):
     """max_planning_time bounds the call: runs, smoothing, checks and reruns (issue 12)."""
     warm_up()                                     # no kernel loading inside the budget
-    endless = Settings(iterations=1_000_000)
+    endless = Settings(iterations=1_000_000, patience=0)
     planner = Planner(paper_city)
     first = planner.plan(paper_city.start, paper_city.goal, planner='astar').path
     # A small box on that path's middle waypoint blocks it; the goal stays reachable.
