@@ -250,7 +250,7 @@ def test_the_smoothers_grid_test_accepts_only_what_fcl_accepts(ndim):
     """The grid test (used instead of fcl) accepts no colliding segment, refuses few free."""
     world = _posts_and_wall(ndim)
     p = Planner(world)
-    grid = smoothing.GridTest(world)
+    grid = smoothing.SegmentTest(world)
     rng = np.random.default_rng(ndim)
     counts = {(True, True): 0, (False, True): 0, (False, False): 0}
     for _ in range(3000):

@@ -47,12 +47,12 @@ def test_compiled_shortcuts_equal_the_python_loop(ndim):
     for seed in range(6):
         world = _posts(ndim, seed)
         p = Planner(world)
-        grid = smoothing.GridTest(world)
+        grid = smoothing.SegmentTest(world)
         rng = np.random.default_rng(seed)
         for path in _astar_paths(p, rng, 4):
             draws = rng.random((300, 4))
             ref = smoothing._python_shortcuts(path, p.checker, grid, draws, _never())
-            out = smoothing._compiled_shortcuts(path, grid, draws, _never())
+            out = smoothing._compiled_shortcuts(path, p.checker, grid, draws, _never())
             assert np.array_equal(out, ref), seed
             taken += len(ref) != len(path) or not np.array_equal(ref, path)
     assert taken >= 10
@@ -62,7 +62,7 @@ def test_a_try_too_close_to_call_is_decided_as_the_python_loop_does(monkeypatch)
     """Every length test handed back (margin huge): the path is still the Python one."""
     world = _posts(2, 0)
     p = Planner(world)
-    grid = smoothing.GridTest(world)
+    grid = smoothing.SegmentTest(world)
     path = max(_astar_paths(p, np.random.default_rng(0), 4), key=len)
     draws = np.random.default_rng(1).random((200, 4))
     ref = smoothing._python_shortcuts(path, p.checker, grid, draws, _never())
@@ -74,7 +74,7 @@ def test_a_try_too_close_to_call_is_decided_as_the_python_loop_does(monkeypatch)
         return real(*args)
     monkeypatch.setattr(smoothing, '_try_shortcut', spy)
     monkeypatch.setattr(smoothing, 'random_shortcuts', _asking(smoothing.random_shortcuts))
-    out = smoothing._compiled_shortcuts(path, grid, draws, _never())
+    out = smoothing._compiled_shortcuts(path, p.checker, grid, draws, _never())
     assert np.array_equal(out, ref) and len(asked) > 10
 
 

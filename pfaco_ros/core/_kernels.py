@@ -9,7 +9,8 @@ cannot pass silently:
 * :class:`GraphArrays`: the move graph (masks, offsets, costs, directions);
 * :class:`AntParams`: one iteration's walk parameters (mode, α, β, q0, ...);
 * :class:`Pheromone`: the stored pheromone and its lazy evaporation factor;
-* :class:`Work`: per-cell scratch arrays, the random state and the stop flag.
+* :class:`Work`: per-cell scratch arrays, the random state and the stop flag;
+* :class:`SegmentArrays`: the smoother's segment test (obstacle voxels or boxes).
 
 Every kernel is compiled with ``cache=True``: ``make build`` fills the cache
 of the installed package (see ``pfaco_ros.core.warmup``).
@@ -123,6 +124,52 @@ class Work(NamedTuple):
     visited: np.ndarray
     rng: np.ndarray
     stop: np.ndarray
+
+
+#: Kinds of :class:`SegmentArrays`: the obstacle voxels (:func:`clear_segment`), or boxes
+#: (:func:`boxes_verdict`).
+TEST_VOXELS = 0
+TEST_BOXES = 1
+#: Verdicts of :func:`segment_verdict`: the segment touches an obstacle (or leaves the
+#: grid), it is free, or it is too close to call (the caller asks fcl).
+SEGMENT_HITS = 0
+SEGMENT_FREE = 1
+SEGMENT_UNSURE = 2
+
+
+class SegmentArrays(NamedTuple):
+    """The smoother's compiled segment test (``smoothing.SegmentTest`` builds it).
+
+    One bundle for both kinds of world, so that one shortcut kernel serves both: the
+    arrays of the other kind are empty.
+    """
+
+    kind: int
+    """TEST_VOXELS or TEST_BOXES."""
+    radius: float
+    """Clearance a segment must keep [m]: the robot's radius plus the smoother's margin."""
+    tol: float
+    """Voxels: refuse below ``radius`` + this; boxes: unsure within this of ``radius`` [m]."""
+    raw: np.ndarray
+    """Voxels: the obstacle voxels, C-ordered flat, bool."""
+    rows: np.ndarray
+    """Voxels: obstacle voxels counted along the last axis (prefix sums), int32."""
+    near: np.ndarray
+    """Voxels: lower bound of each cell centre's clearance [m], float64 flat."""
+    shape: np.ndarray
+    """Voxels: cells per axis, int64 (ndim,)."""
+    origin: np.ndarray
+    """Voxels: the grid's lower corner [m], float64 (ndim,)."""
+    res: float
+    """Voxels: cell size [m]."""
+    lower: np.ndarray
+    """Boxes: lowest allowed coordinate of an endpoint [m], float64 (ndim,)."""
+    upper: np.ndarray
+    """Boxes: highest allowed coordinate of an endpoint [m], float64 (ndim,)."""
+    box_lo: np.ndarray
+    """Boxes: lower corners of the obstacle boxes before inflation [m], float64 (B, ndim)."""
+    box_hi: np.ndarray
+    """Boxes: upper corners [m], float64 (B, ndim)."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -824,23 +871,25 @@ SHORTCUTS_DONE = 0
 #: :func:`random_shortcuts` stopped because the path has fewer than 3 points.
 SHORTCUTS_FEW = 1
 #: :func:`random_shortcuts` stopped at a try whose length test is within rounding of its
-#: limit: the caller decides that try with ``math.dist``, as the Python pass does.
+#: limit, or whose segment test is unsure: the caller decides that try (with
+#: ``math.dist`` and fcl), as the Python pass does.
 SHORTCUTS_ASK = 2
 #: Relative margin of a length test left to the caller (naive sqrt vs ``math.dist``) [-].
 ASK_MARGIN = 1e-12
 
 
 @numba.njit(cache=True, nogil=True)
-def random_shortcuts(pts, draws, start, stop, raw, rows, near, shape, origin, res, radius,
-                     tol):
+def random_shortcuts(pts, draws, start, stop, test):
     """Run the smoother's random shortcut tries ``draws[start:stop]`` on ``pts`` [m].
 
     The same steps as ``smoothing._try_shortcut`` (two segments and a point on each
     from a row ``(u, v, ti, tj)`` of ``draws``; the joining segment replaces what lies
-    between when it is shorter and :func:`clear_segment` finds it free), compiled.
-    Returns ``(pts, k, why)``: the path after the tries before ``k`` and why it stopped
-    (:data:`SHORTCUTS_DONE`, :data:`SHORTCUTS_FEW`, or :data:`SHORTCUTS_ASK`: try ``k``'s
-    length test is too close to call here, within :data:`ASK_MARGIN`).
+    between when it is shorter and :func:`segment_verdict` on ``test`` (a
+    :class:`SegmentArrays`) finds it free), compiled. Returns ``(pts, k, why)``: the path
+    after the tries before ``k`` and why it stopped (:data:`SHORTCUTS_DONE`,
+    :data:`SHORTCUTS_FEW`, or :data:`SHORTCUTS_ASK`: try ``k``'s length test is too close
+    to call here, within :data:`ASK_MARGIN`, or its segment test is unsure: the caller
+    decides that try).
     """
     ndim = pts.shape[1]
     n = pts.shape[0]
@@ -871,7 +920,10 @@ def random_shortcuts(pts, draws, start, stop, raw, rows, near, shape, origin, re
             return pts, k, SHORTCUTS_ASK
         if d >= limit:
             continue
-        if clear_segment(raw, rows, near, shape, origin, res, radius, tol, a, b):
+        verdict = segment_verdict(test, a, b)
+        if verdict == SEGMENT_UNSURE:
+            return pts, k, SHORTCUTS_ASK
+        if verdict == SEGMENT_FREE:
             out = np.empty((i + 3 + n - j - 1, ndim))
             out[:i + 1] = pts[:i + 1]
             out[i + 1] = a
@@ -894,3 +946,125 @@ def _arc(pts, seg, cum):
             s += (pts[i + 1, m] - pts[i, m]) ** 2
         seg[i] = np.sqrt(s)
         cum[i + 1] = cum[i] + seg[i]
+
+
+# ------------------------------------------------------------ smoothing's box test
+@numba.njit(cache=True, nogil=True)
+def _box_gap2(a, d, t, lo, hi):
+    """Squared distance [m²] from the point ``a + t d`` to the box ``lo``-``hi``."""
+    s = 0.0
+    for k in range(a.size):
+        x = a[k] + t * d[k]
+        g = max(lo[k] - x, x - hi[k], 0.0)
+        s += g * g
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_box_distance2(a, b, lo, hi, ts):
+    """Squared distance [m²] from segment ``a``-``b`` to the axis-aligned box ``lo``-``hi``.
+
+    Exact: with p(t) = a + t (b - a), f(t)² = Σ_k gap_k(p_k(t))² is convex and
+    quadratic between the breakpoints where p(t) crosses a face plane; each piece's
+    minimiser is found in closed form (clamped to the piece) and f² evaluated there.
+    ``ts`` is float64 scratch of at least 2·ndim + 2 entries.
+    """
+    ndim = a.size
+    n = 1
+    ts[0] = 0.0
+    for k in range(ndim):
+        d = b[k] - a[k]
+        if d != 0.0:
+            for face in (lo[k], hi[k]):
+                t = (face - a[k]) / d
+                if 0.0 < t < 1.0:
+                    ts[n] = t
+                    n += 1
+    ts[n] = 1.0
+    n += 1
+    for i in range(1, n):                       # insertion sort: a handful of values
+        x = ts[i]
+        j = i - 1
+        while j >= 0 and ts[j] > x:
+            ts[j + 1] = ts[j]
+            j -= 1
+        ts[j + 1] = x
+    dv = np.empty(ndim)
+    for k in range(ndim):
+        dv[k] = b[k] - a[k]
+    best = np.inf
+    for i in range(n - 1):
+        t0, t1 = ts[i], ts[i + 1]
+        tm = 0.5 * (t0 + t1)
+        num = 0.0
+        den = 0.0
+        for k in range(ndim):
+            # The axes on which the piece lies outside the slab, and which face is nearer.
+            x = a[k] + tm * dv[k]
+            if x < lo[k]:
+                c = a[k] - lo[k]
+            elif x > hi[k]:
+                c = a[k] - hi[k]
+            else:
+                continue
+            num += c * dv[k]
+            den += dv[k] * dv[k]
+        t = t0
+        if den > 0.0:
+            t = min(max(-num / den, t0), t1)
+        best = min(best, _box_gap2(a, dv, t, lo, hi))
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def boxes_verdict(test, a, b):
+    """Segment ``a``-``b`` [m] against the boxes of ``test`` (:class:`SegmentArrays`).
+
+    :data:`SEGMENT_HITS` if an endpoint is outside ``lower``-``upper`` (as fcl's
+    checker's bounds) or the segment comes closer than ``radius - tol`` to a box;
+    :data:`SEGMENT_UNSURE` if its distance to a box is within ``tol`` of ``radius``
+    (fcl decides); else :data:`SEGMENT_FREE`.
+    """
+    ndim = a.size
+    for k in range(ndim):
+        lo, hi = test.lower[k], test.upper[k]
+        if not (lo <= a[k] <= hi and lo <= b[k] <= hi):   # NaN is outside too
+            return SEGMENT_HITS
+    reach = test.radius + test.tol
+    far2 = reach * reach
+    near = max(test.radius - test.tol, 0.0)
+    near2 = near * near
+    ts = np.empty(2 * ndim + 2)
+    unsure = False
+    box_lo, box_hi = test.box_lo, test.box_hi
+    for j in range(box_lo.shape[0]):
+        apart = False
+        for k in range(ndim):
+            # A gap wider than the reach on one axis: farther than the reach.
+            if (min(a[k], b[k]) > box_hi[j, k] + reach
+                    or max(a[k], b[k]) < box_lo[j, k] - reach):
+                apart = True
+                break
+        if apart:
+            continue
+        d2 = segment_box_distance2(a, b, box_lo[j], box_hi[j], ts)
+        if d2 < near2:
+            return SEGMENT_HITS
+        if d2 <= far2:
+            unsure = True
+    return SEGMENT_UNSURE if unsure else SEGMENT_FREE
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_verdict(test, a, b):
+    """Segment ``a``-``b`` [m] under ``test`` (:class:`SegmentArrays`): a SEGMENT_* verdict.
+
+    Voxel tests decide every segment (:func:`clear_segment`, conservative); box tests
+    leave the segments within ``tol`` of touching to fcl (:func:`boxes_verdict`).
+    """
+    if test.kind == TEST_BOXES:
+        return boxes_verdict(test, a, b)
+    if clear_segment(test.raw, test.rows, test.near, test.shape, test.origin, test.res,
+                     test.radius, test.tol, a, b):
+        return SEGMENT_FREE
+    return SEGMENT_HITS

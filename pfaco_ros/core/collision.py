@@ -122,12 +122,12 @@ class CollisionChecker:
 
     def __init__(self, world: World):
         self.world = world
-        self.radius = max(world.robot_radius, _MIN_RADIUS)
+        self.radius = checked_radius(world)
         self.lower = world.origin
         self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
         # The same bounds as Python floats: _inside runs twice per segment query and
         # holds the interpreter (numpy's comparisons took 5.6 us a point, these 1 us).
-        self._box = tuple(zip((self.lower - 1e-9).tolist(), (self.upper + 1e-9).tolist()))
+        self._box = tuple(zip(*(side.tolist() for side in checked_bounds(world))))
         boxes = world.obstacle_boxes()                       # (B, 2, ndim)
         self.box_count = len(boxes)
         lo, hi = boxes[:, 0], boxes[:, 1]
@@ -198,7 +198,7 @@ class CollisionChecker:
         """Index of the first colliding segment of ``path`` (N, ndim), or None.
 
         ``sure_free(a, b)``, optional, is a stricter test than fcl's (True only for
-        segments fcl finds free, as ``smoothing.GridTest.settle``): fcl checks only
+        segments fcl finds free, as ``smoothing.SegmentTest.settle``): fcl checks only
         the segments it does not pass. ``deadline`` (``time.perf_counter`` [s]),
         optional, bounds the check: past it, before the last segment is checked,
         :class:`~pfaco_ros.core.errors.PlanningTimeoutError` is raised (one segment's
@@ -217,12 +217,14 @@ class CollisionChecker:
                 return i
         return None
 
-    def path_free(self, path: np.ndarray, deadline: Optional[float] = None) -> bool:
+    def path_free(self, path: np.ndarray, deadline: Optional[float] = None,
+                  sure_free=None) -> bool:
         """Return True if every segment of ``path`` (N, ndim) [m] is collision-free.
 
-        ``deadline`` as in :meth:`first_collision` (past it: ``PlanningTimeoutError``).
+        ``deadline`` and ``sure_free`` as in :meth:`first_collision` (past the deadline:
+        ``PlanningTimeoutError``).
         """
-        return len(path) > 0 and self.first_collision(path, deadline=deadline) is None
+        return len(path) > 0 and self.first_collision(path, sure_free, deadline) is None
 
     def _inside(self, p) -> bool:
         q = p.tolist() if isinstance(p, np.ndarray) else list(p)
@@ -263,6 +265,21 @@ class CollisionChecker:
         data = fcl.CollisionData(request=self._request)
         self._manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
+
+
+def checked_radius(world: World) -> float:
+    """Return the radius [m] of the robot's sphere as the checker collides it."""
+    return max(world.robot_radius, _MIN_RADIUS)
+
+
+def checked_bounds(world: World) -> tuple:
+    """Return (lowest, highest) coordinates [m], (ndim,) each, of a point inside the grid.
+
+    The grid's corners with 1 nm of slack (a path's ends sit on ``bounds.max``); a
+    segment whose endpoints are outside collides (:meth:`CollisionChecker.segment_free`).
+    """
+    upper = world.origin + np.asarray(world.shape, float) * world.resolution
+    return world.origin - 1e-9, upper + 1e-9
 
 
 def capsule_rotation(ux: float, uy: float, uz: float) -> np.ndarray:

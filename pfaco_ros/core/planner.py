@@ -27,7 +27,7 @@ from .polyline import drop_collinear, drop_zero_segments, path_length
 from .repair import repaired_warm
 from .result import IterationStats, PlanResult
 from .settings import Settings
-from .smoothing import GridTest, smooth_path_within
+from .smoothing import SegmentTest, smooth_path_within
 from .stopping import past, remaining, StopFlag
 from .world import inflation_reach, World
 
@@ -63,7 +63,7 @@ class Planner:
         self._repulsion_lock = threading.Lock()
         self._scratch = Scratch(self.graph.mask.size)
         self._coarse = {}
-        self._grid_test: Optional[GridTest] = None
+        self._grid_test: Optional[SegmentTest] = None
         self.setup_time = time.perf_counter() - t0
 
     def repulsion(self, settings: Settings) -> np.ndarray:
@@ -177,7 +177,7 @@ class Planner:
         if smooth:
             with self._repulsion_lock:            # once per world, before the search's share
                 if self._grid_test is None:
-                    self._grid_test = GridTest(self.world)
+                    self._grid_test = SegmentTest(self.world)
         if deadline is not None:
             # What is left of the budget for the search (0 would mean no limit).
             share = 1.0 - SMOOTHING_SHARE if smooth else 1.0
@@ -242,7 +242,9 @@ class Planner:
                 deadline=None if deadline is None else deadline - t_join, cancel=cancel)
             if not complete and stopped is None:
                 stopped = 'cancel' if cancel is not None and cancel() else 'timeout'
-            if not self.checker.path_free(path):      # never return an unchecked path
+            # Never return an unchecked path; fcl checks what the smoother's test (stricter
+            # than fcl) does not pass.
+            if not self.checker.path_free(path, sure_free=self._grid_test.settle):
                 path = grid
         return PlanResult(planner=planner, path=path, length=path_length(path), grid_path=grid,
                           grid_length=path_length(grid), cell_length=path_length(centres),
