@@ -1,9 +1,11 @@
-"""The smoother's compiled random-shortcut pass against its Python loop."""
+"""The smoother's compiled segment tests and random-shortcut pass against fcl and Python."""
 
 import numpy as np
 from pfaco_ros.core import smoothing
 from pfaco_ros.core.errors import PlanningError
+from pfaco_ros.core.collision import CollisionChecker
 from pfaco_ros.core.planner import Planner
+from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
 import pytest
 
@@ -85,3 +87,119 @@ def _asking(kernel):
             return kernel(pts, draws, start, stop, *args)
         return pts, start, smoothing.SHORTCUTS_ASK
     return wrapped
+
+
+def _box_world(ndim: int, seed: int) -> World:
+    """Return a box world of 12 random boxes (2D: 20 x 20 m, 3D: 20 x 20 x 8 m), r = 0.3 m."""
+    rng = np.random.default_rng(seed)
+    upper = np.array([20.0, 20.0, 8.0][:ndim])
+    boxes = []
+    for _ in range(12):
+        lo = rng.uniform(0.0, upper - 1.0)
+        boxes.append([lo.tolist(), np.minimum(lo + rng.uniform(0.2, 3.0, ndim), upper).tolist()])
+    return World.from_boxes(bounds_min=[0.0] * ndim, bounds_max=upper.tolist(),
+                            resolution=0.5, boxes=boxes, robot_radius=0.3)
+
+
+def _grazing(world: World, rng, gap: float):
+    """Return a segment passing ``gap`` [m] beyond the smoother's reach of a box's corner,
+    edge or face: from a point that far out along the outward normal there, across it.
+    """
+    ndim = world.ndim
+    lo, hi = world.boxes[rng.integers(len(world.boxes))]
+    side = rng.integers(0, 3, ndim)                  # per axis: below, within, above
+    if not side.any() or (side == 1).all():
+        side[rng.integers(ndim)] = 2
+    point = np.where(side == 0, lo, np.where(side == 2, hi, rng.uniform(lo, hi)))
+    normal = np.where(side == 0, -1.0, np.where(side == 2, 1.0, 0.0))
+    normal /= np.linalg.norm(normal)
+    reach = world.robot_radius + smoothing.MARGIN + gap
+    across = rng.normal(size=ndim)
+    across -= across.dot(normal) * normal            # along the tangent plane there
+    across *= rng.uniform(0.0, 2.0) / max(np.linalg.norm(across), 1e-12)
+    centre = point + reach * normal
+    return centre - across * rng.uniform(0.0, 1.0), centre + across
+
+
+def _segments(world: World, rng, count: int) -> list:
+    """Return random segments of ``world`` of every kind the smoother meets, and some not.
+
+    Each as (a, b, whether it is built to pass within the box test's unsure band).
+    """
+    lower, upper = world.origin, world.origin + np.asarray(world.shape) * world.resolution
+    out = []
+    for k in range(count):
+        kind = k % 5
+        if kind == 0:                                # anywhere, any length
+            a = rng.uniform(lower, upper)
+            b = np.clip(a + rng.normal(0.0, 3.0, world.ndim), lower, upper)
+        elif kind == 1:                              # zero length
+            a = rng.uniform(lower, upper)
+            b = a.copy()
+        elif kind == 2:                              # an end outside, or on, the bounds
+            a = rng.uniform(lower, upper)
+            b = a.copy()
+            axis = rng.integers(world.ndim)
+            b[axis] = rng.choice([lower[axis], upper[axis]]) + rng.choice([-1e-3, -1e-10,
+                                                                         1e-10, 1e-3])
+        else:                                        # grazing a corner, an edge or a face
+            gap = rng.choice([-1e-3, -1e-4, -2e-6, 2e-6, 1e-4, 1e-3])
+            a, b = _grazing(world, rng, gap)
+            out.append((a, b, abs(gap) < smoothing.SegmentTest.BOX_TOLERANCE))
+            continue
+        out.append((a, b, False))
+    return out
+
+
+@pytest.mark.parametrize('ndim', [2, 3])
+def test_the_box_test_agrees_with_fcl_where_it_decides_and_decides_nearly_all(ndim):
+    """Random, zero-length, out-of-bounds and grazing segments in random box worlds."""
+    counts = {(band, known): 0 for band in (False, True) for known in (True, False, None)}
+    for seed in range(4):
+        world = _box_world(ndim, seed)
+        test = smoothing.SegmentTest(world)
+        checker = CollisionChecker(world)
+        for a, b, band in _segments(world, np.random.default_rng(seed), 1500):
+            known, exact = test.settle(a, b), checker.segment_free(a, b, smoothing.MARGIN)
+            # Never free where fcl collides; and where it decides, fcl's answer: the
+            # smoother takes the same shortcuts as with fcl alone.
+            assert known is None or known == exact, (seed, a.tolist(), b.tolist(), exact)
+            counts[band, known] += 1
+    # Undecided: the segments within 10 um of touching (those built 2 um from it), and
+    # almost no other.
+    assert counts[False, None] <= 2 and counts[True, None] > 100, counts
+    assert counts[False, True] > 1500 and counts[False, False] > 1500, counts
+
+
+def _box_pair(p: Planner, seed: int):
+    """Return a (start, goal) pair [m] of random free cells of ``p``'s world in one region."""
+    world = p.world
+    free = np.argwhere(~world.occupied)
+    rng = np.random.default_rng(seed)
+    while True:
+        a, b = (world.point_of(free[k]) for k in rng.integers(len(free), size=2))
+        if p.connected(p.snap(a, is_goal=False), p.snap(b, is_goal=True)):
+            return a, b
+
+
+@pytest.mark.parametrize('preset', ['default', 'paper_pfaco'])
+def test_box_worlds_smooth_to_the_same_path_as_with_fcl_alone(paper_city, preset):
+    """paper_city and a 2D box world: the compiled test gives fcl's path, seed for seed."""
+    settings = Settings(ants=20, iterations=20) if preset == 'default' else PAPER_PFACO.replace(
+        ants=20, iterations=20)
+    city, flat = Planner(paper_city), Planner(_box_world(2, 7))
+    cases = [(city, paper_city.start, paper_city.goal, seed) for seed in range(3)]
+    cases += [(flat, *_box_pair(flat, seed), seed) for seed in range(3)]
+    for p, start, goal, seed in cases:
+        grid = p.plan(start, goal, settings=settings, seed=seed).grid_path
+        test = smoothing.SegmentTest(p.world)
+        fast, done = _smooth(grid, p.checker, seed, test)
+        slow, _ = _smooth(grid, p.checker, seed, None)
+        assert done and np.array_equal(fast, slow), (p.world.ndim, seed)
+        assert p.checker.path_free(fast, sure_free=test.settle)
+
+
+def _smooth(grid: np.ndarray, checker, seed: int, test):
+    """Smooth ``grid`` with seed ``seed``: with the compiled ``test``, or fcl alone (None)."""
+    return smoothing.smooth_path_within(grid, checker, rng=np.random.default_rng(seed),
+                                        grid=test)
