@@ -18,6 +18,10 @@ Sections (``--sections``, default all):
   and iterations on paper_city. Prints the fitted log-log exponents.
 * ``complex``: Moving AI 3D ``Complex`` (7.7 M free voxels): preparation time, peak memory
   and colony time for ``--complex-scenarios`` scenarios (spread over the buckets).
+* ``threads``: PFACO at the paper budget with smoothing on paper_city (seed ``--seed0``),
+  ``--thread-plans`` plans shared by 1, 2, ... (``--threads``) Python threads on one
+  ``Planner``, as the node's planner threads share one: plans per second, wall per plan,
+  CPU per plan (what a second thread adds shows how much of a plan holds the GIL).
 * ``node``: message conversions of the ROS layer (``pfaco_ros.conversions``, imported
   lazily): a 1000 x 1000 OccupancyGrid and a 10^6-point PointCloud2 into a World, a
   1000-pose nav_msgs/Path built and published.
@@ -28,6 +32,7 @@ Usage (from the repository root)::
     python3 bench/perf.py --quick                           # smoke run of every section
     python3 bench/perf.py --sections paper,ompl --runs 5 --ompl-seeds 5
     python3 bench/perf.py --sections scaling --sizes 1e4 1e5 1e6 1e7
+    python3 bench/perf.py --sections threads --threads 1 2 --out-md ''
 
 Writes ``--out-md`` (default docs/performance_tables.md) with the machine described.
 Colony runs are seeded (``--seed0`` + k); timings depend on the machine's load, so the
@@ -41,6 +46,7 @@ import gc
 import math
 import os
 import sys
+import threading
 import time
 from typing import Dict, List
 
@@ -56,7 +62,7 @@ from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PAPER_ACO, Settings
 from pfaco_ros.core.world import load_world_file, World
 
-SECTIONS = ('paper', 'ompl', 'scaling', 'complex', 'node')
+SECTIONS = ('paper', 'ompl', 'scaling', 'complex', 'threads', 'node')
 MIB = 2.0 ** 20
 
 
@@ -94,6 +100,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--complex-time-budget', type=float, default=None,
                    help='colony time budget per Complex scenario [s] (default: none)')
     p.add_argument('--node-repeats', type=int, default=5, help='repeats per conversion')
+    p.add_argument('--threads', type=int, nargs='+', default=[1, 2],
+                   help='threads sharing one Planner, one row each (section threads)')
+    p.add_argument('--thread-plans', type=int, default=24,
+                   help='plans per row of the threads section, split among its threads')
     tb.add_output_arguments(p, out_md='docs/performance_tables.md',
                             quick='smoke run of every section')
     args = tb.output_targets(p.parse_args(argv))
@@ -109,6 +119,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         args.repeats = 1
         args.complex_time_budget = args.complex_time_budget or 1.0
         args.node_repeats = 1
+        args.thread_plans = 4
     return args
 
 
@@ -595,6 +606,40 @@ def run_child(fn, *args):
     return mc.run_in_child(fn, *args, timeout=3600)
 
 
+# ------------------------------------------------------------------ threads
+def section_threads(P: Planner, args, shared: dict) -> List[tb.Table]:
+    """Smoothed paper-budget plans shared by 1, 2, ... threads on one Planner."""
+    w = P.world
+    settings = paper_settings(args)
+    for _ in range(3):                   # the smoother's test and the field, once
+        P.plan(w.start, w.goal, settings=settings, seed=args.seed0, smooth=True)
+    t = tb.Table(['threads', 'plans/s', 'wall per plan, median [ms]', 'CPU per plan [ms]',
+                  'load average at start / end'],
+                 title=f'{args.thread_plans} smoothed plans on {w.name} ({args.ants} ants x '
+                       f'{args.iterations} iterations, seed {args.seed0}) on 1 Planner')
+
+    def run(count: int, walls: list) -> None:
+        for _ in range(count):
+            t0 = time.perf_counter()
+            P.plan(w.start, w.goal, settings=settings, seed=args.seed0, smooth=True)
+            walls.append(time.perf_counter() - t0)
+    for k in args.threads:
+        walls: List[list] = [[] for _ in range(k)]
+        each = [args.thread_plans // k + (i < args.thread_plans % k) for i in range(k)]
+        workers = [threading.Thread(target=run, args=(each[i], walls[i])) for i in range(k)]
+        load = os.getloadavg()[0]
+        c0, t0 = time.process_time(), time.perf_counter()
+        for th in workers:
+            th.start()
+        for th in workers:
+            th.join()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        t.add(k, f'{args.thread_plans / wall:.2f}',
+              f'{1e3 * float(np.median(sum(walls, []))):.0f}',
+              f'{1e3 * cpu / args.thread_plans:.0f}', f'{load:.2f} / {os.getloadavg()[0]:.2f}')
+    return [t]
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     world = load_world_file(args.world)
@@ -604,7 +649,7 @@ def main(argv=None) -> int:
           f'{pl.settings_diff(paper_settings(args))}')
     shared: dict = {}
     funcs = {'paper': section_paper, 'ompl': section_ompl, 'scaling': section_scaling,
-             'complex': section_complex, 'node': section_node}
+             'complex': section_complex, 'threads': section_threads, 'node': section_node}
     md: List[str] = []
     t_start = time.perf_counter()
     for name in args.sections:

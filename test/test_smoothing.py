@@ -2,8 +2,8 @@
 
 import numpy as np
 from pfaco_ros.core import smoothing
-from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.collision import CollisionChecker
+from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
 from pfaco_ros.core.world import World
@@ -102,8 +102,10 @@ def _box_world(ndim: int, seed: int) -> World:
 
 
 def _grazing(world: World, rng, gap: float):
-    """Return a segment passing ``gap`` [m] beyond the smoother's reach of a box's corner,
-    edge or face: from a point that far out along the outward normal there, across it.
+    """Return a segment passing ``gap`` [m] beyond the smoother's reach of a box's side.
+
+    A corner, an edge or a face: from a point that far out along the outward normal
+    there, across that normal.
     """
     ndim = world.ndim
     lo, hi = world.boxes[rng.integers(len(world.boxes))]
@@ -140,8 +142,8 @@ def _segments(world: World, rng, count: int) -> list:
             a = rng.uniform(lower, upper)
             b = a.copy()
             axis = rng.integers(world.ndim)
-            b[axis] = rng.choice([lower[axis], upper[axis]]) + rng.choice([-1e-3, -1e-10,
-                                                                         1e-10, 1e-3])
+            offset = rng.choice([-1e-3, -1e-10, 1e-10, 1e-3])     # out, in the slack
+            b[axis] = rng.choice([lower[axis], upper[axis]]) + offset
         else:                                        # grazing a corner, an edge or a face
             gap = rng.choice([-1e-3, -1e-4, -2e-6, 2e-6, 1e-4, 1e-3])
             a, b = _grazing(world, rng, gap)
