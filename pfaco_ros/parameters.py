@@ -84,8 +84,9 @@ def node_specs(default_world: str = '') -> List[ParamSpec]:
                   'is returned (WARN), or TIMEOUT if there is none. 0: no limit.',
                   low=0.0, high=3600.0),
         ParamSpec('smooth', True, 'Shortcut the grid path into an any-angle path (each '
-                  'shortcut checked with fcl, on voxel maps with a stricter grid test; the '
-                  'result with fcl) before publishing it.'),
+                  'shortcut checked by a compiled test stricter than fcl, on the voxels or '
+                  'the boxes, and by fcl where it is unsure; the result likewise) before '
+                  'publishing it.'),
         ParamSpec('path_orientation', 'yaw_pitch',
                   "Orientation of each pose of the plan: 'yaw_pitch' faces the direction of "
                   "travel in 3D, 'yaw' only turns about z (level). The last pose takes the "
