@@ -9,7 +9,8 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: The kernels Python calls (the others are compiled into these).
 ENTRY_POINTS = {'pfaco_ros.core._kernels': ('walk_ants', 'straighten', 'deposit',
-                                            'deposit_except', 'clamp', 'clear_segment'),
+                                            'deposit_except', 'clamp', 'segment_verdict',
+                                            'random_shortcuts'),
                 'pfaco_ros.core.astar': ('_astar',)}
 CHECK = """
 import importlib, sys
