@@ -205,3 +205,28 @@ def _smooth(grid: np.ndarray, checker, seed: int, test):
     """Smooth ``grid`` with seed ``seed``: with the compiled ``test``, or fcl alone (None)."""
     return smoothing.smooth_path_within(grid, checker, rng=np.random.default_rng(seed),
                                         grid=test)
+
+
+def test_fcl_checks_only_what_the_box_test_leaves_open(paper_city):
+    """A smoothed plan on paper_city queries fcl once per segment the test is unsure of."""
+    p = Planner(paper_city)
+    settings = Settings(ants=10, iterations=10)
+    p.plan(paper_city.start, paper_city.goal, settings=settings, seed=0, smooth=True)
+    test, checker = p._grid_test, p.checker
+    unsure, queries = [], []
+    settle, segment_free = test.settle, checker.segment_free
+
+    def spy_settle(a, b):
+        known = settle(a, b)
+        unsure.extend([None] if known is None else [])
+        return known
+
+    def spy_fcl(*args, **kwargs):
+        queries.append(args)
+        return segment_free(*args, **kwargs)
+    test.settle, checker.segment_free = spy_settle, spy_fcl
+    results = [p.plan(paper_city.start, paper_city.goal, settings=settings, seed=seed,
+                      smooth=True) for seed in range(3)]
+    assert len(queries) == len(unsure), (len(queries), len(unsure))
+    del test.settle, checker.segment_free
+    assert all(r.length < r.grid_length and checker.path_free(r.path) for r in results)
