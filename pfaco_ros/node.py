@@ -12,11 +12,12 @@ Concurrency, in short: ``planner_node`` spins one thread (rclpy's ``EventsExecut
 :func:`pfaco_ros.spinner.node_executor`), and no callback holds it for long: poses and
 goals are converted and handed to the scheduler at once; world messages are converted by
 the inbox's thread, in arrival order (:class:`pfaco_ros.offload.Inbox`); a ``plan_path``
-call queues a job and returns, and a thread of :class:`pfaco_ros.offload.DeferredService`
-waits on the job's own ``threading.Event`` (completed by the worker) and sends the
-answer. They never plan. The callback groups keep the same rules on a multi-threaded
-executor. A bug met by a callback is reported (code ``UNKNOWN``) instead of raised:
-rclpy would re-raise it from ``spin()`` and end the node.
+call queues a job (or joins the one of an identical call still waiting) and returns, and
+a thread of :class:`pfaco_ros.offload.DeferredService` waits on the job's own
+``threading.Event`` (completed by the worker) and sends the answer. They never plan.
+The callback groups keep the same rules on a multi-threaded executor. A bug met by a
+callback is reported (code ``UNKNOWN``) instead of raised: rclpy would re-raise it from
+``spin()`` and end the node.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from nav_msgs.msg import OccupancyGrid, Odometry, Path
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.qos import qos_profile_sensor_data, QoSProfile
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -96,6 +98,10 @@ class PlannerNode(ManagedPlanner):
     def __init__(self, node_name: str = 'planner_node', **kwargs: Any) -> None:
         self._init_node(node_name, **kwargs)
         self._lock = threading.Lock()
+        #: Held by a world message from its last state check to its world being set, and
+        #: by cleanup while it drops the world (and the marker set): a conversion that
+        #: ends during cleanup cannot set its world after it.
+        self._world_lock = threading.Lock()
         self._marker_obstacles = conv.MarkerObstacles()
         # World messages are converted here, off the executor's thread (offload.py).
         self._inbox = Inbox()
@@ -233,9 +239,9 @@ class PlannerNode(ManagedPlanner):
 
     def _drop_world(self) -> None:
         """Forget the world, its planner, the start, the active goal and the marker set."""
-        self._scheduler.drop_world()
-        self._worker.drop_markers()
-        with self._lock:
+        with self._world_lock:
+            self._scheduler.drop_world()
+            self._worker.drop_markers()
             self._marker_obstacles = conv.MarkerObstacles()
 
     def _cancel_plans(self, reason: str) -> None:
@@ -250,6 +256,22 @@ class PlannerNode(ManagedPlanner):
                                f'{"x".join(map(str, world.shape))} cells'
                                + (f'; {summary}' if summary else ''))
 
+    def _take_world(self, world: World, source: WorldSource, summary: str = '',
+                    markers: Optional[conv.MarkerObstacles] = None) -> None:
+        """Set a world converted from a message, unless its input is refused by now.
+
+        A conversion takes milliseconds to seconds on the inbox's thread, and the node
+        may have been cleaned up meanwhile (lifecycle): the state is checked again under
+        the lock cleanup drops the world with, so the world (and ``markers``, the marker
+        set it was built from) is either set before the drop or refused after it.
+        """
+        with self._world_lock:
+            if (refusal := self._refusal(source)) is not None:
+                raise refusal
+            if markers is not None:
+                self._marker_obstacles = markers
+            self._set_world(world, source, summary=summary)
+
     @_guarded(WorldSource.MAP)
     def _on_map(self, msg: OccupancyGrid) -> None:
         cfg = self._config
@@ -257,7 +279,7 @@ class PlannerNode(ManagedPlanner):
                                    occupied_threshold=cfg.occupied_threshold,
                                    allow_unknown=cfg.allow_unknown,
                                    robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
-        self._set_world(world, WorldSource.MAP)
+        self._take_world(world, WorldSource.MAP)
 
     @_guarded(WorldSource.OBSTACLES)
     def _on_obstacles(self, msg: PointCloud2) -> None:
@@ -267,21 +289,22 @@ class PlannerNode(ManagedPlanner):
             resolution=cfg.resolution, robot_radius=cfg.robot_radius, max_cells=cfg.max_cells)
         if summary.outside or summary.non_finite:
             self.get_logger().warn(f'obstacles: {summary}', throttle_duration_sec=10.0)
-        self._set_world(world, WorldSource.OBSTACLES, summary=str(summary))
+        self._take_world(world, WorldSource.OBSTACLES, summary=str(summary))
 
     @_guarded(WorldSource.OBSTACLE_MARKERS)
     def _on_obstacle_markers(self, msg: MarkerArray) -> None:
         cfg = self._config
-        obstacles, ignored = self._marker_obstacles.apply(msg, map_frame=cfg.map_frame)
+        with self._world_lock:
+            current = self._marker_obstacles
+        obstacles, ignored = current.apply(msg, map_frame=cfg.map_frame)
         world = conv.markers_to_world(obstacles, map_frame=cfg.map_frame,
                                       bounds_min=cfg.bounds_min, bounds_max=cfg.bounds_max,
                                       resolution=cfg.resolution, robot_radius=cfg.robot_radius,
                                       max_cells=cfg.max_cells)
-        self._marker_obstacles = obstacles
         summary = f'{len(world.boxes)} boxes'
         if ignored:
             summary += f', {ignored} markers of other types ignored'
-        self._set_world(world, WorldSource.OBSTACLE_MARKERS, summary=summary)
+        self._take_world(world, WorldSource.OBSTACLE_MARKERS, summary, markers=obstacles)
 
     # ------------------------------------------------------------ requests
     @_guarded('start_pose')
@@ -333,18 +356,30 @@ class PlannerNode(ManagedPlanner):
 
     def _serve_plan_path(self, request: GetPlan.Request,
                          response: GetPlan.Response) -> Deferred:
-        goal = request.goal.pose.position
-        track = self._config.flight.track_service_goals
-        job = self._scheduler.submit_call(
-            Request(request.goal, request.start, float(request.tolerance),
-                    conv.format_stamp(self._out.now())),
-            point=[goal.x, goal.y, goal.z] if track else None,
-            reach=self._scheduler.reach(self._config.goal_tolerance))
-        if job.goal:
-            self._out.flight(FlightEvent.ACTIVE, job.goal, plan_id=job.id)
+        started = []
+
+        def start() -> Callable[[], Path]:
+            goal = request.goal.pose.position
+            track = self._config.flight.track_service_goals
+            job = self._scheduler.submit_call(
+                Request(request.goal, request.start, float(request.tolerance),
+                        conv.format_stamp(self._out.now())),
+                point=[goal.x, goal.y, goal.z] if track else None,
+                reach=self._scheduler.reach(self._config.goal_tolerance))
+            started.append(job)
+            return functools.partial(self._worker.answer, job)
+
+        # A copy of a request still being planned (a client's re-send after 2 s without
+        # an answer, pfaco_ros.service_client) is answered from the same plan.
+        wait, joined = self._answers.join(serialize_message(request), start)
+        if joined:
+            self.get_logger().info('plan_path: an identical request is still being '
+                                   'planned: this one gets the same answer')
+        elif started[0].goal:
+            self._out.flight(FlightEvent.ACTIVE, started[0].goal, plan_id=started[0].id)
 
         def answer() -> GetPlan.Response:
-            response.plan = self._worker.answer(job)
+            response.plan = wait()
             return response
         return Deferred(answer)
 

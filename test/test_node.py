@@ -12,6 +12,7 @@ from pfaco_ros import conversions as conv
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.resources import default_params_path
+from pfaco_ros.worker import MARKERS_MAX_DELAY
 from planner_harness import SMALL
 import pytest
 from rclpy.parameter import Parameter
@@ -173,6 +174,27 @@ def test_service_is_not_blocking_topics(harness):
                     'the topic goal to be planned after the call')
 
 
+def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
+    """A client sends its request again while it is planned (a re-send): one plan, two answers."""
+    h = harness({**LONG, 'max_planning_time': 2.5, 'planner_threads': 1})
+    world = _world(h)
+    assert h.peer.client.wait_for_service(timeout_sec=10.0)
+    stamp = h.peer.node.get_clock().now().to_msg()
+    request = conv.plan_request(world.start, world.goal, frame_id='map', stamp=stamp)
+    first = h.peer.client.call_async(request)
+    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'the plan to run')
+    copy = h.peer.client.call_async(request)            # the same client, the same bytes
+    first.goal_stamp = copy.goal_stamp = conv.format_stamp(stamp)
+    answers = [h.peer.result(future, 60)[0] for future in (first, copy)]
+    assert answers[0].poses and answers[0].poses == answers[1].poses
+    # A later call (planned after any copy on the one thread) flushes the statuses.
+    inside = np.mean(world.boxes[0], axis=0)
+    _, later = h.peer.call(world.start, inside)
+    h.peer.wait_for(lambda: h.peer.status(': plan', goal_stamp=later), 30, 'the later call')
+    plans = [s for s in _plan_statuses(h) if s['goal_stamp'] == first.goal_stamp]
+    assert len(plans) == 1, f'the copy was planned again: {len(plans)} plans'
+
+
 # ------------------------------------------------------------------------ topics
 def test_goal_topic_plans_from_start_pose(harness):
     h = harness()
@@ -298,6 +320,31 @@ def test_obstacle_markers_become_the_world(harness):
                                  if s['_name'].endswith(': world')]) > n_worlds, 30, 'clear')
     path_msg, _ = h.peer.call(world.start, world.goal)
     assert len(path_msg.poses) == 2, 'an empty world gives the straight line'
+
+
+def test_world_markers_come_while_goals_keep_the_flight_loop_busy(harness):
+    """Back-to-back flight jobs defer the new world's markers at most MARKERS_MAX_DELAY."""
+    h = harness({**LONG, 'planner_threads': 1})       # its one thread always planning
+    h.peer.wait_for(lambda: h.peer.markers, 30, "the world_file world's markers")
+    h.peer.start_pub.publish(_pose(h, 1.0, -4.0, 1.0))
+    h.peer.wait_for(lambda: h.node.scheduler.start is not None, 10, 'the start')
+    goals = [(8.0, 18.0, 2.0), (0.0, 18.0, 1.0)]        # free in both worlds
+    h.peer.goal_pub.publish(_pose(h, *goals[0]))
+    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'a flight job')
+    seen = len(h.peer.markers)
+    h.peer.map_pub.publish(wall_grid())
+    h.peer.wait_for(lambda: (w := h.node.scheduler.prepared) is not None
+                    and w.source == 'map', 30, 'the map prepared')
+    end = time.monotonic() + 10 * MARKERS_MAX_DELAY
+    k = 0
+    while len(h.peer.markers) == seen:      # each goal preempts the one before: never idle
+        assert time.monotonic() < end, 'no markers of the new world while goals came'
+        k += 1
+        h.peer.goal_pub.publish(_pose(h, *goals[k % 2]))
+        time.sleep(0.1)
+    assert k >= 2, 'the flight loop did not stay busy before the markers came'
+    drawn = {m.ns for m in h.peer.markers[-1].markers}
+    assert 'obstacles' in drawn
 
 
 def test_bad_input_is_refused_and_the_node_keeps_serving(harness):

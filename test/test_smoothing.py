@@ -1,4 +1,11 @@
-"""The smoother's compiled segment tests and random-shortcut pass against fcl and Python."""
+"""The smoother's compiled segment tests and shortcut pass against fcl and its Python loop.
+
+``smooth_path_within`` runs the compiled pass when it is given a :class:`SegmentTest`,
+and the Python loop otherwise. Here the Python loop gets a checker whose
+segment test is that same ``SegmentTest`` (:class:`_GridChecker`), so both pipelines test
+every segment alike (string pulling and vertex reduction included) and only the random
+pass differs in how it runs.
+"""
 
 import numpy as np
 from pfaco_ros.core import smoothing
@@ -6,8 +13,11 @@ from pfaco_ros.core.collision import CollisionChecker
 from pfaco_ros.core.errors import PlanningError
 from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.settings import PAPER_PFACO, Settings
+from pfaco_ros.core.smoothing import SegmentTest, smooth_path_within
 from pfaco_ros.core.world import World
 import pytest
+
+TRIES = 300        # random shortcut tries per path [-]
 
 
 def _posts(ndim: int, seed: int) -> World:
@@ -38,8 +48,26 @@ def _astar_paths(p: Planner, rng, n: int) -> list:
     return paths
 
 
-def _never() -> smoothing._Deadline:
-    return smoothing._Deadline(None)
+class _GridChecker:
+    """A checker whose segment test is a ``SegmentTest``'s: the Python loop on the grid."""
+
+    def __init__(self, grid: SegmentTest):
+        self._grid = grid
+
+    def segment_free(self, a, b, margin: float = 0.0) -> bool:
+        known = self._grid.settle(np.asarray(a, float), np.asarray(b, float))
+        assert known is not None, 'a voxel world: the grid decides every segment'
+        return known
+
+
+def _both(path: np.ndarray, p: Planner, grid: SegmentTest, seed: int, tries: int = TRIES):
+    """Return (compiled, Python loop) smoothings of ``path`` with the same draws."""
+    compiled, done = smooth_path_within(path, p.checker, rng=np.random.default_rng(seed),
+                                        shortcuts=tries, grid=grid)
+    python, done_too = smooth_path_within(path, _GridChecker(grid),
+                                          rng=np.random.default_rng(seed), shortcuts=tries)
+    assert done and done_too
+    return compiled, python
 
 
 @pytest.mark.parametrize('ndim', [2, 3])
@@ -49,14 +77,13 @@ def test_compiled_shortcuts_equal_the_python_loop(ndim):
     for seed in range(6):
         world = _posts(ndim, seed)
         p = Planner(world)
-        grid = smoothing.SegmentTest(world)
+        grid = SegmentTest(world)
         rng = np.random.default_rng(seed)
-        for path in _astar_paths(p, rng, 4):
-            draws = rng.random((300, 4))
-            ref = smoothing._python_shortcuts(path, p.checker, grid, draws, _never())
-            out = smoothing._compiled_shortcuts(path, p.checker, grid, draws, _never())
-            assert np.array_equal(out, ref), seed
-            taken += len(ref) != len(path) or not np.array_equal(ref, path)
+        for k, path in enumerate(_astar_paths(p, rng, 4)):
+            compiled, python = _both(path, p, grid, 100 * seed + k)
+            assert np.array_equal(compiled, python), seed
+            pulled, _ = smooth_path_within(path, p.checker, shortcuts=0, grid=grid)
+            taken += not np.array_equal(compiled, pulled)   # the random pass changed it
     assert taken >= 10
 
 
@@ -64,27 +91,21 @@ def test_a_try_too_close_to_call_is_decided_as_the_python_loop_does(monkeypatch)
     """Every length test handed back (margin huge): the path is still the Python one."""
     world = _posts(2, 0)
     p = Planner(world)
-    grid = smoothing.SegmentTest(world)
+    grid = SegmentTest(world)
     path = max(_astar_paths(p, np.random.default_rng(0), 4), key=len)
-    draws = np.random.default_rng(1).random((200, 4))
-    ref = smoothing._python_shortcuts(path, p.checker, grid, draws, _never())
     asked = []
-    real = smoothing._try_shortcut
-
-    def spy(*args):
-        asked.append(args)
-        return real(*args)
-    monkeypatch.setattr(smoothing, '_try_shortcut', spy)
-    monkeypatch.setattr(smoothing, 'random_shortcuts', _asking(smoothing.random_shortcuts))
-    out = smoothing._compiled_shortcuts(path, p.checker, grid, draws, _never())
-    assert np.array_equal(out, ref) and len(asked) > 10
+    monkeypatch.setattr(smoothing, 'random_shortcuts',
+                        _asking(smoothing.random_shortcuts, asked))
+    compiled, python = _both(path, p, grid, 1, tries=200)
+    assert np.array_equal(compiled, python) and len(asked) > 10
 
 
-def _asking(kernel):
+def _asking(kernel, asked: list):
     """Return the kernel, made to hand every try back (as if each were too close to call)."""
     def wrapped(pts, draws, start, stop, *args):
         if pts.shape[0] < 3:
             return kernel(pts, draws, start, stop, *args)
+        asked.append(start)
         return pts, start, smoothing.SHORTCUTS_ASK
     return wrapped
 
@@ -147,7 +168,7 @@ def _segments(world: World, rng, count: int) -> list:
         else:                                        # grazing a corner, an edge or a face
             gap = rng.choice([-1e-3, -1e-4, -2e-6, 2e-6, 1e-4, 1e-3])
             a, b = _grazing(world, rng, gap)
-            out.append((a, b, abs(gap) < smoothing.SegmentTest.BOX_TOLERANCE))
+            out.append((a, b, abs(gap) < SegmentTest.BOX_TOLERANCE))
             continue
         out.append((a, b, False))
     return out
@@ -159,7 +180,7 @@ def test_the_box_test_agrees_with_fcl_where_it_decides_and_decides_nearly_all(nd
     counts = {(band, known): 0 for band in (False, True) for known in (True, False, None)}
     for seed in range(4):
         world = _box_world(ndim, seed)
-        test = smoothing.SegmentTest(world)
+        test = SegmentTest(world)
         checker = CollisionChecker(world)
         for a, b, band in _segments(world, np.random.default_rng(seed), 1500):
             known, exact = test.settle(a, b), checker.segment_free(a, b, smoothing.MARGIN)
@@ -194,7 +215,7 @@ def test_box_worlds_smooth_to_the_same_path_as_with_fcl_alone(paper_city, preset
     cases += [(flat, *_box_pair(flat, seed), seed) for seed in range(3)]
     for p, start, goal, seed in cases:
         grid = p.plan(start, goal, settings=settings, seed=seed).grid_path
-        test = smoothing.SegmentTest(p.world)
+        test = SegmentTest(p.world)
         fast, done = _smooth(grid, p.checker, seed, test)
         slow, _ = _smooth(grid, p.checker, seed, None)
         assert done and np.array_equal(fast, slow), (p.world.ndim, seed)
@@ -203,30 +224,29 @@ def test_box_worlds_smooth_to_the_same_path_as_with_fcl_alone(paper_city, preset
 
 def _smooth(grid: np.ndarray, checker, seed: int, test):
     """Smooth ``grid`` with seed ``seed``: with the compiled ``test``, or fcl alone (None)."""
-    return smoothing.smooth_path_within(grid, checker, rng=np.random.default_rng(seed),
-                                        grid=test)
+    return smooth_path_within(grid, checker, rng=np.random.default_rng(seed), grid=test)
 
 
-def test_fcl_checks_only_what_the_box_test_leaves_open(paper_city):
+def test_fcl_checks_only_what_the_box_test_leaves_open(paper_city, monkeypatch):
     """A smoothed plan on paper_city queries fcl once per segment the test is unsure of."""
     p = Planner(paper_city)
     settings = Settings(ants=10, iterations=10)
     p.plan(paper_city.start, paper_city.goal, settings=settings, seed=0, smooth=True)
-    test, checker = p._grid_test, p.checker
     unsure, queries = [], []
-    settle, segment_free = test.settle, checker.segment_free
+    settle, segment_free = SegmentTest.settle, CollisionChecker.segment_free
 
-    def spy_settle(a, b):
-        known = settle(a, b)
+    def spy_settle(self, a, b):
+        known = settle(self, a, b)
         unsure.extend([None] if known is None else [])
         return known
 
-    def spy_fcl(*args, **kwargs):
+    def spy_fcl(self, *args, **kwargs):
         queries.append(args)
-        return segment_free(*args, **kwargs)
-    test.settle, checker.segment_free = spy_settle, spy_fcl
+        return segment_free(self, *args, **kwargs)
+    monkeypatch.setattr(SegmentTest, 'settle', spy_settle)
+    monkeypatch.setattr(CollisionChecker, 'segment_free', spy_fcl)
     results = [p.plan(paper_city.start, paper_city.goal, settings=settings, seed=seed,
                       smooth=True) for seed in range(3)]
     assert len(queries) == len(unsure), (len(queries), len(unsure))
-    del test.settle, checker.segment_free
-    assert all(r.length < r.grid_length and checker.path_free(r.path) for r in results)
+    monkeypatch.undo()
+    assert all(r.length < r.grid_length and p.checker.path_free(r.path) for r in results)
