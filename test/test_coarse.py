@@ -158,13 +158,18 @@ def test_route_tube_marks_the_cells_the_slice_loop_did():
             (nd, f, route.tolist(), lo.tolist(), shape, width)
 
 
-def test_a_route_longer_than_the_blocks_shortest_gives_way_and_stays_a_candidate():
-    """coarse_shortest_route: the A* route on the blocks replaces a longer colony route."""
+def _pillar_graph():
+    """Return a 12 x 12 graph with a pillar (rows 3-8) between its start and goal."""
     occ = np.zeros((12, 12), dtype=bool)
-    occ[3:9, 4:6] = True                           # a pillar between start and goal
+    occ[3:9, 4:6] = True
     g = GridGraph(World(occupied=occ, origin=np.zeros(2), upper=np.array([1.2, 1.2]),
                         resolution=0.1))
-    start, goal = g.flat((6, 1)), g.flat((6, 10))
+    return g, g.flat((6, 1)), g.flat((6, 10))
+
+
+def test_a_route_longer_than_the_blocks_shortest_gives_way_past_the_slack_leaves_it():
+    """coarse_shortest_route: the A* route on the blocks replaces a longer colony route."""
+    g, start, goal = _pillar_graph()
     # A long way round: two rows past the pillar's end where one would do.
     cells = [(6, 1)] + [(r, 2) for r in range(7, 10)] + [(10, 3), (10, 4), (10, 5), (10, 6)] \
         + [(r, 7) for r in range(9, 6, -1)] + [(6, 8), (6, 9), (6, 10)]
@@ -193,12 +198,8 @@ def test_a_route_longer_than_the_blocks_shortest_gives_way_and_stays_a_candidate
 
 def test_a_colony_route_within_the_slack_of_the_blocks_shortest_stays_in_the_corridor():
     """The colonies' route stays a candidate of the corridor within ROUTE_SLACK of A*'s."""
-    occ = np.zeros((12, 12), dtype=bool)
-    occ[3:9, 4:6] = True                           # a pillar between start and goal
-    g = GridGraph(World(occupied=occ, origin=np.zeros(2), upper=np.array([1.2, 1.2]),
-                        resolution=0.1))
-    start, goal = g.flat((6, 1)), g.flat((6, 10))
-    top = g.flat_indices(np.argwhere(np.indices(occ.shape)[0] <= 6))   # rows 0-6
+    g, start, goal = _pillar_graph()
+    top = g.flat_indices(np.argwhere(np.indices(g.shape)[0] <= 6))   # rows 0-6
     other = astar(g, start, goal, inside=top)[0]   # round the pillar's far (top) end
     route = SimpleNamespace(best_path=other, best_length=g.path_length(other), routes=[])
     with StopFlag() as stop:

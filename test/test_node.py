@@ -175,15 +175,21 @@ def test_service_is_not_blocking_topics(harness):
                     'the topic goal to be planned after the call')
 
 
-def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
-    """A client sends its request again while it is planned (a re-send): one plan, two answers."""
-    h = harness({**LONG, 'max_planning_time': 2.5, 'planner_threads': 1})
+def _a_call_planning(h):
+    """Send a call of the world's start and goal; return it once it is being planned."""
     world = _world(h)
     assert h.peer.client.wait_for_service(timeout_sec=10.0)
     stamp = h.peer.node.get_clock().now().to_msg()
     request = conv.plan_request(world.start, world.goal, frame_id='map', stamp=stamp)
     first = h.peer.client.call_async(request)
     h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'the plan to run')
+    return world, stamp, request, first
+
+
+def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
+    """A client sends its request again while it is planned (a re-send): one plan, two answers."""
+    h = harness({**LONG, 'max_planning_time': 2.5, 'planner_threads': 1})
+    world, stamp, request, first = _a_call_planning(h)
     copy = h.peer.client.call_async(request)            # the same client, the same bytes
     first.goal_stamp = copy.goal_stamp = conv.format_stamp(stamp)
     answers = [h.peer.result(future, 60)[0] for future in (first, copy)]
@@ -199,12 +205,7 @@ def test_a_copy_of_a_request_still_being_planned_joins_its_plan(harness):
 def test_a_copy_sent_after_a_parameter_change_is_planned_with_the_new_parameters(harness):
     """A byte-identical call sent after ``planner`` changed does not join the old plan."""
     h = harness({**LONG, 'max_planning_time': 2.5, 'planner_threads': 1})
-    world = _world(h)
-    assert h.peer.client.wait_for_service(timeout_sec=10.0)
-    stamp = h.peer.node.get_clock().now().to_msg()
-    request = conv.plan_request(world.start, world.goal, frame_id='map', stamp=stamp)
-    first = h.peer.client.call_async(request)
-    h.peer.wait_for(lambda: h.node.scheduler.running is not None, 60, 'the plan to run')
+    _, stamp, request, first = _a_call_planning(h)
     h.node.set_parameters([Parameter('planner', value='astar')])
     second = h.peer.client.call_async(request)          # the same bytes: an A* plan now
     first.goal_stamp = second.goal_stamp = conv.format_stamp(stamp)
