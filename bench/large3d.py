@@ -67,7 +67,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument('--cache', default=os.path.join(tempfile.gettempdir(), 'pfaco_large3d'),
                    help='folder of the generated map (kept between runs)')
     p.add_argument('--cli', action='store_true',
-                   help='also plan the first scenario with `python3 -m pfaco_ros.plan --map '
+                   help='also plan the first scenario with the installed `pfaco_plan --map '
                         '... --max-cells N` (and once with the default limit)')
     p.add_argument('--huge-pages', action='store_true',
                    help="keep numpy's transparent huge pages (the executables turn them off)")
@@ -159,7 +159,11 @@ def measure(path: str, method: str, scenarios: list, reference: List[float]) -> 
 
 def cli_run(path: str, scenario, max_cells) -> dict:
     """Plan one scenario with the CLI in a new process; return its JSON and peak memory."""
-    cmd = [sys.executable, '-m', 'pfaco_ros.plan', '--map', path, '--json',
+    # The installed executable, as a user runs it: `python3 -m pfaco_ros.plan` from the
+    # repository root imports the source tree instead, whose numba cache `make build` does
+    # not fill (its first run compiled the kernels: 15.4 s for a refusal, 0.85 s after).
+    from soak import installed_executable
+    cmd = [installed_executable('pfaco_plan'), '--map', path, '--json',
            '--start', *map(str, scenario[0]), '--goal', *map(str, scenario[1])]
     if max_cells is not None:
         cmd += ['--max-cells', str(max_cells)]
@@ -172,7 +176,8 @@ def cli_run(path: str, scenario, max_cells) -> dict:
         doc = json.loads(proc.stdout.strip().splitlines()[-1])
     except (IndexError, ValueError):
         doc = {'success': False, 'error': 'NO_JSON', 'message': proc.stderr[-300:]}
-    return {'cmd': ' '.join(cmd[1:]), 'rc': proc.returncode, 'wall': wall, 'json': doc,
+    return {'cmd': ' '.join(['pfaco_plan'] + cmd[1:]), 'rc': proc.returncode, 'wall': wall,
+            'json': doc,
             'peak_mib': int(peak[-1].split()[1]) / 1024 if peak else float('nan')}
 
 

@@ -85,10 +85,13 @@ def add_soak_arguments(p: argparse.ArgumentParser, *, seed_of: str,
 
 # ------------------------------------------------------------------ node process
 def node_executable(explicit: Optional[str]) -> str:
-    if explicit:
-        return explicit
+    return explicit if explicit else installed_executable('planner_node')
+
+
+def installed_executable(name: str) -> str:
+    """Return the path of the installed executable ``name`` (what ``ros2 run`` runs)."""
     from ament_index_python.packages import get_package_prefix
-    path = os.path.join(get_package_prefix('pfaco_ros'), 'lib', 'pfaco_ros', 'planner_node')
+    path = os.path.join(get_package_prefix('pfaco_ros'), 'lib', 'pfaco_ros', name)
     if not os.access(path, os.X_OK):
         raise SystemExit(f'{path} is not installed: run `make build` and source '
                          'install/setup.bash')
