@@ -220,7 +220,7 @@ class Colony:
         self.full_warm: Optional[WarmStart] = None
         #: Whether the run started from a previous run's pheromone (:meth:`_start_warm`).
         self.warm_started = False
-        if warm is not None and s.warm_start:
+        if warm_on:
             self._start_warm(warm)
 
     # ------------------------------------------------------------- pheromone
@@ -262,10 +262,9 @@ class Colony:
         [τ_min, τ_max]; cells without any allowed move now (newly occupied) get τ_min.
         The previous best path, from the new start on, is the first best path if the
         new start lies on it, it ends at this goal and every move is still allowed.
+        ``warm`` is on this grid (``__init__`` starts cold from one on another grid).
         """
         s = self.settings
-        if warm.pheromone.shape != (self.graph.mask.size,):
-            return                                  # another grid: start cold
         tau = np.clip(warm.pheromone * (1.0 - s.warm_evaporation), s.tau_min, s.tau_max)
         tau[self.graph.mask == 0] = s.tau_min
         self.tau, self.scale = tau, 1.0
