@@ -267,9 +267,8 @@ class Planner:
         [s], the search's share of the budget) or ``stop`` raised keeps the colony's path.
         """
         nodes = colony.best_path
-        if settings.refine_tube <= 0 or nodes.size < 3 or not np.isfinite(colony.best_length):
-            return
-        if past(until):
+        if (settings.refine_tube <= 0 or nodes.size < 3 or not np.isfinite(colony.best_length)
+                or past(until)):
             return
         reach = inflation_reach(self.world.robot_radius, self.world.resolution)
         try:
