@@ -273,16 +273,11 @@ PAPER_PFACO = Settings(local_search=False, coarse_cell=0.0, warm_start=False,
                        warm_repair=False, refine_tube=0, warm_patience=0,
                        coarse_shortest_route=False, patience=0)
 #: The paper's classic ACO: η = 1/d_ij read literally (the step length), same budget.
-#: Its ants walk until they arrive, as in classic ACO (no step limit).
-PAPER_ACO = Settings(algorithm='aco', aco_heuristic='step', local_search=False,
-                     step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                     warm_repair=False, refine_tube=0, warm_patience=0,
-                     coarse_shortest_route=False, patience=0)
+#: Its ants walk until they arrive, as in classic ACO (no step limit). Nothing added,
+#: as in PAPER_PFACO (an extension's switch is turned off there once).
+PAPER_ACO = PAPER_PFACO.replace(algorithm='aco', aco_heuristic='step', step_limit_factor=0.0)
 #: A stronger ACO baseline: η = 1/d from the candidate to the goal.
-ACO_GOAL = Settings(algorithm='aco', aco_heuristic='goal', local_search=False,
-                    step_limit_factor=0.0, coarse_cell=0.0, warm_start=False,
-                    warm_repair=False, refine_tube=0, warm_patience=0,
-                    coarse_shortest_route=False, patience=0)
+ACO_GOAL = PAPER_ACO.replace(aco_heuristic='goal')
 #: Presets by name.
 PRESETS = {'default': DEFAULT, 'paper_pfaco': PAPER_PFACO, 'paper_aco': PAPER_ACO,
            'aco_goal': ACO_GOAL}
