@@ -123,7 +123,7 @@ def repaired_warm(graph: GridGraph, warm: WarmStart, start: int, goal: int,
             path = tube_shortest_within(graph, path, margin=margin, cancel=cancel)
     except PlanningError:                     # cancelled: the colony stops at once too
         path = None
-    return WarmStart(warm.pheromone, np.empty(0, dtype=np.int64) if path is None else path)
+    return warm.with_path(np.empty(0, dtype=np.int64) if path is None else path)
 
 
 def _astar_within(graph: GridGraph, start: int, target: int, cells: np.ndarray, width: int,
