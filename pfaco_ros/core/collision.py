@@ -123,11 +123,10 @@ class CollisionChecker:
     def __init__(self, world: World):
         self.world = world
         self.radius = checked_radius(world)
-        self.lower = world.origin
-        self.upper = world.origin + np.asarray(world.shape, float) * world.resolution
+        self._bounds = checked_bounds(world)
         # The same bounds as Python floats: _inside runs twice per segment query and
         # holds the interpreter (numpy's comparisons took 5.6 us a point, these 1 us).
-        self._box = tuple(zip(*(side.tolist() for side in checked_bounds(world))))
+        self._box = tuple(zip(*(side.tolist() for side in self._bounds)))
         boxes = world.obstacle_boxes()                       # (B, 2, ndim)
         self.box_count = len(boxes)
         lo, hi = boxes[:, 0], boxes[:, 1]
@@ -230,7 +229,8 @@ class CollisionChecker:
         q = p.tolist() if isinstance(p, np.ndarray) else list(p)
         if len(q) != len(self._box):
             p = np.asarray(p, dtype=float)      # numpy says what a wrong shape means
-            return bool(np.all(p >= self.lower - 1e-9) and np.all(p <= self.upper + 1e-9))
+            lower, upper = self._bounds
+            return bool(np.all(p >= lower) and np.all(p <= upper))
         for x, (lo, hi) in zip(q, self._box):
             if not lo <= float(x) <= hi:         # NaN is outside, as with numpy
                 return False
