@@ -433,13 +433,9 @@ class PlanWorker:
             if (passed := gate.offer(path, repaired)) is None:
                 return
             path, kind, elapsed = passed
-            msg = conv.path_to_msg(path, frame_id=cfg.map_frame, stamp=self._out.now(),
-                                   goal_orientation=goal_q,
-                                   pitch=cfg.path_orientation == 'yaw_pitch')
-            with self._plan_order:
-                if self._scheduler.take_plan(job, path, state.version) is FlightEvent.KEPT:
-                    return                # cancelled: its replacement may already fly
-                self._out.publish(self._out.plan, msg)
+            msg = self._path_msg(path, cfg, self._out.now(), goal_q)
+            if self._fly(job, path, msg, state.version) is FlightEvent.KEPT:
+                return                    # cancelled: its replacement may already fly
             length = f'{path_length(path):.4f}'
             # The plan's own status (``anytime`` = 'final') follows the last of these.
             self._out.report('anytime', DiagnosticStatus.OK,
@@ -447,6 +443,26 @@ class PlanWorker:
                              {**job_part, 'length_m': length, 'elapsed_s': f'{elapsed:.4f}',
                               'anytime': kind})
         return improved
+
+    @staticmethod
+    def _path_msg(path, cfg: NodeConfig, stamp: Time, goal_q) -> Path:
+        """Return ``path`` [m] as the ``plan`` message of the parameters ``cfg``."""
+        return conv.path_to_msg(path, frame_id=cfg.map_frame, stamp=stamp,
+                                goal_orientation=goal_q,
+                                pitch=cfg.path_orientation == 'yaw_pitch')
+
+    def _fly(self, job: Job, path, msg: Path, *take: object) -> Optional[FlightEvent]:
+        """Offer ``path`` to the flight loop (``take_plan(job, path, *take)``); publish ``msg``.
+
+        ``msg`` goes on ``plan`` unless the flight loop keeps its plan (KEPT), under
+        ``_plan_order``: a cancelled job unwinding beside its replacement cannot publish
+        after it. Returns what ``take_plan`` returned.
+        """
+        with self._plan_order:
+            event = self._scheduler.take_plan(job, path, *take)
+            if event is not FlightEvent.KEPT:
+                self._out.publish(self._out.plan, msg)
+        return event
 
     def _job_values(self, job: Job, cfg: NodeConfig) -> Dict[str, object]:
         """Return the key-values that tie a plan status to its request."""
@@ -468,15 +484,9 @@ class PlanWorker:
         quiet = not self._out.ok()
         event = None
         if result is not None:
-            path_msg = conv.path_to_msg(result.path, frame_id=cfg.map_frame, stamp=stamp,
-                                        goal_orientation=goal_q,
-                                        pitch=cfg.path_orientation == 'yaw_pitch')
-            with self._plan_order:
-                event = self._scheduler.take_plan(job, result.path,
-                                                  (checked or state).version, result.warm,
-                                                  state.world)
-                if event is not FlightEvent.KEPT:
-                    self._out.publish(self._out.plan, path_msg)
+            path_msg = self._path_msg(result.path, cfg, stamp, goal_q)
+            event = self._fly(job, result.path, path_msg, (checked or state).version,
+                              result.warm, state.world)
             if event is not None:
                 values['flight'] = event
             if cfg.anytime:
