@@ -307,9 +307,8 @@ class Scheduler:
         self._service_jobs: Deque[Job] = deque()
         self._ids = itertools.count(1)
         self._versions = itertools.count(1)
-        #: The newest world version given out, and the newest one :meth:`drop_world`
-        #: forgot: a preparation of a dropped world that ends after the drop is ignored.
-        self._issued = 0
+        #: The newest world version :meth:`drop_world` forgot: a preparation of a dropped
+        #: world that ends after the drop is ignored.
         self._dropped = 0
         self._world: Optional[WorldState] = None
         self._prepared: Optional[WorldState] = None
@@ -380,7 +379,7 @@ class Scheduler:
             old = self._world
             state = WorldState(next(self._versions), world, source, label or str(source),
                                summary)
-            self._world, self._issued = state, state.version
+            self._world = state
             if self._active is not None and self._active.plan is not None:
                 self._schedule_monitor_locked()
             if old is None or not old.world.same_geometry(world):
@@ -760,9 +759,10 @@ class Scheduler:
         """
         with self._wake:
             self._clear_locked()
+            if self._world is not None:       # the newest version given out
+                self._dropped = self._world.version
             self._world = self._prepared = self._planner = self._start = None
             self._preparing = None
-            self._dropped = self._issued
 
     def cancel_running(self, reason: CancelReason) -> None:
         """Cancel every running plan for ``reason``."""
