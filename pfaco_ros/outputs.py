@@ -98,8 +98,9 @@ class Outputs:
 
     def input_error(self, topic: str, exc: PlanningError) -> None:
         """Report a refused input: log (throttled) and an ERROR status; the node goes on."""
-        self.log.error(f'{topic} refused: {exc.code}: {exc}', throttle_duration_sec=1.0)
-        self.report('input', DiagnosticStatus.ERROR, f'{topic} refused: {exc.code}: {exc}',
+        text = f'{topic} refused: {exc.code}: {exc}'
+        self.log.error(text, throttle_duration_sec=1.0)
+        self.report('input', DiagnosticStatus.ERROR, text,
                     {'topic': topic, 'error_code': exc.code})
 
     def input_warning(self, topic: str, text: str, log: bool = True, **values: str) -> None:
@@ -107,9 +108,10 @@ class Outputs:
 
         ``log=False`` sends the status alone (a standing warning sent again).
         """
+        message = f'{topic}: {text}'
         if log:
-            self.log.warn(f'{topic}: {text}', throttle_duration_sec=1.0)
-        self.report('input', DiagnosticStatus.WARN, f'{topic}: {text}',
+            self.log.warn(message, throttle_duration_sec=1.0)
+        self.report('input', DiagnosticStatus.WARN, message,
                     {'topic': self._node.resolve_topic_name(topic), **values})
 
     def callback_error(self, what: str, exc: Exception) -> None:
