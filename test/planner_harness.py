@@ -43,6 +43,15 @@ def isolate_dds(domain: int) -> None:
     os.environ['ROS_DOMAIN_ID'] = str(domain)
 
 
+def dds_context(offset: int = 0, args=None) -> Context:
+    """Return an rclpy context initialised on loopback DDS and this process's domain."""
+    domain = dds_domain(offset)
+    isolate_dds(domain)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=args)
+    return ctx
+
+
 def latched() -> QoSProfile:
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -206,10 +215,7 @@ def open_harness(overrides: Optional[dict] = None, args=None, offset: int = 0) -
 
     ``overrides`` default to :data:`SMALL`; close it with :func:`close_harness`.
     """
-    domain = dds_domain(offset)
-    isolate_dds(domain)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain, args=args)
+    ctx = dds_context(offset, args)
     h = Harness(ctx, SMALL if overrides is None else overrides)
     h.context = ctx
     h.wait_matched()

@@ -15,10 +15,9 @@ from pfaco_ros.core.planner import Planner
 from pfaco_ros.node import PlannerNode
 from pfaco_ros.resources import default_params_path
 from pfaco_ros.spinner import Spinner
-from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer
+from planner_harness import dds_context, FIRST_PLAN_TIMEOUT, Peer
 import pytest
 import rclpy
-from rclpy.context import Context
 from std_msgs.msg import Float64MultiArray
 from test_node_process import executable, Process
 import yaml
@@ -45,10 +44,7 @@ def _map(vehicle):
 @pytest.fixture
 def fleet():
     """Start planner_node in /uav1 and /uav2; return {vehicle: Peer in its namespace}."""
-    domain = dds_domain(offset=70)
-    isolate_dds(domain)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    ctx = dds_context(offset=70)
     peers = {v: Peer(ctx, namespace=f'/{v}') for v in VEHICLES}
     spinner = Spinner(ctx, [p.node for p in peers.values()], threads=1)
     procs = {v: Process([executable('planner_node'), '--ros-args', '-r', f'__ns:=/{v}']
@@ -109,9 +105,7 @@ def test_the_installed_params_file_applies_in_a_namespace(tmp_path):
     path = os.path.join(tmp_path, 'planner.yaml')
     with open(path, 'w', encoding='utf-8') as f:
         yaml.safe_dump({key: section}, f)
-    isolate_dds(dds_domain(offset=71))
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=dds_domain(offset=71))
+    ctx = dds_context(offset=71)
     try:
         node = PlannerNode(context=ctx, cli_args=['--ros-args', '-r', '__ns:=/uav1',
                                                   '--params-file', path])

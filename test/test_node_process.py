@@ -27,10 +27,9 @@ from pfaco_ros.core.planner import Planner
 from pfaco_ros.core.world import load_world_file
 from pfaco_ros.resources import default_world_path
 from pfaco_ros.spinner import Spinner
-from planner_harness import dds_domain, FIRST_PLAN_TIMEOUT, isolate_dds, Peer
+from planner_harness import dds_context, FIRST_PLAN_TIMEOUT, Peer
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 from test_lifecycle import Lifecycle
@@ -75,11 +74,8 @@ class Process:
 @pytest.fixture
 def dds():
     """Loopback DDS on a domain of this test; a peer node spinning in it."""
-    domain = dds_domain(offset=50)
-    isolate_dds(domain)
+    ctx = dds_context(offset=50)
     env = dict(os.environ, PYTHONUNBUFFERED='1')
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
     peer = Peer(ctx)
     spinner = Spinner(ctx, [peer.node])
     started = []

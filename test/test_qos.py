@@ -4,10 +4,9 @@ import time
 from types import SimpleNamespace
 
 from pfaco_ros.qos import incompatible_policy, reliable, subscribe, UnheardPublishers
-from planner_harness import dds_domain, isolate_dds
+from planner_harness import dds_context
 import pytest
 import rclpy
-from rclpy.context import Context
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import PointCloud2
@@ -16,10 +15,7 @@ from sensor_msgs.msg import PointCloud2
 @pytest.fixture
 def nodes():
     """Two nodes in one loopback context, never spun: no event callback can run."""
-    domain = dds_domain(offset=60)
-    isolate_dds(domain)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    ctx = dds_context(offset=60)
     sub_node = rclpy.create_node('qos_sub', context=ctx)
     pub_node = rclpy.create_node('qos_pub', context=ctx)
     yield sub_node, pub_node

@@ -9,11 +9,10 @@ import threading
 
 from pfaco_ros.service_client import ResendingClient
 from pfaco_ros.spinner import Spinner
-from planner_harness import dds_domain, isolate_dds
+from planner_harness import dds_context
 import pytest
 import rclpy
 from rclpy.client import Client
-from rclpy.context import Context
 from std_srvs.srv import Trigger
 
 RESEND_AFTER = 0.2     # [s], short: the test waits for the copies
@@ -22,10 +21,7 @@ RESEND_AFTER = 0.2     # [s], short: the test waits for the copies
 @pytest.fixture
 def peers():
     """Yield (client node, server's answered-request counter) spun in one fresh context."""
-    domain = dds_domain(57)
-    isolate_dds(domain)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain)
+    ctx = dds_context(57)
     server = rclpy.create_node('trigger_server', context=ctx)
     taken = []
 
