@@ -102,6 +102,25 @@ def command_line() -> str:
                                               + sys.argv[1:])
 
 
+def loopback_dds(domain: int) -> None:
+    """Keep DDS on loopback and on ``domain`` (for rclpy.init and the node's process)."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+
+
+def peer_node(domain: int, name: str):
+    """Return (context, node): a node ``name`` in a fresh rclpy context on ``domain``.
+
+    Undo with ``node.destroy_node()`` and ``rclpy.try_shutdown(context=context)``.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    return ctx, rclpy.create_node(name, context=ctx)
+
+
 def write_report(path: str, title: str, intro: str, sections: Sequence[str]) -> None:
     """Write a bench's markdown: the command (and ``intro``), ``sections``, the machine."""
     from _tables import write_markdown

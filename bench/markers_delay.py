@@ -28,7 +28,7 @@ import threading
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds, peer_node
 from _tables import bench_parser, Table
 from soak import node_executable, NodeProcess
 
@@ -62,14 +62,12 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--domain', type=int, default=191, help='ROS_DOMAIN_ID')
     p.add_argument('--node', default=None, help='planner_node executable (default: installed)')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    loopback_dds(args.domain)
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import OccupancyGrid
-    from rclpy.context import Context
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from visualization_msgs.msg import MarkerArray
 
@@ -78,9 +76,7 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=args.domain)
-    peer = rclpy.create_node('markers_delay_peer', context=ctx)
+    ctx, peer = peer_node(args.domain, 'markers_delay_peer')
     cond = threading.Condition()
     markers: List[float] = []          # arrival times [s, monotonic]
     worlds: List[tuple] = []           # (arrival time, source) of each world status

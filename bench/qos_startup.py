@@ -28,7 +28,7 @@ import threading
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds, peer_node
 from _tables import bench_parser, Table
 from soak import node_executable
 
@@ -44,20 +44,16 @@ def main(argv: Optional[List[str]] = None) -> int:
                    help='wait after the warning, for a duplicate [s]')
     p.add_argument('--domain', type=int, default=73, help='ROS_DOMAIN_ID')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    loopback_dds(args.domain)
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from rclpy.context import Context
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import PointCloud2
 
     from pfaco_ros.spinner import Spinner
 
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=args.domain)
-    peer = rclpy.create_node('qos_startup_peer', context=ctx)
+    ctx, peer = peer_node(args.domain, 'qos_startup_peer')
     lock = threading.Lock()
     statuses: List[int] = [0]
 

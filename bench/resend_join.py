@@ -27,7 +27,7 @@ import threading
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds, peer_node
 from _tables import bench_parser, Table
 from soak import node_executable, NodeProcess
 
@@ -39,19 +39,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--domain', type=int, default=192, help='ROS_DOMAIN_ID')
     p.add_argument('--node', default=None, help='planner_node executable (default: installed)')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    loopback_dds(args.domain)
 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
 
     from pfaco_ros import conversions as conv
     from pfaco_ros.spinner import Spinner
 
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=args.domain)
-    peer = rclpy.create_node('resend_join_peer', context=ctx)
+    ctx, peer = peer_node(args.domain, 'resend_join_peer')
     lock = threading.Lock()
     plans: collections.Counter = collections.Counter()     # plan statuses per goal_stamp
 
