@@ -19,12 +19,11 @@ Exit code 0 when every cloud built a world, 1 otherwise.
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds
 from _tables import bench_parser, Table
 import numpy as np
 from soak import Client, node_executable, start_session
@@ -40,8 +39,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--domain', type=int, default=72, help='ROS_DOMAIN_ID')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    loopback_dds(args.domain)
 
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy

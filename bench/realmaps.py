@@ -310,8 +310,7 @@ def node_pairs(node_args: List[str], pairs, opts, args, cloud=None) -> list:
     import soak
 
     domain = 200 + os.getpid() % 30 if args.domain is None else args.domain
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    mc.loopback_dds(domain)
     node, ctx, client = soak.start_session(
         soak.node_executable(None), ['--ros-args', '-p', f'seed:={args.seed}'] + node_args,
         soak.Client, domain=domain)

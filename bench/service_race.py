@@ -37,7 +37,7 @@ import threading
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds
 from _tables import bench_parser, Table
 from soak import node_executable, SEND_TIMEOUT
 
@@ -98,8 +98,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default 234)')
     p.add_argument('--executable', default=None, help='planner_node (default: installed)')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain if args.domain is not None else 234)
+    loopback_dds(args.domain if args.domain is not None else 234)
     from soak import NodeProcess
     from nav_msgs.srv import GetPlan
     for cls in (GetPlan, GetPlan.Request, GetPlan.Response):

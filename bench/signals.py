@@ -60,7 +60,7 @@ import threading
 import time
 from typing import Dict, List, NamedTuple, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds
 from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from pfaco_ros.service_client import RESEND_AFTER
@@ -286,8 +286,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--domain', type=int, default=None, help='ROS_DOMAIN_ID (default 233)')
     p.add_argument('--executable', default=None, help='planner_node (default: installed)')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain if args.domain is not None else 233)
+    loopback_dds(args.domain if args.domain is not None else 233)
     kinds = [k.strip() for k in args.kinds.split(',')]
     exe = node_executable(args.executable)
     if args.window:

@@ -40,7 +40,7 @@ import threading
 import time
 from typing import Callable, Dict, List, Optional, Tuple
 
-from _machine import command_line, machine_description
+from _machine import command_line, loopback_dds, machine_description
 from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from pfaco_ros.spinner import Spinner
@@ -377,8 +377,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         args.plans, args.goals, args.rounds = 100, 500, 20
     args.rounds = max(1, min(args.rounds, args.plans, max(1, args.goals // args.batch)))
     domain = args.domain if args.domain is not None else 200 + os.getpid() % 30
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    loopback_dds(domain)
 
     import rclpy
 

@@ -32,6 +32,7 @@ import sys
 import time
 from typing import Dict, List, Optional
 
+from _machine import loopback_dds
 from _tables import bench_parser, fmt_time, progress, Table
 import numpy as np
 from soak import add_soak_arguments, Client, node_executable, node_sample, report, start_session
@@ -93,8 +94,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     if args.quick:
         args.maps, args.warmup = 60, 10
     domain = args.domain if args.domain is not None else 230 + os.getpid() % 3
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    loopback_dds(domain)
 
     import rclpy
 

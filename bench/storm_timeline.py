@@ -39,7 +39,7 @@ import threading
 import time
 from typing import List, Optional
 
-from _machine import command_line
+from _machine import command_line, loopback_dds
 from _tables import bench_parser, progress, Table
 import numpy as np
 from soak import Client, node_executable, reachable_points, start_session
@@ -144,8 +144,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     p.add_argument('--param', action='append', default=[], metavar='NAME:=VALUE',
                    help='another node parameter (repeatable), e.g. planner_threads:=1')
     args = p.parse_args(argv)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # loopback only
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain)
+    loopback_dds(args.domain)
 
     import rclpy
 
