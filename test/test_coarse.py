@@ -18,6 +18,14 @@ def _world(raw, res=0.05, radius=0.2):
     return World.from_voxels(raw, origin=[0.0, 0.0], resolution=res, robot_radius=radius)
 
 
+def _door_grid():
+    """Return 120 x 80 free cells and a 1-cell wall across them with a door (1 cell inflated)."""
+    raw = np.zeros((120, 80), dtype=bool)
+    raw[60, :] = True                        # a 1-cell wall across the map ...
+    raw[60, 36:45] = False                   # ... with a door 1 cell wide after inflation
+    return raw
+
+
 def test_a_block_is_free_if_any_of_its_cells_is():
     occ = np.ones((6, 4), dtype=bool)
     occ[4, 1] = False                          # one free cell in block (2, 0)
@@ -38,9 +46,7 @@ def test_blocks_never_exceed_the_inflation_reach():
 
 
 def test_a_thin_wall_stays_closed_and_a_narrow_door_stays_open():
-    raw = np.zeros((120, 80), dtype=bool)
-    raw[60, :] = True                        # a 1-cell wall across the map ...
-    raw[60, 36:45] = False                   # ... with a door 1 cell wide after inflation
+    raw = _door_grid()
     w = _world(raw)
     cw = coarse.coarse_world(w, coarse.block_factor(w, 0.25))
     assert ndimage.label(~cw.occupied)[1] == 1           # the door joins both halves
@@ -50,9 +56,7 @@ def test_a_thin_wall_stays_closed_and_a_narrow_door_stays_open():
 
 
 def test_coarse_to_fine_goes_through_the_door_near_the_optimum():
-    raw = np.zeros((120, 80), dtype=bool)
-    raw[60, :] = True
-    raw[60, 36:45] = False
+    raw = _door_grid()
     p = Planner(_world(raw))
     a, b = (1.0, 1.0), (5.0, 3.0)
     opt = p.plan(a, b, planner='astar').grid_length
@@ -91,9 +95,7 @@ def test_coarse_to_fine_paths_are_valid_moves_on_random_maps():
 
 
 def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
-    raw = np.zeros((120, 80), dtype=bool)
-    raw[60, :] = True
-    raw[60, 36:45] = False
+    raw = _door_grid()
     p = Planner(_world(raw))
     r = p.plan((1.0, 1.0), (5.0, 3.0), seed=0)
     assert r.iterations == Settings().iterations + Settings().refine_iterations
@@ -111,9 +113,7 @@ def test_a_coarse_to_fine_result_warm_starts_a_run_on_the_same_grid():
 
 def test_the_plans_one_watchdog_still_stops_the_refinement_on_cancel():
     """The restarts and the refinement poll one stop flag: a cancel reaches both."""
-    raw = np.zeros((120, 80), dtype=bool)
-    raw[60, :] = True
-    raw[60, 36:45] = False
+    raw = _door_grid()
     p = Planner(_world(raw))
     coarse_iterations, cancelled = Settings().iterations, []
 
