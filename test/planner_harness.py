@@ -52,6 +52,23 @@ def dds_context(offset: int = 0, args=None) -> Context:
     return ctx
 
 
+def hold(monkeypatch, module, name: str, timeout: float = 30.0):
+    """Hold calls of ``module.name`` until released; return (entered, release) events.
+
+    The stand-in sets ``entered``, waits up to ``timeout`` s for ``release`` (asserting it
+    came), then calls the real function: a large message's conversion, still under way.
+    """
+    real = getattr(module, name)
+    entered, release = threading.Event(), threading.Event()
+
+    def held(*args, **kwargs):
+        entered.set()
+        assert release.wait(timeout)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(module, name, held)
+    return entered, release
+
+
 def latched() -> QoSProfile:
     return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -14,7 +14,7 @@ from messages import cube, pose, wall_grid
 from pfaco_ros import conversions as conv
 from pfaco_ros import worker
 from pfaco_ros.core.world import load_world_file
-from planner_harness import FIRST_PLAN_TIMEOUT, SMALL
+from planner_harness import FIRST_PLAN_TIMEOUT, hold, SMALL
 import pytest
 from visualization_msgs.msg import MarkerArray
 
@@ -210,14 +210,7 @@ def test_a_world_still_converting_at_cleanup_is_refused_not_set_after_it(
     h = harness({**SMALL, 'lifecycle': True})          # autostart: active
     life = Lifecycle(h.peer)
     h.peer.wait_for(lambda: h.node.scheduler.prepared is not None, 60, 'the world_file world')
-    real = getattr(conv, conversion)
-    converting, release = threading.Event(), threading.Event()
-
-    def held(*args, **kwargs):       # the conversion of a large message, still under way
-        converting.set()
-        assert release.wait(30)
-        return real(*args, **kwargs)
-    monkeypatch.setattr(conv, conversion, held)
+    converting, release = hold(monkeypatch, conv, conversion)   # still under way
     publisher = {'map': h.peer.map_pub, 'obstacle_markers': h.peer.markers_pub}[topic]
     publisher.publish(message())
     assert converting.wait(30), 'the message did not reach the conversion'
@@ -247,14 +240,7 @@ def test_a_marker_set_converted_across_cleanup_and_reactivation_is_dropped(
     h = harness({**SMALL, 'lifecycle': True})
     life = Lifecycle(h.peer)
     h.peer.wait_for(lambda: h.node.scheduler.prepared is not None, 60, 'the world_file world')
-    real = conv.markers_to_world
-    converting, release = threading.Event(), threading.Event()
-
-    def held(*args, **kwargs):
-        converting.set()
-        assert release.wait(30)
-        return real(*args, **kwargs)
-    monkeypatch.setattr(conv, 'markers_to_world', held)
+    converting, release = hold(monkeypatch, conv, 'markers_to_world')
     h.peer.markers_pub.publish(_wall_marker(1))        # before cleanup
     assert converting.wait(30), 'the message did not reach the conversion'
     for transition in (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP,

@@ -13,7 +13,7 @@ from messages import pose, wall_grid
 import numpy as np
 from pfaco_ros import conversions as conv
 from pfaco_ros.offload import Deferred, DeferredService, Inbox
-from planner_harness import SMALL
+from planner_harness import hold, SMALL
 from rclpy.qos import HistoryPolicy, QoSProfile
 from test_robustness import Session
 
@@ -138,15 +138,7 @@ def test_a_deferred_answer_is_sent_by_another_thread_with_the_requests_header():
 def test_a_goal_is_planned_while_a_world_message_is_still_converted(harness, monkeypatch):
     h = harness({**SMALL, 'smooth': False})
     t = Session(h)
-    converting, release = threading.Event(), threading.Event()
-    real = conv.grid_to_world
-
-    def slow_grid_to_world(*args, **kwargs):
-        converting.set()
-        assert release.wait(30)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(conv, 'grid_to_world', slow_grid_to_world)
+    converting, release = hold(monkeypatch, conv, 'grid_to_world')
     try:
         h.peer.map_pub.publish(wall_grid())
         assert converting.wait(10), 'the map was not taken'
