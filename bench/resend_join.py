@@ -62,7 +62,8 @@ def main(argv: Optional[List[str]] = None) -> int:
     node_bin = node_executable(args.node)
     client_bin = os.path.join(os.path.dirname(node_bin), 'plan_client')
     node = NodeProcess(node_bin, ['--ros-args', '-p', f'max_planning_time:={args.budget}',
-                                  '-p', 'colony.iterations:=1000000'])
+                                  '-p', 'colony.iterations:=1000000',
+                                  '-p', 'colony.patience:=0'])
     rows = []
     try:
         for _ in range(args.calls):
