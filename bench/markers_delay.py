@@ -33,7 +33,8 @@ from _tables import bench_parser, Table
 from soak import node_executable, NodeProcess
 
 NODE_ARGS = ['--ros-args', '-p', 'colony.ants:=10', '-p', 'colony.iterations:=1000000',
-             '-p', 'max_planning_time:=0.0', '-p', 'planner_threads:=1']
+             '-p', 'colony.patience:=0', '-p', 'max_planning_time:=0.0',
+             '-p', 'planner_threads:=1']
 START = (1.0, -4.0, 1.0)
 GOALS = [(8.0, 18.0, 2.0), (0.0, 18.0, 1.0)]     # free in paper_city and in the wall grid
 
